@@ -1,0 +1,95 @@
+cmake_minimum_required(VERSION 3.20)
+project(meshattn VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+option(MESHATTN_WERROR "Treat warnings in meshattn's own targets as errors" ON)
+option(MESHATTN_BUILD_TESTS "Build the GoogleTest suite" ON)
+
+# --- dependencies (Debian bookworm packages; scripts/install-deps installs them) ---------------
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMesh REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(absl CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)
+find_package(Threads REQUIRED)
+find_package(BLAS REQUIRED)
+find_package(LAPACK REQUIRED)
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+
+# Warnings for our own targets only; third-party headers come in as SYSTEM includes.
+function(meshattn_target_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wno-sign-compare)
+  if(MESHATTN_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+endfunction()
+
+# --- geometry: mesh I/O, validation, intrinsic operators ------------------------------------
+add_library(meshattn_geometry
+  worker/geometry/surface_mesh.cpp
+  worker/geometry/geometry_error.cpp
+  worker/geometry/mesh_io.cpp
+  worker/geometry/mesh_validation.cpp
+  worker/geometry/connected_components.cpp
+  worker/geometry/sparse_matrix.cpp
+  worker/geometry/progress.cpp
+  worker/geometry/dense_eigen.cpp
+  worker/geometry/edge_lengths.cpp
+  worker/geometry/mollification.cpp
+  worker/geometry/laplacian.cpp
+  worker/geometry/mass.cpp
+  worker/geometry/face_gradient.cpp
+  worker/geometry/vertex_normals.cpp
+  worker/geometry/tangent_frames.cpp
+  worker/geometry/vertex_gradient.cpp
+  worker/geometry/sparse_cholesky.cpp
+  worker/geometry/eigenbasis.cpp
+  worker/geometry/heat_kernel_signature.cpp
+  worker/geometry/poisson_solver.cpp
+  worker/geometry/heat_geodesics.cpp
+  worker/geometry/operator_set.cpp
+  worker/geometry/icosphere.cpp
+)
+target_include_directories(meshattn_geometry PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_include_directories(meshattn_geometry SYSTEM PUBLIC ${CHOLMOD_INCLUDE_DIR})
+target_compile_definitions(meshattn_geometry PUBLIC EIGEN_USE_BLAS _USE_MATH_DEFINES)
+target_link_libraries(meshattn_geometry
+  PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings OpenMP::OpenMP_CXX
+  PRIVATE OpenMeshCore ${CHOLMOD_LIBRARY} ${LAPACK_LIBRARIES} ${BLAS_LIBRARIES})
+meshattn_target_warnings(meshattn_geometry)
+
+# --- operator cache: content hash, memory LRU over an on-disk store --------------------------
+add_library(meshattn_cache
+  worker/cache/content_hash.cpp
+  worker/cache/operator_serialization.cpp
+  worker/cache/operator_cache.cpp
+)
+target_link_libraries(meshattn_cache PUBLIC meshattn_geometry Threads::Threads PRIVATE OpenSSL::Crypto)
+meshattn_target_warnings(meshattn_cache)
+
+# --- executables -------------------------------------------------------------------------
+add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp)
+target_link_libraries(meshattn-bench PRIVATE meshattn_cache)
+meshattn_target_warnings(meshattn-bench)
+
+if(FALSE)
+add_executable(meshattn-operators tools/meshattn_operators_main.cpp tools/progress_bar.cpp)
+target_link_libraries(meshattn-operators PRIVATE meshattn_cache)
+meshattn_target_warnings(meshattn-operators)
+endif()
+# --- tests -------------------------------------------------------------------------------
+if(FALSE)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,194 @@
+#include "worker/cache/operator_cache.h"
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "worker/cache/operator_serialization.h"
+#include "worker/geometry/geometry_error.h"
+
+namespace meshattn::cache {
+namespace fs = std::filesystem;
+
+Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o) {
+  Sha256 h;
+  h.update("meshattn-operators");
+  h.updateValue(kOperatorFormatVersion);
+  h.updateValue<int64_t>(mesh.V.rows());
+  h.update(mesh.V.data(), sizeof(double) * static_cast<size_t>(mesh.V.size()));
+  h.updateValue<int64_t>(mesh.F.rows());
+  h.update(mesh.F.data(), sizeof(int32_t) * static_cast<size_t>(mesh.F.size()));
+  h.updateValue(static_cast<int32_t>(o.mode));
+  h.updateValue(o.mollification.factor);
+  h.updateValue(static_cast<int32_t>(o.mass));
+  h.updateValue(static_cast<int32_t>(o.normals));
+  h.updateValue(static_cast<int32_t>(o.vertex_operators));
+  h.updateValue(o.vertex_gradient.regularization);
+  h.updateValue(o.eigen.k);
+  h.updateValue(o.eigen.block_size);
+  h.updateValue(o.eigen.tolerance);
+  h.updateValue(o.eigen.max_basis);
+  h.updateValue(o.eigen.dense_below);
+  h.updateValue(o.eigen.seed);
+  return h.finish();
+}
+
+OperatorCache::OperatorCache(OperatorCacheOptions options) : options_(std::move(options)) {
+  if (!options_.directory.empty()) {
+    std::error_code ec;
+    fs::create_directories(options_.directory, ec);
+  }
+}
+
+std::string OperatorCache::pathFor(const Digest& key) const {
+  const std::string hex = toHex(key);
+  return (fs::path(options_.directory) / hex.substr(0, 2) / (hex + ".ops")).string();
+}
+
+OperatorSetPtr OperatorCache::memoryLookupLocked(const std::string& hex) {
+  auto it = entries_.find(hex);
+  if (it == entries_.end()) return nullptr;
+  lru_.splice(lru_.begin(), lru_, it->second.position);
+  return it->second.ops;
+}
+
+void OperatorCache::insertLocked(const std::string& hex, OperatorSetPtr ops) {
+  const int64_t bytes = ops->bytes();
+  if (bytes > options_.memory_budget_bytes || entries_.count(hex)) return;
+  lru_.push_front(hex);
+  entries_[hex] = Entry{std::move(ops), bytes, lru_.begin()};
+  stats_.memory_bytes += bytes;
+  while (stats_.memory_bytes > options_.memory_budget_bytes && !lru_.empty()) {
+    auto victim = entries_.find(lru_.back());
+    stats_.memory_bytes -= victim->second.bytes;
+    entries_.erase(victim);
+    lru_.pop_back();
+    ++stats_.evictions;
+  }
+}
+
+absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key) {
+  if (options_.directory.empty()) return absl::NotFoundError("no disk store");
+  const std::string path = pathFor(key);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("no cache entry at ", path));
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  stats_.disk_bytes_read += static_cast<int64_t>(bytes.size());
+  absl::StatusOr<geometry::OperatorSet> ops = decodeOperatorSet(bytes, key);
+  if (!ops.ok()) {
+    ++stats_.corrupt_entries;
+    std::error_code ec;
+    fs::remove(path, ec);  // never served; recomputed by the caller
+    return ops.status();
+  }
+  return std::make_shared<const geometry::OperatorSet>(std::move(*ops));
+}
+
+void OperatorCache::writeDisk(const Digest& key, const geometry::OperatorSet& ops) {
+  if (options_.directory.empty()) return;
+  const fs::path path = pathFor(key);
+  std::error_code ec;
+  fs::create_directories(path.parent_path(), ec);
+  const std::string bytes = encodeOperatorSet(ops, key);
+  std::ostringstream tmp_name;
+  tmp_name << path.string() << ".tmp." << ::getpid() << '.' << std::this_thread::get_id();
+  const std::string tmp = tmp_name.str();
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    out.flush();
+    if (!out) {
+      fs::remove(tmp, ec);
+      return;  // a cache that cannot write still serves from memory
+    }
+  }
+  fs::rename(tmp, path, ec);
+  if (ec) {
+    fs::remove(tmp, ec);
+    return;
+  }
+  stats_.disk_bytes_written += static_cast<int64_t>(bytes.size());
+}
+
+absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const Digest& key) {
+  const std::string hex = toHex(key);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (OperatorSetPtr ops = memoryLookupLocked(hex)) {
+      ++stats_.memory_hits;
+      return ops;
+    }
+  }
+  absl::StatusOr<OperatorSetPtr> disk = readDisk(key);
+  if (disk.ok()) {
+    ++stats_.disk_hits;
+    std::lock_guard<std::mutex> lock(mutex_);
+    insertLocked(hex, *disk);
+  }
+  return disk;
+}
+
+absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& mesh,
+                                                  const geometry::OperatorOptions& options,
+                                                  const geometry::Progress& progress) {
+  const Digest key = operatorKey(mesh, options);
+  const std::string hex = toHex(key);
+  for (;;) {
+    std::shared_ptr<Flight> flight;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      if (OperatorSetPtr ops = memoryLookupLocked(hex)) {
+        ++stats_.memory_hits;
+        return ops;
+      }
+      auto it = flights_.find(hex);
+      if (it == flights_.end()) {
+        flight = std::make_shared<Flight>();
+        flights_.emplace(hex, flight);  // this request leads the computation
+      } else {
+        flight = it->second;
+        ++stats_.shared_waits;
+        flight_done_.wait(lock, [&] { return flight->done; });
+        // A leader that was cancelled says nothing about this request: try again.
+        if (!flight->result.ok() && flight->result.status().code() == absl::StatusCode::kCancelled) continue;
+        return flight->result;
+      }
+    }
+    // Leader: disk, then compute.
+    absl::StatusOr<OperatorSetPtr> result = readDisk(key);
+    if (result.ok()) {
+      ++stats_.disk_hits;
+    } else {
+      try {
+        auto ops = std::make_shared<const geometry::OperatorSet>(geometry::computeOperators(mesh, options, progress));
+        ++stats_.misses;
+        writeDisk(key, *ops);
+        result = OperatorSetPtr(ops);
+      } catch (const std::exception& e) {
+        result = geometry::toStatus(e);
+      }
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (result.ok()) insertLocked(hex, *result);
+      flight->result = result;
+      flight->done = true;
+      flights_.erase(hex);
+    }
+    flight_done_.notify_all();
+    return result;
+  }
+}
+
+void OperatorCache::clearMemory() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  entries_.clear();
+  lru_.clear();
+  stats_.memory_bytes = 0;
+}
+
+}  // namespace meshattn::cache

@@ -1,0 +1,92 @@
+// OperatorCache: per-mesh operators computed once, kept in memory and on disk.
+//
+// Key: SHA-256 of (format version, vertex bytes, face bytes, operator options). An in-memory LRU
+// with a byte budget sits in front of an on-disk store with one file per entry, written to a
+// temporary and renamed (atomic), carrying a checksum: a corrupt or truncated entry is detected,
+// deleted and recomputed, never returned. Concurrent requests for one key compute once (single
+// flight); the others wait for that result. Thread safe.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <unordered_map>
+
+#include "absl/status/statusor.h"
+#include "worker/cache/content_hash.h"
+#include "worker/geometry/operator_set.h"
+
+namespace meshattn::cache {
+
+struct OperatorCacheOptions {
+  std::string directory;                          // on-disk store; empty: memory only
+  int64_t memory_budget_bytes = int64_t{2} << 30;  // LRU budget (an entry larger than it is not kept)
+};
+
+// Counters, ready to be exported as metrics.
+struct OperatorCacheStats {
+  std::atomic<int64_t> memory_hits{0};
+  std::atomic<int64_t> disk_hits{0};
+  std::atomic<int64_t> misses{0};          // computed
+  std::atomic<int64_t> shared_waits{0};    // served by another request's computation (single flight)
+  std::atomic<int64_t> corrupt_entries{0};  // disk entries that failed verification
+  std::atomic<int64_t> evictions{0};
+  std::atomic<int64_t> memory_bytes{0};    // bytes held by the LRU now
+  std::atomic<int64_t> disk_bytes_written{0};
+  std::atomic<int64_t> disk_bytes_read{0};
+};
+
+using OperatorSetPtr = std::shared_ptr<const geometry::OperatorSet>;
+
+// The cache key of a mesh under options.
+Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options);
+
+class OperatorCache {
+ public:
+  explicit OperatorCache(OperatorCacheOptions options);
+
+  // Returns the operators of `mesh`, computing them at most once per key across threads. Errors:
+  // the geometry error as a Status (INVALID_ARGUMENT for a bad mesh, CANCELLED, ...).
+  absl::StatusOr<OperatorSetPtr> get(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
+                                     const geometry::Progress& progress = {});
+
+  // Memory or disk lookup only; NOT_FOUND when absent.
+  absl::StatusOr<OperatorSetPtr> lookup(const Digest& key);
+
+  // Drops the in-memory copies (the disk store stays); used by tests and on memory pressure.
+  void clearMemory();
+
+  const OperatorCacheStats& stats() const { return stats_; }
+  std::string pathFor(const Digest& key) const;
+
+ private:
+  struct Flight {
+    bool done = false;
+    absl::StatusOr<OperatorSetPtr> result = absl::UnknownError("pending");
+  };
+  struct Entry {
+    OperatorSetPtr ops;
+    int64_t bytes = 0;
+    std::list<std::string>::iterator position;
+  };
+
+  OperatorSetPtr memoryLookupLocked(const std::string& hex);
+  void insertLocked(const std::string& hex, OperatorSetPtr ops);
+  absl::StatusOr<OperatorSetPtr> readDisk(const Digest& key);
+  void writeDisk(const Digest& key, const geometry::OperatorSet& ops);
+
+  OperatorCacheOptions options_;
+  OperatorCacheStats stats_;
+  std::mutex mutex_;
+  std::condition_variable flight_done_;
+  std::list<std::string> lru_;  // most recent first
+  std::unordered_map<std::string, Entry> entries_;
+  std::map<std::string, std::shared_ptr<Flight>> flights_;
+};
+
+}  // namespace meshattn::cache

@@ -1,0 +1,205 @@
+#include "worker/geometry/eigenbasis.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "worker/geometry/dense_eigen.h"
+#include "worker/geometry/geometry_error.h"
+#include "worker/geometry/sparse_cholesky.h"
+
+namespace meshattn::geometry {
+namespace {
+
+Eigen::VectorXd positiveMass(const Eigen::VectorXd& M) {
+  Eigen::VectorXd m = M;
+  const double floor = 1e-8 * std::max(M.mean(), 1e-300);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m[i] = std::max(m[i], floor);
+  return m;
+}
+
+Eigen::MatrixXd randomBlock(int64_t n, int64_t b, std::mt19937_64& rng) {
+  std::normal_distribution<double> normal;
+  Eigen::MatrixXd X(n, b);
+  for (Eigen::Index j = 0; j < X.cols(); ++j)
+    for (Eigen::Index i = 0; i < X.rows(); ++i) X(i, j) = normal(rng);
+  return X;
+}
+
+// W -= Q (Q^T W), twice (CGS2); returns the accumulated coefficients Q^T W_original.
+Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W) {
+  if (Q.cols() == 0) return Eigen::MatrixXd(0, W.cols());
+  Eigen::MatrixXd H = Q.transpose() * W;
+  W.noalias() -= Q * H;
+  Eigen::MatrixXd H2 = Q.transpose() * W;
+  W.noalias() -= Q * H2;
+  H += H2;
+  return H;
+}
+
+// Orthonormalises W in place (Cholesky QR, twice) and returns R with W_in = W_out R. Returns false
+// when W is numerically rank deficient.
+bool cholQR(Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
+  R = Eigen::MatrixXd::Identity(W.cols(), W.cols());
+  for (int pass = 0; pass < 2; ++pass) {
+    Eigen::MatrixXd G = W.transpose() * W;
+    Eigen::LLT<Eigen::MatrixXd> llt(G);
+    if (llt.info() != Eigen::Success) return false;
+    Eigen::MatrixXd U = llt.matrixU();
+    const double dmax = U.diagonal().maxCoeff(), dmin = U.diagonal().minCoeff();
+    if (!(dmin > 1e-10 * dmax)) return false;
+    W = U.triangularView<Eigen::Upper>().solve<Eigen::OnTheRight>(W);
+    R = U * R;
+  }
+  return true;
+}
+
+Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k) {
+  const Eigen::VectorXd inv_sqrt = m.array().rsqrt();
+  const Eigen::MatrixXd A = inv_sqrt.asDiagonal() * Eigen::MatrixXd(L) * inv_sqrt.asDiagonal();
+  DenseEigenpairs pairs = symmetricEigen(A, 0, k - 1);
+  Eigenbasis out;
+  out.values = pairs.values;
+  out.vectors = inv_sqrt.asDiagonal() * pairs.vectors;
+  return out;
+}
+
+}  // namespace
+
+Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, const EigenbasisOptions& options,
+                             const Progress& progress) {
+  const int64_t n = L.rows();
+  if (L.cols() != n || M.size() != n) {
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, "eigenbasis: L is " + std::to_string(n) + " x " +
+                                                                 std::to_string(L.cols()) + " but M has " +
+                                                                 std::to_string(M.size()) + " entries");
+  }
+  if (options.k < 1) {
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, "eigenbasis: k must be at least 1, got " +
+                                                                 std::to_string(options.k));
+  }
+  if (options.block_size < 1) {
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, "eigenbasis: block_size must be at least 1");
+  }
+  const int k = static_cast<int>(std::min<int64_t>(options.k, n));
+  const Eigen::VectorXd m = positiveMass(M);
+  progress.check("eigenpairs", 0.0);
+
+  Eigenbasis out;
+  if (n <= options.dense_below || n <= 2 * static_cast<int64_t>(k) + 2 * options.block_size) {
+    out = denseEigenbasis(L, m, k);
+  } else {
+    const int b = options.block_size;
+    int64_t max_basis = options.max_basis > 0 ? options.max_basis
+                                              : std::max<int64_t>(6 * k, k + 8 * b);
+    max_basis = std::min<int64_t>(max_basis, n - b);
+    const int max_blocks = static_cast<int>(max_basis / b);
+
+    // Shift below the spectrum: sigma = -1e-6 * (average diagonal of M^-1 L), a tiny fraction of
+    // every nonzero eigenvalue yet enough to make L - sigma M positive definite.
+    const double scale = (L.diagonal().array() / m.array()).mean();
+    const double sigma = -1e-6 * scale;
+    SparseMatrix K = L;
+    K.diagonal() -= sigma * m;
+    SparseCholesky factor(K);
+    out.factor_nonzeros = factor.factorNonzeros();
+    const Eigen::VectorXd sqrt_m = m.array().sqrt();
+    progress.check("eigenpairs", 0.05);
+
+    std::mt19937_64 rng(options.seed);
+    Eigen::MatrixXd Q(n, static_cast<Eigen::Index>(max_blocks + 1) * b);
+    Eigen::MatrixXd T = Eigen::MatrixXd::Zero(Q.cols(), Q.cols());
+    {
+      Eigen::MatrixXd W = randomBlock(n, b, rng), R;
+      if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
+      Q.leftCols(b) = W;
+    }
+    bool converged = false;
+    int blocks = 0;
+    Eigen::MatrixXd ritz_vectors;
+    Eigen::VectorXd ritz_values;
+    for (int j = 0; j < max_blocks && !converged; ++j) {
+      // W = S Q_j
+      Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
+      out.solves += b;
+      const auto basis = Q.leftCols((j + 1) * b);
+      T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W);
+      Eigen::MatrixXd R;
+      if (!cholQR(W, R)) {
+        // Breakdown (an invariant subspace was found): continue from fresh directions. The
+        // coupling to them is what is left of W, i.e. numerically zero.
+        Eigen::MatrixXd fresh = randomBlock(n, b, rng);
+        orthogonalize(basis, fresh);
+        if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
+        R = fresh.transpose() * W;
+        W = fresh;
+      }
+      Q.middleCols((j + 1) * b, b) = W;
+      T.block((j + 1) * b, j * b, b, b) = R;
+      blocks = j + 1;
+
+      const int64_t size = static_cast<int64_t>(blocks) * b;
+      progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (2.5 * k)));
+      const bool check = size >= std::min<int64_t>(max_basis, 2 * k) && (size >= max_basis || blocks % 2 == 0 ||
+                                                                          size >= 3 * k);
+      if (!check && j + 1 < max_blocks) continue;
+
+      // Rayleigh-Ritz on the symmetric projection T_m (m = size).
+      Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
+      Tm = 0.5 * (Tm + Tm.transpose()).eval();
+      DenseEigenpairs ritz = symmetricEigen(Tm, size - k, size - 1);  // the k largest theta
+      // Residual of pair i: |B_last Y(last block, i)|.
+      const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
+      double worst = 0.0;
+      for (int i = 0; i < k; ++i) {
+        const double theta = ritz.values[i];
+        worst = std::max(worst, coupling.col(i).norm() / std::abs(theta));
+      }
+      out.max_residual = worst;
+      if (worst <= options.tolerance || j + 1 == max_blocks) {
+        converged = worst <= options.tolerance;
+        ritz_vectors = ritz.vectors;
+        ritz_values = ritz.values;
+        break;
+      }
+    }
+    if (!converged) {
+      throw GeometryError(GeometryErrorKind::kNumerical,
+                          "eigenbasis: " + std::to_string(k) + " eigenpairs did not converge within a basis of " +
+                              std::to_string(static_cast<int64_t>(blocks) * b) + " vectors (worst residual " +
+                              std::to_string(out.max_residual) + ")");
+    }
+    out.basis_size = blocks * b;
+    // Ritz vectors, largest theta first = smallest lambda first.
+    Eigen::MatrixXd X = Q.leftCols(out.basis_size) * ritz_vectors.rowwise().reverse();
+    out.vectors = sqrt_m.cwiseInverse().asDiagonal() * X;
+    out.values.resize(k);
+    // Rayleigh quotients (more accurate than sigma + 1/theta).
+    const Eigen::MatrixXd LX = L * out.vectors;
+    for (int i = 0; i < k; ++i) {
+      out.values[i] = out.vectors.col(i).dot(LX.col(i)) / out.vectors.col(i).cwiseAbs2().dot(m);
+    }
+    std::vector<int> order(k);
+    for (int i = 0; i < k; ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(), [&](int a, int c) { return out.values[a] < out.values[c]; });
+    Eigen::VectorXd sorted_values(k);
+    Eigen::MatrixXd sorted_vectors(n, k);
+    for (int i = 0; i < k; ++i) {
+      sorted_values[i] = out.values[order[i]];
+      sorted_vectors.col(i) = out.vectors.col(order[i]);
+    }
+    out.values = std::move(sorted_values);
+    out.vectors = std::move(sorted_vectors);
+  }
+  for (Eigen::Index i = 0; i < out.values.size(); ++i) out.values[i] = std::max(out.values[i], 0.0);
+  requireFinite(out.values, "eigenvalues");
+  requireFinite(out.vectors, "eigenvectors");
+  progress.check("eigenpairs", 1.0);
+  return out;
+}
+
+}  // namespace meshattn::geometry

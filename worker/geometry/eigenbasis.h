@@ -1,0 +1,46 @@
+// Eigenbasis: the k lowest generalized eigenpairs of the Laplace-Beltrami operator,
+//   L phi = lambda M phi,  phi^T M phi = I,
+// with L the PSD cotan Laplacian (#V x #V) and M the lumped mass (#V).
+//
+// Solver: block Lanczos on the shift-inverted, mass-symmetrised operator
+//   S = M^1/2 (L - sigma M)^-1 M^1/2,  sigma < 0,
+// with a CHOLMOD supernodal factor of L - sigma M (multi-RHS solves, BLAS-3), full block
+// re-orthogonalisation (classical Gram-Schmidt twice, BLAS-3 on both cores) and Rayleigh-Ritz on
+// the block-banded projection through LAPACK. The basis grows until the k wanted Ritz pairs meet
+// the residual tolerance; no restarts are needed for k up to a few hundred. Small problems go
+// straight to a dense solver.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+
+#include "worker/geometry/progress.h"
+#include "worker/geometry/sparse_matrix.h"
+
+namespace meshattn::geometry {
+
+struct EigenbasisOptions {
+  int k = 128;            // eigenpairs wanted (capped at #V)
+  int block_size = 32;    // Lanczos block width (>= the largest multiplicity expected)
+  double tolerance = 1e-9;  // relative residual |S x - theta x| / theta of every returned pair
+  int max_basis = 0;      // largest Krylov basis; 0: min(#V, max(6k, k + 8 * block_size))
+  int dense_below = 600;  // #V at or below which a dense solver is used
+  uint64_t seed = 7;      // start block (deterministic)
+};
+
+struct Eigenbasis {
+  Eigen::VectorXd values;   // k, ascending, >= 0 (round-off below 0 clamped)
+  Eigen::MatrixXd vectors;  // #V x k, M-orthonormal columns
+  // Diagnostics.
+  int basis_size = 0;        // Krylov vectors used (0 for dense)
+  int solves = 0;            // right-hand sides solved with the factor
+  double max_residual = 0.0;  // largest relative residual of the returned pairs
+  int64_t factor_nonzeros = 0;
+};
+
+// M must be positive (a zero entry is raised to 1e-8 * mean(M), as DiffusionNet does).
+// Throws GeometryError(kNumerical) if the solver does not converge within max_basis.
+Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M,
+                             const EigenbasisOptions& options = {}, const Progress& progress = {});
+
+}  // namespace meshattn::geometry

@@ -1,0 +1,90 @@
+// Mesh I/O: OBJ, PLY (ASCII and binary), OFF (also COFF), STL (ASCII and binary) and raw arrays
+// in; OBJ and PLY (optionally with per-vertex scalars or colours) out.
+//
+// Reading goes through OpenMesh's parsers into a plain triangle soup (no half-edge structure), so
+// non-manifold input is kept as it is and reported by mesh_validation.h instead of being dropped
+// silently. Polygons are fan-triangulated. Every error is an absl::Status whose message names the
+// file, the format and the offending element.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "worker/geometry/surface_mesh.h"
+
+namespace meshattn::geometry {
+
+enum class MeshFormat { kAuto, kObj, kPly, kOff, kStl };
+
+const char* toString(MeshFormat format);
+// Parses "obj", ".PLY", "off", "stl" (case-insensitive); INVALID_ARGUMENT otherwise.
+absl::StatusOr<MeshFormat> parseMeshFormat(std::string_view name);
+// The format named by a path's extension; INVALID_ARGUMENT for an unknown extension.
+absl::StatusOr<MeshFormat> formatFromPath(std::string_view path);
+
+// Limits that protect the service from oversized uploads; exceeding one is INVALID_ARGUMENT
+// (RESOURCE_EXHAUSTED for bytes).
+struct MeshLimits {
+  int64_t max_vertices = 5'000'000;     // vertices in the file, before welding
+  int64_t max_faces = 10'000'000;       // triangles after fan triangulation
+  int64_t max_bytes = int64_t{1} << 30;  // size of the file or byte buffer
+};
+
+struct MeshReadOptions {
+  MeshFormat format = MeshFormat::kAuto;  // kAuto: from the path's extension
+  bool weld = false;            // merge vertices at the same position (always done for STL)
+  double weld_tolerance = 0.0;  // relative to the bounding-box diagonal; 0 merges equal positions
+  bool drop_unreferenced = true;  // remove vertices that no face uses
+  MeshLimits limits;
+};
+
+// What the reader did on the way from the file to `mesh`.
+struct LoadedMesh {
+  SurfaceMesh mesh;
+  // For each vertex of `mesh`, the index of the vertex in the file it comes from (#V).
+  std::vector<int64_t> source_vertex;
+  // For each vertex in the file, its index in `mesh`, or -1 if it was dropped (#V in the file).
+  std::vector<int64_t> vertex_map;
+  int64_t file_vertices = 0;
+  int64_t polygons_triangulated = 0;   // faces with more than 3 corners, split into fans
+  int64_t vertices_welded = 0;         // vertices merged into another
+  int64_t faces_collapsed_by_weld = 0;  // faces that lost a corner by welding and were dropped
+  int64_t vertices_unreferenced = 0;   // vertices no face uses (dropped if drop_unreferenced)
+};
+
+absl::StatusOr<LoadedMesh> readMesh(const std::string& path, const MeshReadOptions& options = {});
+
+// The same from bytes in memory (an upload); `options.format` must not be kAuto.
+absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshReadOptions& options);
+
+// Raw arrays: positions #V*3 (x0 y0 z0 x1 ...), triangles #F*3. Indices are checked here (out of
+// range or negative: INVALID_ARGUMENT naming the face); coordinates are checked by validation.
+absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions,
+                                          const std::vector<int64_t>& triangles,
+                                          const MeshReadOptions& options = {});
+
+// Applies welding and unreferenced-vertex removal to a soup whose indices are in range. Used by the
+// readers; exposed for meshes built in code.
+LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options);
+
+enum class PlyEncoding { kAscii, kBinaryLittleEndian };
+
+struct MeshWriteOptions {
+  MeshFormat format = MeshFormat::kAuto;  // kAuto: from the path's extension (OBJ or PLY)
+  PlyEncoding ply_encoding = PlyEncoding::kBinaryLittleEndian;
+  // Optional per-vertex scalar channels (PLY only): each #V values, written as float properties.
+  std::vector<std::string> scalar_names;
+  std::vector<Eigen::VectorXd> scalars;
+  // Optional per-vertex colours (PLY only): #V x 3 in [0, 1], written as uchar red/green/blue.
+  Eigen::MatrixX3d colors;
+};
+
+absl::Status writeMesh(const std::string& path, const SurfaceMesh& mesh,
+                       const MeshWriteOptions& options = {});
+// The same into a string (used by clients that stream results).
+absl::StatusOr<std::string> writeMeshToString(const SurfaceMesh& mesh, const MeshWriteOptions& options);
+
+}  // namespace meshattn::geometry

@@ -1,0 +1,117 @@
+#include "worker/geometry/operator_set.h"
+
+#include <chrono>
+#include <string>
+#include <vector>
+
+#include "worker/geometry/face_gradient.h"
+#include "worker/geometry/geometry_error.h"
+#include "worker/geometry/laplacian.h"
+
+namespace meshattn::geometry {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double secondsSince(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+int64_t sparseBytes(const SparseMatrix& A) {
+  return static_cast<int64_t>(A.nonZeros()) * (sizeof(double) + sizeof(int)) +
+         static_cast<int64_t>(A.outerSize() + 1) * sizeof(int);
+}
+
+// The faces operators are built on: all of them, checked; in robust mode without repeated indices.
+Faces usableFaces(const SurfaceMesh& mesh, OperatorMode mode) {
+  const int64_t nv = mesh.numVertices();
+  for (int64_t v = 0; v < nv; ++v) {
+    if (!mesh.V.row(v).allFinite()) {
+      throw GeometryError(GeometryErrorKind::kInvalidMesh, "vertex " + std::to_string(v) +
+                                                               " has a non-finite coordinate");
+    }
+  }
+  std::vector<int64_t> keep;
+  keep.reserve(static_cast<size_t>(mesh.numFaces()));
+  for (int64_t f = 0; f < mesh.numFaces(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      const int32_t idx = mesh.F(f, c);
+      if (idx < 0 || idx >= nv) {
+        throw GeometryError(GeometryErrorKind::kInvalidMesh,
+                            "face " + std::to_string(f) + " references vertex " + std::to_string(idx) +
+                                " but the mesh has " + std::to_string(nv) + " vertices");
+      }
+    }
+    const bool repeated = mesh.F(f, 0) == mesh.F(f, 1) || mesh.F(f, 1) == mesh.F(f, 2) || mesh.F(f, 0) == mesh.F(f, 2);
+    if (repeated && mode == OperatorMode::kStrict) {
+      throw GeometryError(GeometryErrorKind::kDegenerate,
+                          "face " + std::to_string(f) + " repeats a vertex index; robust mode drops such faces");
+    }
+    if (!repeated) keep.push_back(f);
+  }
+  if (keep.empty()) throw GeometryError(GeometryErrorKind::kInvalidMesh, "the mesh has no usable faces");
+  if (static_cast<int64_t>(keep.size()) == mesh.numFaces()) return mesh.F;
+  Faces F(static_cast<Eigen::Index>(keep.size()), 3);
+  for (size_t i = 0; i < keep.size(); ++i) F.row(i) = mesh.F.row(keep[i]);
+  return F;
+}
+
+}  // namespace
+
+int64_t OperatorSet::bytes() const {
+  int64_t b = faces.size() * sizeof(int32_t) + (edge_lengths.size() + face_areas.size() + M.size()) * sizeof(double);
+  b += sparseBytes(L) + sparseBytes(G) + sparseBytes(vertex_gradient.grad_x) + sparseBytes(vertex_gradient.grad_y);
+  b += (frames.normal.size() + frames.basis_x.size() + frames.basis_y.size()) * sizeof(double);
+  b += (eigenbasis.values.size() + eigenbasis.vectors.size()) * sizeof(double);
+  return b;
+}
+
+OperatorSet computeOperators(const SurfaceMesh& mesh, const OperatorOptions& options, const Progress& progress) {
+  OperatorSet ops;
+  ops.num_vertices = mesh.numVertices();
+  progress.check("laplacian", 0.0);
+
+  auto start = Clock::now();
+  ops.faces = usableFaces(mesh, options.mode);
+  const EdgeLengths raw = faceEdgeLengths(mesh.V, ops.faces);
+  if (options.mode == OperatorMode::kRobust) {
+    MollifiedLengths mollified = mollifyEdgeLengths(raw, options.mollification);
+    ops.edge_lengths = std::move(mollified.lengths);
+    ops.mollification_epsilon = mollified.epsilon;
+  } else {
+    ops.edge_lengths = raw;
+  }
+  ops.face_areas = faceAreas(ops.edge_lengths);
+  const EdgeLengths cot = cornerCotangents(ops.edge_lengths, ops.face_areas);
+  ops.L = cotanLaplacian(ops.faces, cot, ops.num_vertices);
+  ops.timings.laplacian = secondsSince(start);
+  progress.check("mass", 0.0);
+
+  start = Clock::now();
+  ops.M = lumpedMass(ops.faces, ops.edge_lengths, ops.face_areas, ops.num_vertices, options.mass);
+  ops.timings.mass = secondsSince(start);
+  progress.check("face_gradient", 0.0);
+
+  start = Clock::now();
+  ops.G = faceGradient(ops.faces, ops.edge_lengths, ops.face_areas, ops.num_vertices);
+  ops.timings.face_gradient = secondsSince(start);
+
+  if (options.vertex_operators) {
+    progress.check("frames_gradients", 0.0);
+    start = Clock::now();
+    ops.frames = tangentFrames(vertexNormals(mesh.V, ops.faces, options.normals));
+    ops.vertex_gradient = vertexGradient(mesh.V, ops.faces, ops.frames, options.vertex_gradient);
+    requireFinite(ops.frames.basis_x, "tangent frames");
+    requireFinite(ops.frames.basis_y, "tangent frames");
+    ops.timings.frames_gradients = secondsSince(start);
+  }
+
+  if (options.eigen.k > 0) {
+    start = Clock::now();
+    ops.eigenbasis = computeEigenbasis(ops.L, ops.M, options.eigen, progress);
+    ops.timings.eigenpairs = secondsSince(start);
+  }
+  progress.check("done", 1.0);
+  return ops;
+}
+
+}  // namespace meshattn::geometry
