@@ -83,13 +83,12 @@ add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benc
 target_link_libraries(meshattn-bench PRIVATE meshattn_cache)
 meshattn_target_warnings(meshattn-bench)
 
-if(FALSE)
 add_executable(meshattn-operators tools/meshattn_operators_main.cpp tools/progress_bar.cpp)
 target_link_libraries(meshattn-operators PRIVATE meshattn_cache)
 meshattn_target_warnings(meshattn-operators)
-endif()
+
 # --- tests -------------------------------------------------------------------------------
-if(FALSE)
+if(MESHATTN_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()

@@ -93,9 +93,10 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
   if (n <= options.dense_below || n <= 2 * static_cast<int64_t>(k) + 2 * options.block_size) {
     out = denseEigenbasis(L, m, k);
   } else {
-    const int b = options.block_size;
+    // Narrow blocks for few eigenpairs: a block Krylov space of m vectors has polynomial degree m/b.
+    const int b = std::clamp(k / 4, std::min(4, options.block_size), options.block_size);
     int64_t max_basis = options.max_basis > 0 ? options.max_basis
-                                              : std::max<int64_t>(6 * k, k + 8 * b);
+                                              : std::max<int64_t>(8 * k, k + 32 * b);
     max_basis = std::min<int64_t>(max_basis, n - b);
     const int max_blocks = static_cast<int>(max_basis / b);
 

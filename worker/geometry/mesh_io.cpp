@@ -211,6 +211,102 @@ int64_t bitsOf(double x) {
   return bits;
 }
 
+// ASCII OFF allows '#' comments anywhere (CGAL writes them before the keyword and between
+// elements); OpenMesh's reader does not, so they are removed with blank lines first.
+std::string stripOffComments(std::string_view bytes) {
+  std::string out;
+  out.reserve(bytes.size());
+  size_t pos = 0;
+  while (pos < bytes.size()) {
+    size_t end = bytes.find('\n', pos);
+    if (end == std::string_view::npos) end = bytes.size();
+    std::string_view line = bytes.substr(pos, end - pos);
+    const size_t hash = line.find('#');
+    if (hash != std::string_view::npos) line = line.substr(0, hash);
+    if (line.find_first_not_of(" \t\r") != std::string_view::npos) {
+      out.append(line.data(), line.size());
+      out.push_back('\n');
+    }
+    pos = end + 1;
+  }
+  return out;
+}
+
+bool isBinaryOff(std::string_view bytes) {
+  const size_t nl = bytes.find('\n');
+  return bytes.substr(0, std::min<size_t>(nl, 64)).find("BINARY") != std::string_view::npos;
+}
+
+// Header counts checked before OpenMesh sees the data: a file that declares billions of elements
+// (assimp's OutOfMemory.off) would otherwise make the parser allocate or loop for them. Each
+// element takes at least a few bytes, so a count the byte size cannot hold is refused too.
+absl::Status checkDeclaredCounts(std::string_view bytes, MeshFormat format, const MeshLimits& limits,
+                                 const std::string& what) {
+  auto check = [&](int64_t vertices, int64_t faces) -> absl::Status {
+    if (vertices < 0 || faces < 0) {
+      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares a negative element count"));
+    }
+    if (vertices > limits.max_vertices || faces > limits.max_faces) {
+      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares ", vertices, " vertices and ", faces,
+                                                     " faces, over the limits of ", limits.max_vertices, " and ",
+                                                     limits.max_faces));
+    }
+    const int64_t minimum = 3 * vertices + 4 * faces;  // 3 one-byte coordinates, 4-byte face
+    if (minimum > static_cast<int64_t>(bytes.size())) {
+      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares ", vertices, " vertices and ", faces,
+                                                     " faces but the data has only ", bytes.size(), " bytes"));
+    }
+    return absl::OkStatus();
+  };
+  if (format == MeshFormat::kOff) {
+    std::istringstream in{std::string(bytes.substr(0, 4096))};
+    std::string token;
+    in >> token;  // OFF, COFF, NOFF, ...
+    if (token.find("OFF") == std::string::npos) return absl::OkStatus();  // let the parser report it
+    std::string line;
+    int64_t counts[3] = {0, 0, 0};
+    int found = 0;
+    std::getline(in, line);
+    // Counts may follow the keyword on its line; comment lines start with '#'.
+    std::istringstream rest(line);
+    while (found < 3 && rest >> counts[found]) ++found;
+    while (found < 2 && std::getline(in, line)) {
+      if (line.empty() || line[0] == '#') continue;
+      std::istringstream ls(line);
+      while (found < 3 && ls >> counts[found]) ++found;
+      if (found == 0) break;
+    }
+    if (found >= 2) return check(counts[0], counts[1]);
+    return absl::OkStatus();
+  }
+  if (format == MeshFormat::kPly) {
+    const size_t end = bytes.find("end_header");
+    std::istringstream in{std::string(bytes.substr(0, std::min<size_t>(end, 65536)))};
+    std::string line;
+    int64_t vertices = 0, faces = 0;
+    while (std::getline(in, line)) {
+      std::istringstream ls(line);
+      std::string keyword, element;
+      int64_t count = 0;
+      if (ls >> keyword >> element >> count && keyword == "element") {
+        if (element == "vertex") vertices = count;
+        if (element == "face") faces = count;
+      }
+    }
+    return check(vertices, faces);
+  }
+  if (format == MeshFormat::kStl && bytes.size() >= 84 && bytes.substr(0, 5) != "solid") {
+    uint32_t count = 0;
+    std::memcpy(&count, bytes.data() + 80, 4);
+    if (84 + 50 * static_cast<uint64_t>(count) > bytes.size()) {
+      return absl::InvalidArgumentError(absl::StrCat(what, ": binary STL declares ", count, " triangles but has only ",
+                                                     bytes.size(), " bytes"));
+    }
+    return check(0, count);
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 const char* toString(MeshFormat format) {
@@ -364,6 +460,13 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
                                                      options.limits.max_bytes));
   }
   if (bytes.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " is empty"));
+  std::string stripped;
+  if (options.format == MeshFormat::kOff && !isBinaryOff(bytes)) {
+    stripped = stripOffComments(bytes);
+    bytes = stripped;
+    if (bytes.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " has only comments"));
+  }
+  if (absl::Status s = checkDeclaredCounts(bytes, options.format, options.limits, what); !s.ok()) return s;
   SoupImporter soup(options.limits);
   std::string diagnostics;
   const std::string ext = extensionOf(options.format);

@@ -1,5 +1,6 @@
 #include "worker/geometry/mesh_validation.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
 #include <cmath>

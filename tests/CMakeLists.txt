@@ -1,0 +1,33 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Shared fixture: the committed meshes in tests/data plus analytic surfaces, loaded once.
+add_library(meshattn_test_meshes STATIC test_meshes.cpp)
+target_link_libraries(meshattn_test_meshes PUBLIC meshattn_geometry GTest::gtest)
+target_compile_definitions(meshattn_test_meshes PUBLIC
+  MESHATTN_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  MESHATTN_EXTERNAL_DATA_DIR="${CMAKE_SOURCE_DIR}/data/test")
+meshattn_target_warnings(meshattn_test_meshes)
+
+# meshattn_add_test(NAME source LABEL label LIBS ...)
+function(meshattn_add_test name source label)
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE meshattn_test_meshes GTest::gtest_main ${ARGN})
+  meshattn_target_warnings(${name})
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+meshattn_add_test(mesh_io_test worker/geometry/mesh_io_test.cpp geometry)
+meshattn_add_test(mesh_validation_test worker/geometry/mesh_validation_test.cpp geometry)
+meshattn_add_test(laplacian_test worker/geometry/laplacian_test.cpp geometry)
+meshattn_add_test(mass_test worker/geometry/mass_test.cpp geometry)
+meshattn_add_test(face_gradient_test worker/geometry/face_gradient_test.cpp geometry)
+meshattn_add_test(vertex_gradient_test worker/geometry/vertex_gradient_test.cpp geometry)
+meshattn_add_test(mollification_test worker/geometry/mollification_test.cpp geometry)
+meshattn_add_test(eigenbasis_test worker/geometry/eigenbasis_test.cpp geometry)
+meshattn_add_test(heat_kernel_signature_test worker/geometry/heat_kernel_signature_test.cpp geometry)
+meshattn_add_test(poisson_solver_test worker/geometry/poisson_solver_test.cpp geometry)
+meshattn_add_test(heat_geodesics_test worker/geometry/heat_geodesics_test.cpp geometry)
+meshattn_add_test(operator_set_test worker/geometry/operator_set_test.cpp geometry)
+meshattn_add_test(real_meshes_test worker/geometry/real_meshes_test.cpp geometry)
+meshattn_add_test(operator_cache_test worker/cache/operator_cache_test.cpp geometry meshattn_cache)
