@@ -69,6 +69,12 @@ target_link_libraries(meshattn_geometry
   PRIVATE OpenMeshCore ${CHOLMOD_LIBRARY} ${LAPACK_LIBRARIES} ${BLAS_LIBRARIES})
 meshattn_target_warnings(meshattn_geometry)
 
+# --- runtime: process-wide thread budget and allocator setup -------------------------------
+add_library(meshattn_runtime worker/runtime/process_setup.cpp)
+target_include_directories(meshattn_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(meshattn_runtime PUBLIC OpenMP::OpenMP_CXX)
+meshattn_target_warnings(meshattn_runtime)
+
 # --- operator cache: content hash, memory LRU over an on-disk store --------------------------
 add_library(meshattn_cache
   worker/cache/content_hash.cpp
@@ -80,11 +86,11 @@ meshattn_target_warnings(meshattn_cache)
 
 # --- executables -------------------------------------------------------------------------
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp)
-target_link_libraries(meshattn-bench PRIVATE meshattn_cache)
+target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime)
 meshattn_target_warnings(meshattn-bench)
 
 add_executable(meshattn-operators tools/meshattn_operators_main.cpp tools/progress_bar.cpp)
-target_link_libraries(meshattn-operators PRIVATE meshattn_cache)
+target_link_libraries(meshattn-operators PRIVATE meshattn_cache meshattn_runtime)
 meshattn_target_warnings(meshattn-operators)
 
 # --- tests -------------------------------------------------------------------------------

@@ -2,17 +2,16 @@
 // a summary (text or --json). The operator pipeline of the service, run locally.
 //
 //   meshattn-operators MESH [--k 128] [--robust] [--cache DIR] [--json] [--hks OUT.ply]
-#include <omp.h>
 
 #include <iostream>
 #include <string>
-#include <thread>
 
 #include "tools/progress_bar.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/heat_kernel_signature.h"
 #include "worker/geometry/mesh_io.h"
 #include "worker/geometry/mesh_validation.h"
+#include "worker/runtime/process_setup.h"
 
 namespace {
 
@@ -47,7 +46,7 @@ int main(int argc, char** argv) {
     }
   }
   if (path.empty()) return usage();
-  omp_set_num_threads(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  runtime::configureProcess();
 
   geometry::MeshReadOptions read;
   read.weld = true;

@@ -1,5 +1,7 @@
 #include "worker/geometry/eigenbasis.h"
 
+#include <sys/mman.h>
+
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <algorithm>
@@ -14,6 +16,15 @@
 
 namespace meshattn::geometry {
 namespace {
+
+// Asks the kernel to back a large buffer with 2 MiB pages: the Krylov basis is written one block
+// at a time, and on a virtual machine every 4 KiB first-touch fault costs microseconds.
+void adviseHugePages(double* data, size_t count) {
+  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(data) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(data + count)) & ~(kHuge - 1);
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+}
 
 Eigen::VectorXd positiveMass(const Eigen::VectorXd& M) {
   Eigen::VectorXd m = M;
@@ -30,30 +41,49 @@ Eigen::MatrixXd randomBlock(int64_t n, int64_t b, std::mt19937_64& rng) {
   return X;
 }
 
-// W -= Q (Q^T W), twice (CGS2); returns the accumulated coefficients Q^T W_original.
-Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W) {
-  if (Q.cols() == 0) return Eigen::MatrixXd(0, W.cols());
-  Eigen::MatrixXd H = Q.transpose() * W;
-  W.noalias() -= Q * H;
-  Eigen::MatrixXd H2 = Q.transpose() * W;
-  W.noalias() -= Q * H2;
-  H += H2;
-  return H;
+// Block Gram-Schmidt of W against the orthonormal columns of Q; returns the coefficients C with
+// W_in = Q C + W_out. The newest `local` columns (the previous two Lanczos blocks, which carry almost
+// all of W) go first; then one pass over all of Q; a second full pass runs only when that pass
+// removed most of some column (the DGKS criterion), so most blocks cost one pass instead of two.
+Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W, int64_t local) {
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(Q.cols(), W.cols());
+  if (Q.cols() == 0) return C;
+  local = std::min<int64_t>(local, Q.cols());
+  const auto recent = Q.rightCols(local);
+  Eigen::MatrixXd H = recent.transpose() * W;
+  W.noalias() -= recent * H;
+  C.bottomRows(local) += H;
+  for (int pass = 0; pass < 2; ++pass) {
+    const Eigen::RowVectorXd before = W.colwise().norm();
+    H.noalias() = Q.transpose() * W;
+    W.noalias() -= Q * H;
+    C += H;
+    const Eigen::RowVectorXd after = W.colwise().norm();
+    if ((after.array() >= 0.5 * before.array()).all()) break;
+  }
+  return C;
 }
 
-// Orthonormalises W in place (Cholesky QR, twice) and returns R with W_in = W_out R. Returns false
-// when W is numerically rank deficient.
+// Orthonormalises W in place (Cholesky QR, twice, on column-normalised W so that the rank test is
+// independent of the columns' scales, which span many orders of magnitude under shift-invert) and
+// returns R with W_in = W_out R. Returns false when W is numerically rank deficient.
 bool cholQR(Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
   R = Eigen::MatrixXd::Identity(W.cols(), W.cols());
   for (int pass = 0; pass < 2; ++pass) {
+    const Eigen::VectorXd d = W.colwise().norm().transpose();
+    if (!(d.minCoeff() > 0.0) || !d.allFinite()) return false;
+    W = W * d.cwiseInverse().asDiagonal();
     Eigen::MatrixXd G = W.transpose() * W;
     Eigen::LLT<Eigen::MatrixXd> llt(G);
     if (llt.info() != Eigen::Success) return false;
     Eigen::MatrixXd U = llt.matrixU();
-    const double dmax = U.diagonal().maxCoeff(), dmin = U.diagonal().minCoeff();
-    if (!(dmin > 1e-10 * dmax)) return false;
-    W = U.triangularView<Eigen::Upper>().solve<Eigen::OnTheRight>(W);
-    R = U * R;
+    if (!(U.diagonal().minCoeff() > 1e-7)) return false;
+    // W U^-1 as a GEMM with the small inverse (a right-side triangular solve does not reach BLAS-3).
+    const Eigen::MatrixXd Uinv = U.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(U.rows(), U.cols()));
+    W = (W * Uinv).eval();
+    R = U * d.asDiagonal() * R;
+    // One pass leaves W orthonormal to about eps * cond(U)^2; a second runs only for ill-conditioned blocks.
+    if (U.diagonal().minCoeff() > 1e-2) break;
   }
   return true;
 }
@@ -113,6 +143,7 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
 
     std::mt19937_64 rng(options.seed);
     Eigen::MatrixXd Q(n, static_cast<Eigen::Index>(max_blocks + 1) * b);
+    adviseHugePages(Q.data(), static_cast<size_t>(Q.size()));
     Eigen::MatrixXd T = Eigen::MatrixXd::Zero(Q.cols(), Q.cols());
     {
       Eigen::MatrixXd W = randomBlock(n, b, rng), R;
@@ -121,20 +152,25 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     }
     bool converged = false;
     int blocks = 0;
+    int64_t next_check = 0;
+    int64_t last_check_size = 0;
+    double last_worst = 0.0;
     Eigen::MatrixXd ritz_vectors;
     Eigen::VectorXd ritz_values;
     for (int j = 0; j < max_blocks && !converged; ++j) {
       // W = S Q_j
       Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
+      
       out.solves += b;
       const auto basis = Q.leftCols((j + 1) * b);
-      T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W);
+      T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W, 2 * b);
+      
       Eigen::MatrixXd R;
       if (!cholQR(W, R)) {
         // Breakdown (an invariant subspace was found): continue from fresh directions. The
         // coupling to them is what is left of W, i.e. numerically zero.
         Eigen::MatrixXd fresh = randomBlock(n, b, rng);
-        orthogonalize(basis, fresh);
+        orthogonalize(basis, fresh, 2 * b);
         if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
         R = fresh.transpose() * W;
         W = fresh;
@@ -145,9 +181,9 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
 
       const int64_t size = static_cast<int64_t>(blocks) * b;
       progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (2.5 * k)));
-      const bool check = size >= std::min<int64_t>(max_basis, 2 * k) && (size >= max_basis || blocks % 2 == 0 ||
-                                                                          size >= 3 * k);
-      if (!check && j + 1 < max_blocks) continue;
+      // Rayleigh-Ritz costs O(m^3): it runs at 2k vectors, then where the geometric decay of the
+      // residual seen so far predicts convergence (one block early, to be safe).
+      if (size < std::min<int64_t>(max_basis, 2 * k) || (size < next_check && j + 1 < max_blocks)) continue;
 
       // Rayleigh-Ritz on the symmetric projection T_m (m = size).
       Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
@@ -161,12 +197,23 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
         worst = std::max(worst, coupling.col(i).norm() / std::abs(theta));
       }
       out.max_residual = worst;
+     
       if (worst <= options.tolerance || j + 1 == max_blocks) {
         converged = worst <= options.tolerance;
         ritz_vectors = ritz.vectors;
         ritz_values = ritz.values;
         break;
       }
+      const int64_t min_step = std::max<int64_t>(b, k / 8), max_step = std::max<int64_t>(2 * b, k / 2);
+      int64_t step = min_step;
+      if (last_check_size > 0 && worst < last_worst) {
+        const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
+        const double needed = std::log(worst / options.tolerance) / rate;
+        step = std::clamp<int64_t>(static_cast<int64_t>(needed) - b, min_step, max_step);
+      }
+      last_check_size = size;
+      last_worst = worst;
+      next_check = size + step;
     }
     if (!converged) {
       throw GeometryError(GeometryErrorKind::kNumerical,
@@ -176,25 +223,12 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     }
     out.basis_size = blocks * b;
     // Ritz vectors, largest theta first = smallest lambda first.
-    Eigen::MatrixXd X = Q.leftCols(out.basis_size) * ritz_vectors.rowwise().reverse();
+    const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();  // materialised: the GEMM below goes to BLAS
+    Eigen::MatrixXd X = Q.leftCols(out.basis_size) * Y;
     out.vectors = sqrt_m.cwiseInverse().asDiagonal() * X;
-    out.values.resize(k);
-    // Rayleigh quotients (more accurate than sigma + 1/theta).
-    const Eigen::MatrixXd LX = L * out.vectors;
-    for (int i = 0; i < k; ++i) {
-      out.values[i] = out.vectors.col(i).dot(LX.col(i)) / out.vectors.col(i).cwiseAbs2().dot(m);
-    }
-    std::vector<int> order(k);
-    for (int i = 0; i < k; ++i) order[i] = i;
-    std::stable_sort(order.begin(), order.end(), [&](int a, int c) { return out.values[a] < out.values[c]; });
-    Eigen::VectorXd sorted_values(k);
-    Eigen::MatrixXd sorted_vectors(n, k);
-    for (int i = 0; i < k; ++i) {
-      sorted_values[i] = out.values[order[i]];
-      sorted_vectors.col(i) = out.vectors.col(order[i]);
-    }
-    out.values = std::move(sorted_values);
-    out.vectors = std::move(sorted_vectors);
+    // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
+    // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
+    out.values = (sigma + ritz_values.reverse().array().inverse()).matrix();
   }
   for (Eigen::Index i = 0; i < out.values.size(); ++i) out.values[i] = std::max(out.values[i], 0.0);
   requireFinite(out.values, "eigenvalues");

@@ -21,7 +21,7 @@ namespace meshattn::geometry {
 
 struct EigenbasisOptions {
   int k = 128;            // eigenpairs wanted (capped at #V)
-  int block_size = 32;    // largest Lanczos block width; k/4 is used when smaller (at least 4)
+  int block_size = 16;    // largest Lanczos block width; k/4 is used when smaller (at least 4)
   double tolerance = 1e-9;  // relative residual |S x - theta x| / theta of every returned pair
   int max_basis = 0;      // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
   int dense_below = 600;  // #V at or below which a dense solver is used

@@ -35,21 +35,33 @@ struct SparseCholesky::Impl {
   cholmod_common common;
   cholmod_factor* factor = nullptr;
   SparseMatrix lower;  // the lower triangle, kept alive for CHOLMOD's view during factorization
-  // One workspace per solving thread (index 0 is `common`'s twin for single-chunk solves).
-  std::vector<std::unique_ptr<cholmod_common>> workspaces;
+  // One workspace per solving thread: a CHOLMOD common plus the solution and scratch arrays that
+  // cholmod_solve2 reuses from call to call (no allocation, no page faults in the hot loop).
+  struct Workspace {
+    cholmod_common common;
+    cholmod_dense* X = nullptr;
+    cholmod_dense* Y = nullptr;
+    cholmod_dense* E = nullptr;
+  };
+  std::vector<std::unique_ptr<Workspace>> workspaces;
 
-  cholmod_common* workspace(size_t index) {
+  Workspace* workspace(size_t index) {
     while (workspaces.size() <= index) {
-      auto c = std::make_unique<cholmod_common>();
-      cholmod_start(c.get());
-      c->print = 0;
-      c->error_handler = nullptr;
-      workspaces.push_back(std::move(c));
+      auto w = std::make_unique<Workspace>();
+      cholmod_start(&w->common);
+      w->common.print = 0;
+      w->common.error_handler = nullptr;
+      workspaces.push_back(std::move(w));
     }
     return workspaces[index].get();
   }
   ~Impl() {
-    for (auto& c : workspaces) cholmod_finish(c.get());
+    for (auto& w : workspaces) {
+      cholmod_free_dense(&w->X, &w->common);
+      cholmod_free_dense(&w->Y, &w->common);
+      cholmod_free_dense(&w->E, &w->common);
+      cholmod_finish(&w->common);
+    }
   }
 };
 
@@ -124,39 +136,39 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   Eigen::MatrixXd X(n_, m);
   if (m == 0) return X;
   std::lock_guard<std::mutex> lock(mutex_);
-  const int64_t chunk = std::max(1, options_.solve_chunk);
+  const int max_threads = options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads();
+  // Narrow solves are split so that every thread gets a chunk.
+  const int64_t chunk = std::clamp<int64_t>((m + max_threads - 1) / max_threads, 1, std::max(1, options_.solve_chunk));
   const int64_t chunks = (m + chunk - 1) / chunk;
-  const int threads = static_cast<int>(std::min<int64_t>(
-      chunks, options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads()));
+  const int threads = static_cast<int>(std::min<int64_t>(chunks, max_threads));
   for (int t = 0; t < threads; ++t) impl_->workspace(static_cast<size_t>(t));
   bool failed = false;
   int status = CHOLMOD_OK;
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
   for (int64_t c = 0; c < chunks; ++c) {
     ScopedOmpThreads single(1);  // one BLAS thread per chunk: the chunks are the parallelism
-    cholmod_common* common = impl_->workspaces[static_cast<size_t>(omp_get_thread_num())].get();
+    Impl::Workspace* w = impl_->workspaces[static_cast<size_t>(omp_get_thread_num())].get();
     const int64_t first = c * chunk, width = std::min(chunk, m - first);
-    Eigen::MatrixXd rhs = B.middleCols(first, width);  // contiguous, column-major
+    // A view of B's columns (CHOLMOD reads B through its leading dimension; it does not write it).
     cholmod_dense view;
     std::memset(&view, 0, sizeof view);
     view.nrow = static_cast<size_t>(n_);
     view.ncol = static_cast<size_t>(width);
-    view.nzmax = view.nrow * view.ncol;
-    view.d = view.nrow;
-    view.x = rhs.data();
+    view.d = static_cast<size_t>(B.outerStride());
+    view.nzmax = view.d * view.ncol;
+    view.x = const_cast<double*>(B.data() + first * B.outerStride());
     view.xtype = CHOLMOD_REAL;
     view.dtype = CHOLMOD_DOUBLE;
-    cholmod_dense* x = cholmod_solve(CHOLMOD_A, impl_->factor, &view, common);
-    if (x == nullptr) {
+    if (!cholmod_solve2(CHOLMOD_A, impl_->factor, &view, nullptr, &w->X, nullptr, &w->Y, &w->E, &w->common)) {
 #pragma omp critical
       {
         failed = true;
-        status = common->status;
+        status = w->common.status;
       }
       continue;
     }
-    X.middleCols(first, width) = Eigen::Map<Eigen::MatrixXd>(static_cast<double*>(x->x), n_, width);
-    cholmod_free_dense(&x, common);
+    X.middleCols(first, width) = Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(
+        static_cast<double*>(w->X->x), n_, width, Eigen::OuterStride<>(static_cast<Eigen::Index>(w->X->d)));
   }
   if (failed) {
     throw GeometryError(GeometryErrorKind::kNumerical, "CHOLMOD solve failed (status " + std::to_string(status) + ")");

@@ -1,0 +1,19 @@
+// Process-wide setup that every meshattn executable does once, first thing in main():
+// - one thread budget for OpenMP, and so for OpenBLAS (OpenMP build) and CHOLMOD, which read it;
+//   LibTorch's intra-op threads take the same budget when the networks land;
+// - glibc malloc tuning: large blocks come from the heap and stay there when freed, so the
+//   eigensolver's and the networks' #V x b temporaries do not page-fault on every allocation (each
+//   4 KiB first touch costs microseconds on a virtual machine).
+#pragma once
+
+namespace meshattn::runtime {
+
+struct ProcessOptions {
+  int threads = 0;  // 0: the number of cores
+  bool tune_malloc = true;
+};
+
+// Returns the thread budget it set.
+int configureProcess(const ProcessOptions& options = {});
+
+}  // namespace meshattn::runtime
