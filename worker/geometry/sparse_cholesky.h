@@ -21,9 +21,10 @@ struct SparseCholeskyOptions {
   // Threads that solve column chunks in parallel (0: the OpenMP default). Each chunk runs on one
   // BLAS thread with its own CHOLMOD workspace.
   int solve_threads = 0;
-  // Right-hand sides per chunk: CHOLMOD's supernodal solve runs at ~10 GFLOP/s up to 16 columns
-  // and drops to ~3 beyond (measured at 10k vertices), so wide solves are split.
-  int solve_chunk = 16;
+  // Most right-hand sides per chunk. Wider chunks run faster per column (at 41k vertices, 128
+  // columns: 8 GFLOP/s in chunks of 4, 20 in chunks of 64, on 2 threads); narrow solves are split
+  // evenly over the threads.
+  int solve_chunk = 64;
 };
 
 class SparseCholesky {
