@@ -24,6 +24,7 @@ find_package(OpenSSL REQUIRED)
 find_package(Threads REQUIRED)
 find_package(BLAS REQUIRED)
 find_package(LAPACK REQUIRED)
+find_package(Torch REQUIRED)
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 
@@ -84,9 +85,20 @@ add_library(meshattn_cache
 target_link_libraries(meshattn_cache PUBLIC meshattn_geometry Threads::Threads PRIVATE OpenSSL::Crypto)
 meshattn_target_warnings(meshattn_cache)
 
+# --- nn: attention kernels and layers, backbones, heads (LibTorch, CPU) -----------------------
+add_library(meshattn_nn
+  worker/nn/attention_kernel.cpp
+  worker/nn/mass_attention.cpp
+  worker/nn/cross_attention.cpp
+)
+target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
+target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES})
+meshattn_target_warnings(meshattn_nn)
+
 # --- executables -------------------------------------------------------------------------
-add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp)
-target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime)
+add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp)
+target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
 meshattn_target_warnings(meshattn-bench)
 
 add_executable(meshattn-operators tools/meshattn_operators_main.cpp tools/progress_bar.cpp)

@@ -1,10 +1,14 @@
 // meshattn-bench: performance benchmarks that print JSON, one line per case.
 //   meshattn-bench operators MESH... [--k 128] [--json]
+//   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]
 
 #include <iostream>
 #include <string>
 #include <vector>
 
+#include <ATen/Parallel.h>
+
+#include "bench/attention_benchmark.h"
 #include "bench/operators_benchmark.h"
 #include "worker/runtime/process_setup.h"
 
@@ -13,10 +17,12 @@ int main(int argc, char** argv) {
     std::cerr << "usage: meshattn-bench operators MESH... [--k 128] [--json]\n";
     return 2;
   }
-  meshattn::runtime::configureProcess();
+  const int threads = meshattn::runtime::configureProcess();
+  at::set_num_threads(threads);  // LibTorch takes the same budget
   const std::string command = argv[1];
   const std::vector<std::string> args(argv + 2, argv + argc);
   if (command == "operators") return meshattn::bench::runOperatorsBenchmark(args);
-  std::cerr << "meshattn-bench: unknown benchmark '" << command << "' (operators)\n";
+  if (command == "attention") return meshattn::bench::runAttentionBenchmark(args);
+  std::cerr << "meshattn-bench: unknown benchmark '" << command << "' (operators, attention)\n";
   return 2;
 }

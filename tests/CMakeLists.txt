@@ -31,3 +31,7 @@ meshattn_add_test(heat_geodesics_test worker/geometry/heat_geodesics_test.cpp ge
 meshattn_add_test(operator_set_test worker/geometry/operator_set_test.cpp geometry)
 meshattn_add_test(real_meshes_test worker/geometry/real_meshes_test.cpp geometry)
 meshattn_add_test(operator_cache_test worker/cache/operator_cache_test.cpp geometry meshattn_cache)
+
+meshattn_add_test(attention_kernel_test worker/nn/attention_kernel_test.cpp nn meshattn_nn)
+meshattn_add_test(mass_attention_test worker/nn/mass_attention_test.cpp nn meshattn_nn)
+meshattn_add_test(cross_attention_test worker/nn/cross_attention_test.cpp nn meshattn_nn)

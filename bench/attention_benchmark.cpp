@@ -1,0 +1,126 @@
+#include "bench/attention_benchmark.h"
+
+#include <sys/resource.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "worker/nn/attention_kernel.h"
+
+namespace meshattn::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+double residentMb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  }
+  return 0;
+}
+double peakMb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;
+}
+
+// Best-of-5 GFLOP/s of torch::mm on the attention tiles' shape, into a preallocated output (so
+// that neither side pays for first-touch page faults).
+double mmGflops(int64_t channels) {
+  const auto a = torch::randn({2048, channels}), b = torch::randn({channels, 8192});
+  auto c = torch::empty({2048, 8192});
+  torch::mm_out(c, a, b);
+  double best = 1e30;
+  for (int r = 0; r < 5; ++r) {
+    const auto t = Clock::now();
+    torch::mm_out(c, a, b);
+    best = std::min(best, since(t));
+  }
+  return 2.0 * 2048 * 8192 * channels / best / 1e9;
+}
+
+}  // namespace
+
+int runAttentionBenchmark(const std::vector<std::string>& args) {
+  std::vector<int64_t> sizes;
+  int64_t channels = 126, heads = 1, dense_below = 8192;
+  bool json = false;
+  for (size_t i = 0; i < args.size(); ++i) {
+    if (args[i] == "--vertices") {
+      while (i + 1 < args.size() && args[i + 1][0] != '-') sizes.push_back(std::stoll(args[++i]));
+    } else if (args[i] == "--channels" && i + 1 < args.size()) {
+      channels = std::stoll(args[++i]);
+    } else if (args[i] == "--heads" && i + 1 < args.size()) {
+      heads = std::stoll(args[++i]);
+    } else if (args[i] == "--dense-below" && i + 1 < args.size()) {
+      dense_below = std::stoll(args[++i]);
+    } else if (args[i] == "--json") {
+      json = true;
+    } else {
+      std::cerr << "meshattn-bench attention: unknown argument " << args[i] << "\n";
+      return 2;
+    }
+  }
+  if (sizes.empty() || channels % heads != 0) {
+    std::cerr << "usage: meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]\n";
+    return 2;
+  }
+  const double mm = mmGflops(channels / heads);
+  std::sort(sizes.begin(), sizes.end());
+  // Phase 1, ascending sizes, forward passes only: the process's peak RSS then grows with each
+  // case, so peak minus the RSS before the call is that call's own peak.
+  std::vector<double> forward_seconds(sizes.size()), forward_peak(sizes.size());
+  for (size_t c = 0; c < sizes.size(); ++c) {
+    const int64_t n = sizes[c], d = channels / heads;
+    const auto q = torch::randn({heads, n, d}), k = torch::randn({heads, n, d}), v = torch::randn({heads, n, d});
+    const auto bias = nn::massBias(torch::rand({n}) / n);
+    torch::NoGradGuard no_grad;
+    const double rss_before = residentMb();
+    double best = 1e30;
+    for (int r = 0; r < 2; ++r) {
+      const auto t = Clock::now();
+      const auto out = nn::chunkedAttention(q, k, v, bias, 1.0 / std::sqrt(double(d)));
+      best = std::min(best, since(t));
+    }
+    forward_seconds[c] = best;
+    forward_peak[c] = std::max(0.0, peakMb() - rss_before);
+  }
+  // Phase 2: forward+backward and the dense reference.
+  for (size_t c = 0; c < sizes.size(); ++c) {
+    const int64_t n = sizes[c], d = channels / heads;
+    const auto q = torch::randn({heads, n, d}, torch::requires_grad()), k = torch::randn({heads, n, d}, torch::requires_grad()),
+               v = torch::randn({heads, n, d}, torch::requires_grad());
+    const auto bias = nn::massBias(torch::rand({n}) / n);
+    const double scale = 1.0 / std::sqrt(double(d));
+    auto t = Clock::now();
+    nn::chunkedAttention(q, k, v, bias, scale).sum().backward();
+    const double backward = since(t);
+    double dense = -1;
+    if (n <= dense_below) {
+      torch::NoGradGuard no_grad;
+      t = Clock::now();
+      const auto out = nn::denseAttention(q, k, v, bias, scale);
+      dense = since(t);
+    }
+    const double gflops = 4.0 * n * n * channels / forward_seconds[c] / 1e9;  // QK^T and PV
+    std::ostringstream out;
+    out << "{\"vertices\":" << n << ",\"channels\":" << channels << ",\"heads\":" << heads
+        << ",\"threads\":" << at::get_num_threads() << ",\"forward_seconds\":" << forward_seconds[c]
+        << ",\"forward_backward_seconds\":" << backward << ",\"dense_forward_seconds\":" << dense
+        << ",\"forward_gflops\":" << gflops << ",\"mm_gflops\":" << mm << ",\"forward_vs_mm\":" << gflops / mm
+        << ",\"forward_peak_mb_above_inputs\":" << forward_peak[c]
+        << ",\"dense_scores_mb\":" << 4.0 * n * n * heads / 1e6 << "}";
+    std::cout << out.str() << std::endl;
+  }
+  (void)json;  // every line is JSON already
+  return 0;
+}
+
+}  // namespace meshattn::bench

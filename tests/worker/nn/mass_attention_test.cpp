@@ -1,0 +1,108 @@
+#include "worker/nn/mass_attention.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cstdio>
+
+#include "tests/test_meshes.h"
+#include "worker/geometry/icosphere.h"
+#include "worker/geometry/operator_set.h"
+
+namespace meshattn::nn {
+namespace {
+
+torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m) {
+  torch::Tensor t = torch::empty({m.rows(), m.cols()}, torch::kFloat64);
+  for (Eigen::Index i = 0; i < m.rows(); ++i)
+    for (Eigen::Index j = 0; j < m.cols(); ++j) t[i][j] = m(i, j);
+  return t;
+}
+
+struct SampledSurface {
+  torch::Tensor points;  // [N, 3]
+  torch::Tensor mass;    // [N]
+};
+
+SampledSurface sample(const geometry::SurfaceMesh& mesh) {
+  geometry::OperatorOptions o;
+  o.vertex_operators = false;
+  o.eigen.k = 0;
+  const geometry::OperatorSet ops = geometry::computeOperators(mesh, o);
+  return {toTensor(mesh.V), toTensor(ops.M).squeeze(1)};
+}
+
+// q, k and v as fixed smooth functions of position (the "features" of a surface point).
+torch::Tensor features(const torch::Tensor& p, int which) {
+  const auto x = p.select(1, 0), y = p.select(1, 1), z = p.select(1, 2);
+  if (which == 0) return torch::stack({2 * x, 2 * y, 2 * z, x * y}, 1).unsqueeze(0);
+  if (which == 1) return torch::stack({x, -y, 2 * z, x * z}, 1).unsqueeze(0);
+  return torch::stack({torch::sin(3 * x), z * z, y}, 1).unsqueeze(0);
+}
+
+// Attention from fixed query points to the keys of a sampled surface.
+torch::Tensor attend(const torch::Tensor& queries, const SampledSurface& s, bool naive) {
+  const auto bias = naive ? torch::zeros_like(s.mass) : massBias(s.mass);
+  return chunkedAttention(features(queries, 0), features(s.points, 1), features(s.points, 2), bias, 1.0);
+}
+
+TEST(MassAttention, TriangulationAgnosticWhereNaiveAttentionIsNot) {
+  // The same sphere under a uniform triangulation (icosphere) and a strongly varying one (a
+  // latitude-longitude grid, dense at the poles); queries at fixed points.
+  const torch::Tensor queries = toTensor(geometry::icosphere(2).V);
+  std::vector<double> mass_err, naive_err;
+  for (const auto& [level, rings] : std::vector<std::pair<int, int>>{{3, 24}, {5, 96}}) {
+    const SampledSurface uniform = sample(geometry::icosphere(level));
+    const SampledSurface varying = sample(testing::uvSphere(rings, 2 * rings));
+    mass_err.push_back((attend(queries, uniform, false) - attend(queries, varying, false)).abs().max().item<double>());
+    naive_err.push_back((attend(queries, uniform, true) - attend(queries, varying, true)).abs().max().item<double>());
+    std::printf("resolution %d: mass-weighted %.2e, naive %.2e\n", level, mass_err.back(), naive_err.back());
+  }
+  EXPECT_LT(mass_err[1], 0.25 * mass_err[0]);  // shrinks with refinement
+  EXPECT_LT(mass_err[1], 2e-3);
+  EXPECT_GT(naive_err[1], 0.05);               // the pole density biases naive attention
+  EXPECT_GT(naive_err[1], 20 * mass_err[1]);
+}
+
+TEST(MassAttention, ModuleShapesResidualAndHeads) {
+  torch::manual_seed(0);
+  MassAttention attention(MassAttentionOptions(12).heads(3));
+  const auto x = torch::randn({40, 12}), mass = torch::rand({40});
+  // Output projection starts at zero: the layer starts as the identity.
+  EXPECT_TRUE(torch::equal(attention(x, mass), x));
+  torch::nn::init::normal_(attention->output->weight);
+  const auto y = attention(x, mass);
+  EXPECT_EQ(y.sizes(), x.sizes());
+  EXPECT_FALSE(torch::allclose(y, x));
+  // Gradients reach every projection.
+  y.pow(2).sum().backward();
+  for (const auto& p : attention->parameters()) {
+    ASSERT_TRUE(p.grad().defined());
+    EXPECT_GT(p.grad().abs().sum().item<float>(), 0.0f);
+  }
+}
+
+TEST(MassAttention, SaveAndLoadGiveIdenticalOutputs) {
+  torch::manual_seed(5);
+  MassAttention a(MassAttentionOptions(8).heads(2));
+  torch::nn::init::normal_(a->output->weight);
+  const std::string path = "/tmp/meshattn_mass_attention_" + std::to_string(::getpid()) + ".pt";
+  torch::save(a, path);
+  MassAttention b(MassAttentionOptions(8).heads(2));
+  torch::load(b, path);
+  std::remove(path.c_str());
+  const auto x = torch::randn({30, 8}), mass = torch::rand({30});
+  torch::NoGradGuard no_grad;
+  EXPECT_TRUE(torch::equal(a(x, mass), b(x, mass)));
+}
+
+TEST(MassAttention, BadConfigAndInputsAreRefused) {
+  EXPECT_THROW(MassAttention(MassAttentionOptions(10).heads(3)), c10::Error);
+  EXPECT_THROW(MassAttention(MassAttentionOptions(0)), c10::Error);
+  MassAttention a(MassAttentionOptions(4));
+  EXPECT_THROW(a(torch::randn({5, 3}), torch::rand({5})), c10::Error);
+  EXPECT_THROW(a(torch::randn({5, 4}), torch::rand({6})), c10::Error);
+}
+
+}  // namespace
+}  // namespace meshattn::nn

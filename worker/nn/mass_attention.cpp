@@ -1,0 +1,43 @@
+#include "worker/nn/mass_attention.h"
+
+#include <torch/torch.h>
+
+#include <cmath>
+
+namespace meshattn::nn {
+
+MassAttentionImpl::MassAttentionImpl(const MassAttentionOptions& options_) : options(options_) { reset(); }
+
+void MassAttentionImpl::reset() {
+  TORCH_CHECK(options.channels() > 0, "MassAttention: channels must be positive, got ", options.channels());
+  TORCH_CHECK(options.heads() > 0 && options.channels() % options.heads() == 0, "MassAttention: ",
+              options.channels(), " channels do not split into ", options.heads(), " heads");
+  const int64_t c = options.channels();
+  query = register_module("query", torch::nn::Linear(torch::nn::LinearOptions(c, c).bias(false)));
+  key = register_module("key", torch::nn::Linear(torch::nn::LinearOptions(c, c).bias(false)));
+  value = register_module("value", torch::nn::Linear(torch::nn::LinearOptions(c, c).bias(false)));
+  output = register_module("output", torch::nn::Linear(c, c));
+  if (options.residual()) {
+    // Start as the identity: the attention branch is added to the skip path from zero.
+    torch::NoGradGuard no_grad;
+    output->weight.zero_();
+    output->bias.zero_();
+  }
+}
+
+torch::Tensor MassAttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& mass) {
+  TORCH_CHECK(x.dim() == 2 && x.size(1) == options.channels(), "MassAttention: x must be [N, ", options.channels(),
+              "], got ", x.sizes());
+  TORCH_CHECK(mass.dim() == 1 && mass.size(0) == x.size(0), "MassAttention: mass must be [", x.size(0), "], got ",
+              mass.sizes());
+  const int64_t n = x.size(0), h = options.heads(), d = options.channels() / h;
+  auto split = [&](const torch::Tensor& t) { return t.view({n, h, d}).permute({1, 0, 2}).contiguous(); };
+  const torch::Tensor bias = options.naive() ? torch::zeros({n}, x.options()) : massBias(mass.to(x.scalar_type()));
+  const torch::Tensor attended =
+      chunkedAttention(split(query(x)), split(key(x)), split(value(x)), bias, 1.0 / std::sqrt(double(d)),
+                       options.tiles());
+  torch::Tensor y = output(attended.permute({1, 0, 2}).reshape({n, options.channels()}));
+  return options.residual() ? x + y : y;
+}
+
+}  // namespace meshattn::nn

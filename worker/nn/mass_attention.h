@@ -1,0 +1,41 @@
+// MassAttention: mass-weighted self-attention between the vertices of a mesh (the paper's
+// triangulation-agnostic attention), as a LibTorch module.
+//
+//   f_i = x_i + W_o sum_j softmax_j(<q_i, k_j> / sqrt(d) + log(m_j + 1e-8)) v_j
+//
+// with q, k, v linear projections of the per-vertex features x. `naive` drops the mass term (the
+// ablation). Memory is linear in the number of vertices (attention_kernel.h).
+//
+//   x: [N, C] float32, mass: [N] (lumped vertex mass). Returns [N, C].
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/linear.h>
+#include <torch/nn/pimpl.h>
+#include <torch/types.h>
+
+#include "worker/nn/attention_kernel.h"
+
+namespace meshattn::nn {
+
+struct MassAttentionOptions {
+  MassAttentionOptions(int64_t channels) : channels_(channels) {}  // NOLINT: implicit like torch's options
+  TORCH_ARG(int64_t, channels);        // C, in and out (126 in the paper's supplement)
+  TORCH_ARG(int64_t, heads) = 1;       // C must divide evenly
+  TORCH_ARG(bool, naive) = false;      // plain softmax attention, without the mass
+  TORCH_ARG(bool, residual) = true;    // add the input (skip connection)
+  TORCH_ARG(AttentionTiles, tiles) = AttentionTiles{};
+};
+
+class MassAttentionImpl : public torch::nn::Module {
+ public:
+  explicit MassAttentionImpl(const MassAttentionOptions& options);
+  void reset();
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& mass);
+
+  MassAttentionOptions options;
+  torch::nn::Linear query{nullptr}, key{nullptr}, value{nullptr}, output{nullptr};
+};
+TORCH_MODULE(MassAttention);
+
+}  // namespace meshattn::nn
