@@ -25,6 +25,7 @@ find_package(Threads REQUIRED)
 find_package(BLAS REQUIRED)
 find_package(LAPACK REQUIRED)
 find_package(Torch REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 
@@ -90,10 +91,18 @@ add_library(meshattn_nn
   worker/nn/attention_kernel.cpp
   worker/nn/mass_attention.cpp
   worker/nn/cross_attention.cpp
+  worker/nn/mesh_tensors.cpp
+  worker/nn/mesh_autograd.cpp
+  worker/nn/complex_linear.cpp
+  worker/nn/poisson_block.cpp
+  worker/nn/diffusion_block.cpp
+  worker/nn/njf_head.cpp
+  worker/nn/model.cpp
+  worker/nn/model_package.cpp
 )
 target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
-target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES})
+target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn_nn)
 
 # --- executables -------------------------------------------------------------------------

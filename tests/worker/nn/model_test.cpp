@@ -1,0 +1,105 @@
+#include "worker/nn/model.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cstdio>
+
+#include "tests/worker/nn/nn_test_meshes.h"
+#include "worker/nn/model_package.h"
+
+namespace meshattn::nn {
+namespace {
+
+using ::testing::HasSubstr;
+
+ModelConfig config(const std::string& json) {
+  absl::StatusOr<ModelConfig> c = parseModelConfig(json);
+  EXPECT_TRUE(c.ok()) << c.status();
+  return *c;
+}
+
+TEST(ModelConfig, BadConfigsAreRefusedWithAMessage) {
+  auto message = [](const std::string& json) { return std::string(parseModelConfig(json).status().message()); };
+  EXPECT_THAT(message("{"), HasSubstr("not valid JSON"));
+  EXPECT_THAT(message(R"({"backbone": "transformer"})"), HasSubstr("backbone 'transformer'"));
+  EXPECT_THAT(message(R"({"blocks": 2, "self_attention_blocks": [2]})"), HasSubstr("after block 2 but the model has 2"));
+  EXPECT_THAT(message(R"({"cross_attention_blocks": [0]})"), HasSubstr("needs pose_joints"));
+  EXPECT_THAT(message(R"({"width": 10, "attention_heads": 3})"), HasSubstr("does not split into 3"));
+  EXPECT_THAT(message(R"({"widht": 10})"), HasSubstr("unknown field 'widht'"));
+  EXPECT_THAT(message(R"({"width": "wide"})"), HasSubstr("field 'width'"));
+  const ModelConfig c = config(R"({"backbone": "diffusionnet", "blocks": 3, "self_attention_blocks": [1]})");
+  EXPECT_EQ(c.backbone, Backbone::kDiffusionNet);
+  EXPECT_EQ(parseModelConfig(modelConfigToJson(c))->self_attention_blocks, std::vector<int64_t>{1});
+}
+
+TEST(Model, NjfHeadStartsAsTheIdentityMap) {
+  // J = G V_in at initialisation, so the solve returns the input (centred per component).
+  torch::manual_seed(0);
+  const MeshTensors m = testing::meshTensors(testing::testMeshes()[2].mesh, 0);  // two components
+  MeshModel model(config(R"({"blocks": 1, "width": 8, "head": "njf"})"));
+  torch::NoGradGuard no_grad;
+  const auto out = model->forward({{&m, m.positions, {}}})[0].values;
+  // Expected: positions minus each octahedron's mass-weighted centroid.
+  auto expected = m.positions.clone();
+  for (int c = 0; c < 2; ++c) {
+    const auto rows = torch::arange(6 * c, 6 * c + 6);
+    const auto p = m.positions.index_select(0, rows), w = m.mass.index_select(0, rows).unsqueeze(1);
+    expected.index_copy_(0, rows, p - (p * w).sum(0) / w.sum());
+  }
+  EXPECT_LT((out - expected).abs().max().item<float>(), 1e-4);
+}
+
+TEST(Model, BatchingEqualsOneByOne) {
+  torch::manual_seed(1);
+  const MeshTensors a = testing::meshTensors(geometry::icosphere(2)), b = testing::meshTensors(testing::testMeshes()[0].mesh);
+  for (const std::string json : {R"({"blocks": 2, "width": 16, "self_attention_blocks": [0], "out_channels": 5})",
+                                 R"({"backbone": "diffusionnet", "blocks": 2, "width": 16, "self_attention_blocks": [1], "out_channels": 5})",
+                                 R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
+    SCOPED_TRACE(json);
+    MeshModel model(config(json));
+    torch::NoGradGuard no_grad;
+    const auto pa = torch::randn({12}), pb = torch::randn({12});
+    const auto batch = model->forward({{&a, a.positions, pa}, {&b, b.positions, pb}});
+    const auto one_a = model->forward({{&a, a.positions, pa}})[0].values;
+    const auto one_b = model->forward({{&b, b.positions, pb}})[0].values;
+    EXPECT_LT((batch[0].values - one_a).abs().max().item<float>(), 1e-5);
+    EXPECT_LT((batch[1].values - one_b).abs().max().item<float>(), 1e-5);
+  }
+}
+
+TEST(Model, SaveAndLoadGiveIdenticalOutputs) {
+  torch::manual_seed(2);
+  const MeshTensors m = testing::meshTensors(geometry::icosphere(2));
+  MeshModel model(config(R"({"blocks": 2, "width": 8, "self_attention_blocks": [1], "out_channels": 3})"));
+  const std::string path = "/tmp/meshattn_model_test_" + std::to_string(::getpid()) + ".model";
+  ASSERT_TRUE(saveModel(path, model).ok());
+  absl::StatusOr<MeshModel> loaded = loadModel(path);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  torch::NoGradGuard no_grad;
+  EXPECT_TRUE(torch::equal(model->forward({{&m, m.positions, {}}})[0].values,
+                           (*loaded)->forward({{&m, m.positions, {}}})[0].values));
+  // A damaged file is refused with a message.
+  {
+    std::FILE* f = std::fopen(path.c_str(), "r+b");
+    std::fseek(f, 15, SEEK_SET);
+    const uint32_t bad = 99;
+    std::fwrite(&bad, sizeof bad, 1, f);
+    std::fclose(f);
+  }
+  EXPECT_THAT(std::string(loadModel(path).status().message()), HasSubstr("format version 99"));
+  std::remove(path.c_str());
+  EXPECT_EQ(loadModel("/nonexistent.model").status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST(Model, BadInputsAreRefused) {
+  const MeshTensors m = testing::meshTensors(geometry::icosphere(1));
+  MeshModel model(config(R"({"blocks": 1, "width": 8, "cross_attention_blocks": [0], "pose_joints": 2})"));
+  EXPECT_THROW(model->forward({{&m, m.positions, {}}}), c10::Error);  // no pose
+  EXPECT_THROW(model->forward({{&m, torch::zeros({3, 3}), torch::zeros({6})}}), c10::Error);
+  EXPECT_THROW(model->forward({}), c10::Error);
+}
+
+}  // namespace
+}  // namespace meshattn::nn

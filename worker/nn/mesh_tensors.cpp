@@ -1,0 +1,46 @@
+#include "worker/nn/mesh_tensors.h"
+
+#include <torch/torch.h>
+
+namespace meshattn::nn {
+namespace {
+
+torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m) {
+  // Eigen is column-major: copy through a row-major float matrix.
+  const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> f = m.cast<float>();
+  return torch::from_blob(const_cast<float*>(f.data()), {f.rows(), f.cols()}, torch::kFloat32).clone();
+}
+
+std::shared_ptr<const SparseF> toFloat(const geometry::SparseMatrix& A) {
+  auto out = std::make_shared<SparseF>(A.cast<float>());
+  out->makeCompressed();
+  return out;
+}
+
+}  // namespace
+
+MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops) {
+  MeshTensors t;
+  t.num_vertices = ops.num_vertices;
+  t.num_faces = ops.faces.rows();
+  t.positions = toTensor(mesh.V);
+  t.faces = torch::from_blob(const_cast<int32_t*>(ops.faces.data()), {ops.faces.rows(), 3}, torch::kInt32).to(torch::kLong);
+  t.mass = toTensor(ops.M).squeeze(1);
+  t.face_areas = toTensor(ops.face_areas).squeeze(1);
+  t.gradient = toFloat(ops.G);
+  t.gradient_t = toFloat(geometry::SparseMatrix(ops.G.transpose()));
+  if (ops.vertex_gradient.grad_x.size() > 0) {
+    t.grad_x = toFloat(ops.vertex_gradient.grad_x);
+    t.grad_x_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_x.transpose()));
+    t.grad_y = toFloat(ops.vertex_gradient.grad_y);
+    t.grad_y_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_y.transpose()));
+  }
+  if (ops.eigenbasis.values.size() > 0) {
+    t.eigenvalues = toTensor(ops.eigenbasis.values).squeeze(1);
+    t.eigenvectors = toTensor(ops.eigenbasis.vectors);
+  }
+  t.poisson = std::make_shared<const geometry::PoissonSolver>(ops.L, ops.M);
+  return t;
+}
+
+}  // namespace meshattn::nn

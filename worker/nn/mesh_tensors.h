@@ -1,0 +1,36 @@
+// MeshTensors: one mesh's operators in the form the networks use (float32 tensors, float sparse
+// matrices, the shared double-precision Poisson factor), built once from a cached OperatorSet.
+#pragma once
+
+#include <Eigen/SparseCore>
+#include <memory>
+#include <torch/types.h>
+
+#include "worker/geometry/operator_set.h"
+#include "worker/geometry/poisson_solver.h"
+
+namespace meshattn::nn {
+
+using SparseF = Eigen::SparseMatrix<float, Eigen::RowMajor>;
+
+struct MeshTensors {
+  int64_t num_vertices = 0;
+  int64_t num_faces = 0;
+  torch::Tensor positions;   // [V, 3] float32
+  torch::Tensor faces;       // [F, 3] int64 (the faces the operators were built on)
+  torch::Tensor mass;        // [V] float32, lumped
+  torch::Tensor face_areas;  // [F] float32
+  // Intrinsic face gradient G (2F x V, rows interleaved) and its transpose; the divergence of a
+  // face field X is G^T (A2 * X).
+  std::shared_ptr<const SparseF> gradient, gradient_t;
+  // DiffusionNet vertex gradients (V x V) and transposes.
+  std::shared_ptr<const SparseF> grad_x, grad_x_t, grad_y, grad_y_t;
+  torch::Tensor eigenvalues;   // [k] float32
+  torch::Tensor eigenvectors;  // [V, k] float32, M-orthonormal
+  std::shared_ptr<const geometry::PoissonSolver> poisson;
+};
+
+// Needs ops.L, M, G, face areas; vertex gradients and eigenpairs when present. V: #V x 3.
+MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops);
+
+}  // namespace meshattn::nn

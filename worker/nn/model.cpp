@@ -1,0 +1,197 @@
+#include "worker/nn/model.h"
+
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <algorithm>
+
+#include "absl/strings/str_cat.h"
+#include "worker/nn/cross_attention.h"
+#include "worker/nn/diffusion_block.h"
+#include "worker/nn/mass_attention.h"
+#include "worker/nn/njf_head.h"
+#include "worker/nn/poisson_block.h"
+
+namespace meshattn::nn {
+namespace {
+
+using nlohmann::json;
+
+template <typename T>
+absl::Status readField(const json& j, const char* name, T* out) {
+  if (!j.contains(name)) return absl::OkStatus();
+  try {
+    *out = j.at(name).get<T>();
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("model config field '", name, "': ", e.what()));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("model config is not valid JSON: ", e.what()));
+  }
+  if (!j.is_object()) return absl::InvalidArgumentError("model config must be a JSON object");
+  static const std::vector<std::string> kKnown = {
+      "backbone", "input", "in_channels", "width", "blocks", "self_attention_blocks", "cross_attention_blocks",
+      "attention_heads", "naive_attention", "pose_joints", "token_channels", "cross_attention_width", "head",
+      "out_channels", "complex_layers"};
+  for (const auto& [key, value] : j.items()) {
+    if (std::find(kKnown.begin(), kKnown.end(), key) == kKnown.end()) {
+      return absl::InvalidArgumentError(absl::StrCat("model config has an unknown field '", key, "'"));
+    }
+  }
+  ModelConfig c;
+  std::string backbone = "poissonnet", input = "xyz", head = "linear";
+  for (absl::Status s : {readField(j, "backbone", &backbone), readField(j, "input", &input), readField(j, "head", &head),
+                         readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width),
+                         readField(j, "blocks", &c.blocks), readField(j, "self_attention_blocks", &c.self_attention_blocks),
+                         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
+                         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
+                         readField(j, "pose_joints", &c.pose_joints), readField(j, "token_channels", &c.token_channels),
+                         readField(j, "cross_attention_width", &c.cross_attention_width),
+                         readField(j, "out_channels", &c.out_channels), readField(j, "complex_layers", &c.complex_layers)}) {
+    if (!s.ok()) return s;
+  }
+  if (backbone == "poissonnet") c.backbone = Backbone::kPoissonNet;
+  else if (backbone == "diffusionnet") c.backbone = Backbone::kDiffusionNet;
+  else return absl::InvalidArgumentError(absl::StrCat("model config: backbone '", backbone, "' is not poissonnet or diffusionnet"));
+  if (input == "xyz") c.input = InputFeatures::kXyz;
+  else if (input == "hks") c.input = InputFeatures::kHks;
+  else if (input == "custom") c.input = InputFeatures::kCustom;
+  else return absl::InvalidArgumentError(absl::StrCat("model config: input '", input, "' is not xyz, hks or custom"));
+  if (head == "linear") c.head = HeadType::kLinear;
+  else if (head == "njf") c.head = HeadType::kNjf;
+  else return absl::InvalidArgumentError(absl::StrCat("model config: head '", head, "' is not linear or njf"));
+  if (c.in_channels < 1) return absl::InvalidArgumentError("model config: in_channels must be at least 1");
+  if (c.input == InputFeatures::kXyz && c.in_channels != 3) return absl::InvalidArgumentError("model config: xyz input has 3 channels");
+  if (c.width < 1) return absl::InvalidArgumentError("model config: width must be at least 1");
+  if (c.blocks < 1) return absl::InvalidArgumentError("model config: blocks must be at least 1");
+  if (c.attention_heads < 1 || c.width % c.attention_heads != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("model config: width ", c.width, " does not split into ", c.attention_heads, " attention heads"));
+  }
+  for (const auto* list : {&c.self_attention_blocks, &c.cross_attention_blocks}) {
+    for (int64_t b : *list) {
+      if (b < 0 || b >= c.blocks) {
+        return absl::InvalidArgumentError(absl::StrCat("model config: attention after block ", b, " but the model has ", c.blocks, " blocks"));
+      }
+    }
+  }
+  if (!c.cross_attention_blocks.empty() && c.pose_joints < 1) {
+    return absl::InvalidArgumentError("model config: cross-attention needs pose_joints >= 1");
+  }
+  if (c.head == HeadType::kLinear && c.out_channels < 1) return absl::InvalidArgumentError("model config: out_channels must be at least 1");
+  if (c.complex_layers < 1) return absl::InvalidArgumentError("model config: complex_layers must be at least 1");
+  return c;
+}
+
+std::string modelConfigToJson(const ModelConfig& c) {
+  json j;
+  j["backbone"] = c.backbone == Backbone::kPoissonNet ? "poissonnet" : "diffusionnet";
+  j["input"] = c.input == InputFeatures::kXyz ? "xyz" : c.input == InputFeatures::kHks ? "hks" : "custom";
+  j["in_channels"] = c.in_channels;
+  j["width"] = c.width;
+  j["blocks"] = c.blocks;
+  j["self_attention_blocks"] = c.self_attention_blocks;
+  j["cross_attention_blocks"] = c.cross_attention_blocks;
+  j["attention_heads"] = c.attention_heads;
+  j["naive_attention"] = c.naive_attention;
+  j["pose_joints"] = c.pose_joints;
+  j["token_channels"] = c.token_channels;
+  j["cross_attention_width"] = c.cross_attention_width;
+  j["head"] = c.head == HeadType::kLinear ? "linear" : "njf";
+  j["out_channels"] = c.out_channels;
+  j["complex_layers"] = c.complex_layers;
+  return j.dump();
+}
+
+MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
+  const int64_t w = config.width;
+  input_layer = register_module("input", torch::nn::Linear(config.in_channels, w));
+  blocks = register_module("blocks", torch::nn::ModuleList());
+  self_attention = register_module("self_attention", torch::nn::ModuleList());
+  cross_attention = register_module("cross_attention", torch::nn::ModuleList());
+  pose_tokens = register_module("pose_tokens", torch::nn::ModuleList());
+  for (int64_t b = 0; b < config.blocks; ++b) {
+    if (config.backbone == Backbone::kPoissonNet) {
+      blocks->push_back(PoissonBlock(PoissonBlockOptions(w).complex_layers(config.complex_layers)));
+    } else {
+      blocks->push_back(DiffusionBlock(DiffusionBlockOptions(w)));
+    }
+    const bool sa = std::count(config.self_attention_blocks.begin(), config.self_attention_blocks.end(), b) > 0;
+    const bool ca = std::count(config.cross_attention_blocks.begin(), config.cross_attention_blocks.end(), b) > 0;
+    sa_index.push_back(sa ? static_cast<int64_t>(self_attention->size()) : -1);
+    ca_index.push_back(ca ? static_cast<int64_t>(cross_attention->size()) : -1);
+    if (sa) self_attention->push_back(MassAttention(MassAttentionOptions(w).heads(config.attention_heads).naive(config.naive_attention)));
+    if (ca) {
+      cross_attention->push_back(CrossAttention(CrossAttentionOptions(w, config.token_channels)
+                                                    .width(config.cross_attention_width)
+                                                    .heads(config.attention_heads)));
+    }
+  }
+  if (!config.cross_attention_blocks.empty()) {
+    pose_tokens->push_back(PoseTokens(PoseTokensOptions(config.pose_joints, config.token_channels)));
+  }
+  if (config.head == HeadType::kLinear) {
+    linear_head = register_module("linear_head", torch::nn::Linear(w, config.out_channels));
+  } else {
+    njf_head = register_module("njf_head", torch::nn::ModuleList(NjfHead(w)));
+  }
+}
+
+std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& batch) {
+  TORCH_CHECK(!batch.empty(), "MeshModel: empty batch");
+  std::vector<int64_t> sizes;
+  std::vector<torch::Tensor> features;
+  std::vector<torch::Tensor> tokens(batch.size());
+  for (size_t i = 0; i < batch.size(); ++i) {
+    const ModelInput& in = batch[i];
+    TORCH_CHECK(in.mesh != nullptr, "MeshModel: batch item ", i, " has no mesh");
+    TORCH_CHECK(in.features.dim() == 2 && in.features.size(0) == in.mesh->num_vertices &&
+                    in.features.size(1) == config.in_channels,
+                "MeshModel: batch item ", i, " features must be [", in.mesh->num_vertices, ", ", config.in_channels,
+                "], got ", in.features.sizes());
+    if (!config.cross_attention_blocks.empty()) {
+      TORCH_CHECK(in.pose.defined(), "MeshModel: batch item ", i, " needs a pose of ", config.pose_joints * 3, " values");
+      tokens[i] = pose_tokens[0]->as<PoseTokens>()->forward(in.pose.to(torch::kFloat32));
+    }
+    sizes.push_back(in.mesh->num_vertices);
+    features.push_back(in.features.to(torch::kFloat32));
+  }
+  // Per-vertex layers on the concatenation; per-mesh operators on the pieces.
+  torch::Tensor x = input_layer(torch::cat(features, 0));
+  auto per_mesh = [&](const torch::Tensor& all, const std::function<torch::Tensor(const torch::Tensor&, size_t)>& fn) {
+    std::vector<torch::Tensor> pieces = all.split_with_sizes(sizes, 0);
+    for (size_t i = 0; i < pieces.size(); ++i) pieces[i] = fn(pieces[i], i);
+    return torch::cat(pieces, 0);
+  };
+  for (int64_t b = 0; b < config.blocks; ++b) {
+    x = per_mesh(x, [&](const torch::Tensor& xi, size_t i) -> torch::Tensor {
+      torch::Tensor y = config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
+                                                                 : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
+      if (sa_index[b] >= 0) y = self_attention[sa_index[b]]->as<MassAttention>()->forward(y, batch[i].mesh->mass);
+      if (ca_index[b] >= 0) y = cross_attention[ca_index[b]]->as<CrossAttention>()->forward(y, tokens[i]);
+      return y;
+    });
+  }
+  std::vector<ModelOutput> outputs(batch.size());
+  if (config.head == HeadType::kLinear) {
+    const std::vector<torch::Tensor> pieces = linear_head(x).split_with_sizes(sizes, 0);
+    for (size_t i = 0; i < pieces.size(); ++i) outputs[i].values = pieces[i];
+  } else {
+    const std::vector<torch::Tensor> pieces = x.split_with_sizes(sizes, 0);
+    for (size_t i = 0; i < pieces.size(); ++i) {
+      NjfOutput o = njf_head[0]->as<NjfHead>()->forward(pieces[i], *batch[i].mesh);
+      outputs[i] = {o.vertices, o.jacobian_re, o.jacobian_im};
+    }
+  }
+  return outputs;
+}
+
+}  // namespace meshattn::nn
