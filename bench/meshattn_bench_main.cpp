@@ -1,6 +1,7 @@
 // meshattn-bench: performance benchmarks that print JSON, one line per case.
 //   meshattn-bench operators MESH... [--k 128] [--json]
 //   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]
+//   meshattn-bench models --mesh MESH... [--json]
 
 #include <iostream>
 #include <string>
@@ -9,6 +10,7 @@
 #include <ATen/Parallel.h>
 
 #include "bench/attention_benchmark.h"
+#include "bench/models_benchmark.h"
 #include "bench/operators_benchmark.h"
 #include "worker/runtime/process_setup.h"
 
@@ -23,6 +25,7 @@ int main(int argc, char** argv) {
   const std::vector<std::string> args(argv + 2, argv + argc);
   if (command == "operators") return meshattn::bench::runOperatorsBenchmark(args);
   if (command == "attention") return meshattn::bench::runAttentionBenchmark(args);
-  std::cerr << "meshattn-bench: unknown benchmark '" << command << "' (operators, attention)\n";
+  if (command == "models") return meshattn::bench::runModelsBenchmark(args);
+  std::cerr << "meshattn-bench: unknown benchmark '" << command << "' (operators, attention, models)\n";
   return 2;
 }

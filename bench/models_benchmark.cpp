@@ -1,0 +1,130 @@
+#include "bench/models_benchmark.h"
+
+#include <sys/resource.h>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "worker/geometry/icosphere.h"
+#include "worker/geometry/mesh_io.h"
+#include "worker/geometry/operator_set.h"
+#include "worker/nn/mesh_tensors.h"
+#include "worker/nn/model.h"
+
+namespace meshattn::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+double residentMb() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  }
+  return 0;
+}
+double peakMb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss / 1024.0;
+}
+
+struct Variant {
+  const char* name;
+  const char* config;
+};
+
+// The backbone configuration of the targets: 4 blocks x 128, xyz in, 64 out.
+const Variant kVariants[] = {
+    {"poissonnet", R"({"blocks": 4, "width": 128, "out_channels": 64})"},
+    {"poissonnet_ca", R"({"blocks": 4, "width": 128, "out_channels": 64, "cross_attention_blocks": [0, 1, 2, 3], "pose_joints": 25})"},
+    {"poissonnet_sa", R"({"blocks": 4, "width": 128, "out_channels": 64, "self_attention_blocks": [3]})"},
+    {"diffusionnet", R"({"backbone": "diffusionnet", "blocks": 4, "width": 128, "out_channels": 64})"},
+};
+
+}  // namespace
+
+int runModelsBenchmark(const std::vector<std::string>& args) {
+  std::vector<std::string> meshes;
+  int64_t sa_limit = 50000;  // SA is quadratic: skipped above this many vertices unless raised
+  for (size_t i = 0; i < args.size(); ++i) {
+    if (args[i] == "--mesh") {
+      while (i + 1 < args.size() && args[i + 1][0] != '-') meshes.push_back(args[++i]);
+    } else if (args[i] == "--sa-max-vertices" && i + 1 < args.size()) {
+      sa_limit = std::stoll(args[++i]);
+    } else if (args[i] != "--json") {
+      std::cerr << "meshattn-bench models: unknown argument " << args[i] << "\n";
+      return 2;
+    }
+  }
+  if (meshes.empty()) {
+    std::cerr << "usage: meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--json]\n";
+    return 2;
+  }
+  torch::NoGradGuard no_grad;
+  for (const std::string& spec : meshes) {
+    geometry::SurfaceMesh mesh;
+    if (spec.rfind("icosphere:", 0) == 0) {
+      mesh = geometry::icosphere(std::stoi(spec.substr(10)));
+    } else {
+      geometry::MeshReadOptions read;
+      read.weld = true;
+      absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(spec, read);
+      if (!loaded.ok()) {
+        std::cerr << "meshattn-bench models: " << loaded.status().message() << "\n";
+        return 1;
+      }
+      mesh = std::move(loaded->mesh);
+    }
+    geometry::OperatorOptions options;
+    options.eigen.k = 128;
+    auto t = Clock::now();
+    const geometry::OperatorSet ops = geometry::computeOperators(mesh, options);
+    const double operator_seconds = since(t);
+    t = Clock::now();
+    const nn::MeshTensors tensors = nn::makeMeshTensors(mesh, ops);
+    const double tensor_seconds = since(t);  // includes the Poisson factorisation
+    // Inputs normalised as DiffusionNet does: centred, max radius 1.
+    torch::Tensor xyz = tensors.positions - tensors.positions.mean(0);
+    xyz = xyz / xyz.norm(2, 1).max();
+    const torch::Tensor pose = torch::randn({75}) * 0.3;
+    std::ostringstream line;
+    line << "{\"mesh\":\"" << spec << "\",\"vertices\":" << mesh.numVertices() << ",\"faces\":" << mesh.numFaces()
+         << ",\"threads\":" << at::get_num_threads() << ",\"operator_seconds\":" << operator_seconds
+         << ",\"mesh_tensor_seconds\":" << tensor_seconds << ",\"models\":{";
+    bool first = true;
+    double backbone = 0;
+    for (const Variant& v : kVariants) {
+      if (std::string(v.name) == "poissonnet_sa" && mesh.numVertices() > sa_limit) continue;
+      torch::manual_seed(0);
+      nn::MeshModel model(*nn::parseModelConfig(v.config));
+      model->eval();
+      const std::vector<nn::ModelInput> batch = {{&tensors, xyz, pose}};
+      model->forward(batch);  // warm-up
+      const double rss_before = residentMb();
+      double best = 1e30;
+      const int repeats = mesh.numVertices() > 50000 ? 1 : 3;
+      for (int r = 0; r < repeats; ++r) {
+        t = Clock::now();
+        const auto out = model->forward(batch);
+        best = std::min(best, since(t));
+      }
+      if (std::string(v.name) == "poissonnet") backbone = best;
+      line << (first ? "" : ",") << "\"" << v.name << "\":{\"seconds\":" << best
+           << ",\"peak_mb_above_inputs\":" << std::max(0.0, peakMb() - rss_before);
+      if (backbone > 0) line << ",\"vs_poissonnet\":" << best / backbone;
+      line << "}";
+      first = false;
+    }
+    line << "}}";
+    std::cout << line.str() << std::endl;
+  }
+  return 0;
+}
+
+}  // namespace meshattn::bench

@@ -1,0 +1,13 @@
+// `meshattn-bench models --mesh MESH... [--json]`: inference time and peak memory of PoissonNet,
+// PoissonNet+SA, PoissonNet+CA and DiffusionNet (4 blocks x 128, xyz in, 64 out; k = 128) per
+// mesh, with the operators computed once and timed separately. MESH: a file or icosphere:S.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace meshattn::bench {
+
+int runModelsBenchmark(const std::vector<std::string>& args);
+
+}  // namespace meshattn::bench
