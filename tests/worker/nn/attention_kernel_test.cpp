@@ -65,10 +65,19 @@ TEST(AttentionKernel, MassWeightingIsAQuadrature) {
 }
 
 TEST(AttentionKernel, Float32AndLargeScoresStayFinite) {
+  // Scores in the thousands would overflow a naive exp; the running max keeps everything finite.
+  torch::manual_seed(4);
   const auto q = torch::randn({1, 300, 8}) * 30, k = torch::randn({1, 300, 8}) * 30, v = torch::randn({1, 300, 8});
   const auto out = chunkedAttention(q, k, v, torch::zeros({300}), 1.0, {64, 100});
   EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
-  EXPECT_LT((out - denseAttention(q, k, v, torch::zeros({300}), 1.0)).abs().max().item<float>(), 1e-4);
+  // Against the float64 formula: float32 rounds each score by about 6e-8 |s|, which moves the
+  // output by at most that times the largest |v| (softmax is 1-Lipschitz per logit in the max norm).
+  const auto reference = denseAttention(q.to(torch::kFloat64), k.to(torch::kFloat64), v.to(torch::kFloat64),
+                                        torch::zeros({300}, torch::kFloat64), 1.0);
+  const double s_max = torch::matmul(q, k.transpose(1, 2)).abs().max().item<double>();
+  const double tolerance = 8 * 6e-8 * s_max * v.abs().max().item<double>();
+  EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance);
+  EXPECT_GT(s_max, 1000.0);
 }
 
 TEST(AttentionKernel, BadShapesAreRefusedWithAMessage) {
