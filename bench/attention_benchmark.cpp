@@ -1,6 +1,5 @@
 #include "bench/attention_benchmark.h"
 
-#include <sys/resource.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -9,6 +8,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "bench/peak_memory.h"
 #include "worker/nn/attention_kernel.h"
 
 namespace meshattn::bench {
@@ -16,20 +16,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-
-double residentMb() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line)) {
-    if (line.rfind("VmRSS:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  }
-  return 0;
-}
-double peakMb() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_maxrss / 1024.0;
-}
 
 // Best-of-5 GFLOP/s of torch::mm on the attention tiles' shape, into a preallocated output (so
 // that neither side pays for first-touch page faults).
@@ -74,23 +60,25 @@ int runAttentionBenchmark(const std::vector<std::string>& args) {
   }
   const double mm = mmGflops(channels / heads);
   std::sort(sizes.begin(), sizes.end());
-  // Phase 1, ascending sizes, forward passes only: the process's peak RSS then grows with each
-  // case, so peak minus the RSS before the call is that call's own peak.
+  // Phase 1: forward passes, with their peak resident memory above the inputs.
   std::vector<double> forward_seconds(sizes.size()), forward_peak(sizes.size());
   for (size_t c = 0; c < sizes.size(); ++c) {
     const int64_t n = sizes[c], d = channels / heads;
     const auto q = torch::randn({heads, n, d}), k = torch::randn({heads, n, d}), v = torch::randn({heads, n, d});
     const auto bias = nn::massBias(torch::rand({n}) / n);
     torch::NoGradGuard no_grad;
-    const double rss_before = residentMb();
-    double best = 1e30;
+    double best = 1e30, peak = 0;
     for (int r = 0; r < 2; ++r) {
+      PeakMemory memory;
       const auto t = Clock::now();
-      const auto out = nn::chunkedAttention(q, k, v, bias, 1.0 / std::sqrt(double(d)));
-      best = std::min(best, since(t));
+      {
+        const auto out = nn::chunkedAttention(q, k, v, bias, 1.0 / std::sqrt(double(d)));
+        best = std::min(best, since(t));
+      }
+      peak = std::max(peak, memory.stopMegabytes());
     }
     forward_seconds[c] = best;
-    forward_peak[c] = std::max(0.0, peakMb() - rss_before);
+    forward_peak[c] = peak;
   }
   // Phase 2: forward+backward and the dense reference.
   for (size_t c = 0; c < sizes.size(); ++c) {

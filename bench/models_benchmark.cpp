@@ -1,6 +1,5 @@
 #include "bench/models_benchmark.h"
 
-#include <sys/resource.h>
 #include <torch/torch.h>
 
 #include <chrono>
@@ -8,6 +7,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "bench/peak_memory.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/mesh_io.h"
 #include "worker/geometry/operator_set.h"
@@ -19,20 +19,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-
-double residentMb() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line)) {
-    if (line.rfind("VmRSS:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  }
-  return 0;
-}
-double peakMb() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_maxrss / 1024.0;
-}
 
 struct Variant {
   const char* name;
@@ -106,17 +92,20 @@ int runModelsBenchmark(const std::vector<std::string>& args) {
       model->eval();
       const std::vector<nn::ModelInput> batch = {{&tensors, xyz, pose}};
       model->forward(batch);  // warm-up
-      const double rss_before = residentMb();
-      double best = 1e30;
+      double best = 1e30, peak = 0;
       const int repeats = mesh.numVertices() > 50000 ? 1 : 3;
       for (int r = 0; r < repeats; ++r) {
+        PeakMemory memory;
         t = Clock::now();
-        const auto out = model->forward(batch);
-        best = std::min(best, since(t));
+        {
+          const auto out = model->forward(batch);
+          best = std::min(best, since(t));
+        }
+        peak = std::max(peak, memory.stopMegabytes());
       }
       if (std::string(v.name) == "poissonnet") backbone = best;
       line << (first ? "" : ",") << "\"" << v.name << "\":{\"seconds\":" << best
-           << ",\"peak_mb_above_inputs\":" << std::max(0.0, peakMb() - rss_before);
+           << ",\"peak_mb_above_inputs\":" << peak;
       if (backbone > 0) line << ",\"vs_poissonnet\":" << best / backbone;
       line << "}";
       first = false;
