@@ -106,7 +106,7 @@ target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nl
 meshattn_target_warnings(meshattn_nn)
 
 # --- executables -------------------------------------------------------------------------
-add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp)
+add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp)
 target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
 meshattn_target_warnings(meshattn-bench)
 

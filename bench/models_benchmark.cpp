@@ -7,9 +7,8 @@
 #include <iostream>
 #include <sstream>
 
+#include "bench/mesh_spec.h"
 #include "bench/peak_memory.h"
-#include "worker/geometry/icosphere.h"
-#include "worker/geometry/mesh_io.h"
 #include "worker/geometry/operator_set.h"
 #include "worker/nn/mesh_tensors.h"
 #include "worker/nn/model.h"
@@ -54,19 +53,12 @@ int runModelsBenchmark(const std::vector<std::string>& args) {
   }
   torch::NoGradGuard no_grad;
   for (const std::string& spec : meshes) {
-    geometry::SurfaceMesh mesh;
-    if (spec.rfind("icosphere:", 0) == 0) {
-      mesh = geometry::icosphere(std::stoi(spec.substr(10)));
-    } else {
-      geometry::MeshReadOptions read;
-      read.weld = true;
-      absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(spec, read);
-      if (!loaded.ok()) {
-        std::cerr << "meshattn-bench models: " << loaded.status().message() << "\n";
-        return 1;
-      }
-      mesh = std::move(loaded->mesh);
+    absl::StatusOr<geometry::SurfaceMesh> loaded = loadMeshSpec(spec);
+    if (!loaded.ok()) {
+      std::cerr << "meshattn-bench models: " << loaded.status().message() << "\n";
+      return 1;
     }
+    const geometry::SurfaceMesh& mesh = *loaded;
     geometry::OperatorOptions options;
     options.eigen.k = 128;
     auto t = Clock::now();

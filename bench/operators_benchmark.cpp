@@ -10,10 +10,9 @@
 #include <random>
 #include <sstream>
 
+#include "bench/mesh_spec.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/heat_kernel_signature.h"
-#include "worker/geometry/icosphere.h"
-#include "worker/geometry/mesh_io.h"
 #include "worker/geometry/operator_set.h"
 #include "worker/geometry/poisson_solver.h"
 
@@ -22,22 +21,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-
-bool loadMesh(const std::string& spec, geometry::SurfaceMesh* mesh, std::string* error) {
-  if (spec.rfind("icosphere:", 0) == 0) {
-    *mesh = geometry::icosphere(std::stoi(spec.substr(10)));
-    return true;
-  }
-  geometry::MeshReadOptions options;
-  options.weld = true;
-  absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(spec, options);
-  if (!loaded.ok()) {
-    *error = std::string(loaded.status().message());
-    return false;
-  }
-  *mesh = std::move(loaded->mesh);
-  return true;
-}
 
 // Best-of-3 rate of C = A B with A: n x 512, B: 512 x 128 (the shape of a 128-column solve's
 // output), in GFLOP/s.
@@ -78,12 +61,12 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     return 2;
   }
   for (const std::string& spec : meshes) {
-    geometry::SurfaceMesh mesh;
-    std::string error;
-    if (!loadMesh(spec, &mesh, &error)) {
-      std::cerr << "meshattn-bench operators: " << error << "\n";
+    absl::StatusOr<geometry::SurfaceMesh> loaded = loadMeshSpec(spec);
+    if (!loaded.ok()) {
+      std::cerr << "meshattn-bench operators: " << loaded.status().message() << "\n";
       return 1;
     }
+    const geometry::SurfaceMesh& mesh = *loaded;
     geometry::OperatorOptions options;
     options.eigen.k = k;
     if (block > 0) options.eigen.block_size = block;

@@ -63,6 +63,13 @@ geometry::SurfaceMesh uvSphere(int rings, int segments) {
   return m;
 }
 
+geometry::OperatorSet basicOperators(const geometry::SurfaceMesh& mesh) {
+  geometry::OperatorOptions o;
+  o.vertex_operators = false;
+  o.eigen.k = 0;
+  return geometry::computeOperators(mesh, o);
+}
+
 geometry::Vertices rigidMotion(const geometry::Vertices& V, unsigned seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> n;

@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "worker/geometry/operator_set.h"
 #include "worker/geometry/surface_mesh.h"
 
 namespace meshattn::testing {
@@ -25,6 +26,9 @@ std::string externalDataPath(const std::string& relative);
 // A UV sphere (latitude-longitude grid) of radius 1: a very different triangulation of the surface
 // the icospheres approximate.
 geometry::SurfaceMesh uvSphere(int rings, int segments);
+
+// L, M, G and face areas only (no vertex operators, no eigenpairs).
+geometry::OperatorSet basicOperators(const geometry::SurfaceMesh& mesh);
 
 // Random rigid motion applied to V.
 geometry::Vertices rigidMotion(const geometry::Vertices& V, unsigned seed);

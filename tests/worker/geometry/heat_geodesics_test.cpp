@@ -16,12 +16,7 @@ HeatGeodesicSolver solverFor(const OperatorSet& ops) {
   return HeatGeodesicSolver(ops.L, ops.M, ops.G, ops.face_areas, ops.meanEdgeLength());
 }
 
-OperatorSet basic(const SurfaceMesh& m) {
-  OperatorOptions o;
-  o.vertex_operators = false;
-  o.eigen.k = 0;
-  return computeOperators(m, o);
-}
+OperatorSet basic(const SurfaceMesh& m) { return testing::basicOperators(m); }
 
 // Stated tolerance: on a 10,242-vertex unit icosphere the heat method (t = h^2) is within 2% of
 // pi in mean relative error over all vertices, and within 0.05 absolute everywhere.

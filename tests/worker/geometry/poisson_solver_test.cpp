@@ -9,12 +9,7 @@
 namespace meshattn::geometry {
 namespace {
 
-OperatorSet basic(const SurfaceMesh& m) {
-  OperatorOptions o;
-  o.vertex_operators = false;
-  o.eigen.k = 0;
-  return computeOperators(m, o);
-}
+OperatorSet basic(const SurfaceMesh& m) { return testing::basicOperators(m); }
 
 TEST(PoissonSolver, ResidualBelow1e10AndZeroMassMean) {
   for (const auto& [name, mesh, closed] : testing::testMeshes()) {

@@ -25,10 +25,7 @@ struct SampledSurface {
 };
 
 SampledSurface sample(const geometry::SurfaceMesh& mesh) {
-  geometry::OperatorOptions o;
-  o.vertex_operators = false;
-  o.eigen.k = 0;
-  const geometry::OperatorSet ops = geometry::computeOperators(mesh, o);
+  const geometry::OperatorSet ops = testing::basicOperators(mesh);
   return {toTensor(mesh.V), toTensor(ops.M).squeeze(1)};
 }
 
