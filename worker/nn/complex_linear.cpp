@@ -14,8 +14,13 @@ ComplexLinearImpl::ComplexLinearImpl(int64_t in, int64_t out) {
 }
 
 ComplexPair ComplexLinearImpl::forward(const torch::Tensor& re, const torch::Tensor& im) {
-  return {torch::mm(re, weight_re.t()) - torch::mm(im, weight_im.t()),
-          torch::mm(re, weight_im.t()) + torch::mm(im, weight_re.t())};
+  // One GEMM with the real form of W: [re im] [[Wr^T Wi^T] [-Wi^T Wr^T]] = [re' im'], which runs
+  // faster than four GEMMs of a quarter the size.
+  const torch::Tensor real_form =
+      torch::cat({torch::cat({weight_re.t(), weight_im.t()}, 1), torch::cat({-weight_im.t(), weight_re.t()}, 1)}, 0);
+  const torch::Tensor out = torch::mm(torch::cat({re, im}, 1), real_form);
+  const int64_t n = weight_re.size(0);
+  return {out.narrow(1, 0, n), out.narrow(1, n, n)};
 }
 
 ComplexMlpImpl::ComplexMlpImpl(const ComplexMlpOptions& options_) : options(options_) {
