@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "bench/mesh_spec.h"
+#include "worker/geometry/icosphere.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/heat_kernel_signature.h"
 #include "worker/geometry/operator_set.h"
@@ -59,6 +60,12 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
   if (meshes.empty()) {
     std::cerr << "usage: meshattn-bench operators MESH... [--k 128] [--block 32] [--json]\n";
     return 2;
+  }
+  {
+    // Warm the process as a serving worker is warm: thread pool started, heap grown.
+    geometry::OperatorOptions warm;
+    warm.eigen.k = k;
+    (void)geometry::computeOperators(geometry::icosphere(4), warm);
   }
   for (const std::string& spec : meshes) {
     absl::StatusOr<geometry::SurfaceMesh> loaded = loadMeshSpec(spec);
