@@ -183,7 +183,7 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (2.5 * k)));
       // Rayleigh-Ritz costs O(m^3): it runs at 2k vectors, then where the geometric decay of the
       // residual seen so far predicts convergence (one block early, to be safe).
-      if (size < std::min<int64_t>(max_basis, 2 * k) || (size < next_check && j + 1 < max_blocks)) continue;
+      if (size < std::min<int64_t>(max_basis, 5 * k / 2) || (size < next_check && j + 1 < max_blocks)) continue;
 
       // Rayleigh-Ritz on the symmetric projection T_m (m = size).
       Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
@@ -204,7 +204,7 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
         ritz_values = ritz.values;
         break;
       }
-      const int64_t min_step = std::max<int64_t>(b, k / 8), max_step = std::max<int64_t>(2 * b, k / 2);
+      const int64_t min_step = std::max<int64_t>(b, k / 4), max_step = std::max<int64_t>(2 * b, k / 2);
       int64_t step = min_step;
       if (last_check_size > 0 && worst < last_worst) {
         const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
