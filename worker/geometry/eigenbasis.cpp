@@ -257,8 +257,8 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     out.basis_size = blocks * b;
     // Ritz vectors, largest theta first = smallest lambda first.
     const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();  // materialised: the GEMM below goes to BLAS
-    Eigen::MatrixXd X = Q.leftCols(out.basis_size) * Y;
-    out.vectors = sqrt_m.cwiseInverse().asDiagonal() * X;
+    out.vectors.noalias() = Q.leftCols(out.basis_size) * Y;  // one #V x k allocation, scaled in place
+    out.vectors.array().colwise() /= sqrt_m.array();
     // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
     // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
     out.values = (sigma + ritz_values.reverse().array().inverse()).matrix();
