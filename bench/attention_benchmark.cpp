@@ -1,3 +1,4 @@
+#include "bench/stopwatch.h"
 #include "bench/attention_benchmark.h"
 
 #include <torch/torch.h>
@@ -14,8 +15,6 @@
 namespace meshattn::bench {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // Best-of-5 GFLOP/s of torch::mm on the attention tiles' shape, into a preallocated output (so
 // that neither side pays for first-touch page faults).

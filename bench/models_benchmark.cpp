@@ -1,3 +1,4 @@
+#include "bench/stopwatch.h"
 #include "bench/models_benchmark.h"
 
 #include <torch/torch.h>
@@ -16,8 +17,6 @@
 namespace meshattn::bench {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 struct Variant {
   const char* name;

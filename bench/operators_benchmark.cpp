@@ -1,3 +1,4 @@
+#include "bench/stopwatch.h"
 #include "bench/operators_benchmark.h"
 
 #include <omp.h>
@@ -20,8 +21,6 @@
 namespace meshattn::bench {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // Best-of-3 rate of C = A B with A: n x 512, B: 512 x 128 (the shape of a 128-column solve's
 // output), in GFLOP/s.

@@ -44,32 +44,35 @@ Eigen::MatrixXd randomBlock(int64_t n, int64_t b, std::mt19937_64& rng) {
 
 // Tall-skinny products split by rows over the threads, one BLAS thread each: OpenBLAS does not
 // split the long inner dimension of Q^T W, and the row split ran 40% faster at 41k x 576 x 16.
-Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::Ref<const Eigen::MatrixXd>& W) {
+// `fn(thread, first_row, rows)` runs once per thread on its share of n rows.
+template <typename Fn>
+int forRowShares(Eigen::Index n, Fn&& fn) {
   const int threads = std::max(1, omp_get_max_threads());
-  std::vector<Eigen::MatrixXd> parts(threads, Eigen::MatrixXd::Zero(Q.cols(), W.cols()));
-  const Eigen::Index n = Q.rows();
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
     const Eigen::Index r0 = n * t / threads, r1 = n * (t + 1) / threads;
-    omp_set_num_threads(1);
-    parts[t].noalias() = Q.middleRows(r0, r1 - r0).transpose() * W.middleRows(r0, r1 - r0);
+    omp_set_num_threads(1);  // this thread's BLAS calls run single-threaded
+    fn(t, r0, r1 - r0);
   }
+  return threads;
+}
+
+// Q^T W.
+Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::Ref<const Eigen::MatrixXd>& W) {
+  std::vector<Eigen::MatrixXd> parts(std::max(1, omp_get_max_threads()));
+  const int threads = forRowShares(Q.rows(), [&](int t, Eigen::Index r0, Eigen::Index rows) {
+    parts[t].noalias() = Q.middleRows(r0, rows).transpose() * W.middleRows(r0, rows);
+  });
   for (int t = 1; t < threads; ++t) parts[0] += parts[t];
   return parts[0];
 }
 
-// W += scale * Q H, split by rows.
+// W += scale * Q H.
 void addProduct(Eigen::MatrixXd& W, const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::MatrixXd& H, double scale) {
-  const int threads = std::max(1, omp_get_max_threads());
-  const Eigen::Index n = Q.rows();
-#pragma omp parallel num_threads(threads)
-  {
-    const int t = omp_get_thread_num();
-    const Eigen::Index r0 = n * t / threads, r1 = n * (t + 1) / threads;
-    omp_set_num_threads(1);
-    W.middleRows(r0, r1 - r0).noalias() += scale * (Q.middleRows(r0, r1 - r0) * H);
-  }
+  forRowShares(Q.rows(), [&](int, Eigen::Index r0, Eigen::Index rows) {
+    W.middleRows(r0, rows).noalias() += scale * (Q.middleRows(r0, rows) * H);
+  });
 }
 
 // Block Gram-Schmidt of W against the orthonormal columns of Q; returns the coefficients C with

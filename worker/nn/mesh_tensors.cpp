@@ -5,12 +5,6 @@
 namespace meshattn::nn {
 namespace {
 
-torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m) {
-  // Eigen is column-major: copy through a row-major float matrix.
-  const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> f = m.cast<float>();
-  return torch::from_blob(const_cast<float*>(f.data()), {f.rows(), f.cols()}, torch::kFloat32).clone();
-}
-
 std::shared_ptr<const SparseF> toFloat(const geometry::SparseMatrix& A) {
   auto out = std::make_shared<SparseF>(A.cast<float>());
   out->makeCompressed();
@@ -18,6 +12,12 @@ std::shared_ptr<const SparseF> toFloat(const geometry::SparseMatrix& A) {
 }
 
 }  // namespace
+
+torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m, torch::Dtype dtype) {
+  // Eigen is column-major: copy through a row-major double matrix, then convert.
+  const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = m;
+  return torch::from_blob(const_cast<double*>(r.data()), {r.rows(), r.cols()}, torch::kFloat64).to(dtype, false, true);
+}
 
 MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops) {
   MeshTensors t;

@@ -30,6 +30,9 @@ struct MeshTensors {
   std::shared_ptr<const geometry::PoissonSolver> poisson;
 };
 
+// A dense Eigen matrix as a [rows, cols] tensor (a copy) of the given dtype.
+torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m, torch::Dtype dtype = torch::kFloat32);
+
 // Needs ops.L, M, G, face areas; vertex gradients and eigenpairs when present. V: #V x 3.
 MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops);
 

@@ -8,16 +8,12 @@
 #include "tests/test_meshes.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
+#include "worker/nn/mesh_tensors.h"
 
 namespace meshattn::nn {
 namespace {
 
-torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m) {
-  torch::Tensor t = torch::empty({m.rows(), m.cols()}, torch::kFloat64);
-  for (Eigen::Index i = 0; i < m.rows(); ++i)
-    for (Eigen::Index j = 0; j < m.cols(); ++j) t[i][j] = m(i, j);
-  return t;
-}
+torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m) { return nn::toTensor(m, torch::kFloat64); }
 
 struct SampledSurface {
   torch::Tensor points;  // [N, 3]
