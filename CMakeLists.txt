@@ -26,6 +26,9 @@ find_package(BLAS REQUIRED)
 find_package(LAPACK REQUIRED)
 find_package(Torch REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+find_package(prometheus-cpp CONFIG REQUIRED)
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 
@@ -104,6 +107,34 @@ target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
 target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn_nn)
+
+# --- proto: the gRPC API (proto/meshattn/v1) and the standard error details ------------------
+add_subdirectory(proto)
+
+# --- worker: tasks (HKS, models, correspondence), job queue and worker pool --------------------
+add_library(meshattn_worker
+  worker/tasks/task.cpp
+  worker/tasks/model_registry.cpp
+  worker/tasks/model_inputs.cpp
+  worker/tasks/nearest_neighbors.cpp
+  worker/tasks/task_runner.cpp
+  worker/pool/job.cpp
+  worker/pool/job_queue.cpp
+  worker/pool/worker_pool.cpp
+)
+target_link_libraries(meshattn_worker PUBLIC meshattn_nn meshattn_cache Threads::Threads)
+meshattn_target_warnings(meshattn_worker)
+
+# --- server: the service without gRPC (store, uploads, admission, metrics) and its gRPC layer --
+add_library(meshattn_service
+  server/status_details.cpp
+  server/mesh_store.cpp
+  server/upload_session.cpp
+  server/service_metrics.cpp
+  server/inference_service.cpp
+)
+target_link_libraries(meshattn_service PUBLIC meshattn_worker prometheus-cpp::core absl::strings PRIVATE OpenSSL::Crypto)
+meshattn_target_warnings(meshattn_service)
 
 # --- executables -------------------------------------------------------------------------
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp)

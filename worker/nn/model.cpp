@@ -145,7 +145,7 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
   }
 }
 
-std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& batch) {
+std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& batch, const geometry::Progress& progress) {
   TORCH_CHECK(!batch.empty(), "MeshModel: empty batch");
   std::vector<int64_t> sizes;
   std::vector<torch::Tensor> features;
@@ -171,6 +171,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
     for (size_t i = 0; i < pieces.size(); ++i) pieces[i] = fn(pieces[i], i);
     return torch::cat(pieces, 0);
   };
+  progress.check("model", 0.0);
   for (int64_t b = 0; b < config.blocks; ++b) {
     x = per_mesh(x, [&](const torch::Tensor& xi, size_t i) -> torch::Tensor {
       torch::Tensor y = config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
@@ -179,6 +180,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
       if (ca_index[b] >= 0) y = cross_attention[ca_index[b]]->as<CrossAttention>()->forward(y, tokens[i]);
       return y;
     });
+    progress.check("model", double(b + 1) / double(config.blocks + 1));
   }
   std::vector<ModelOutput> outputs(batch.size());
   if (config.head == HeadType::kLinear) {

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "worker/geometry/progress.h"
 #include "worker/nn/mesh_tensors.h"
 
 namespace meshattn::nn {
@@ -63,8 +64,10 @@ struct ModelOutput {
 class MeshModelImpl : public torch::nn::Module {
  public:
   explicit MeshModelImpl(const ModelConfig& config);
-  // One forward pass over several meshes of any sizes; outputs in input order.
-  std::vector<ModelOutput> forward(const std::vector<ModelInput>& batch);
+  // One forward pass over several meshes of any sizes; outputs in input order. `progress` is
+  // checked after every block (stage "model"): a cancelled caller stops there with
+  // GeometryError(kCancelled).
+  std::vector<ModelOutput> forward(const std::vector<ModelInput>& batch, const geometry::Progress& progress = {});
 
   ModelConfig config;
   torch::nn::Linear input_layer{nullptr};

@@ -1,0 +1,220 @@
+#include "server/inference_service.h"
+
+#include <filesystem>
+#include <random>
+#include <thread>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "server/status_details.h"
+
+namespace meshattn::server {
+
+namespace {
+
+std::string newJobId() {
+  static std::mutex mutex;
+  static std::mt19937_64 rng(std::random_device{}());
+  std::lock_guard<std::mutex> lock(mutex);
+  return absl::StrFormat("job-%016x", rng());
+}
+
+// TaskRunner::validate messages start with the field path ("pose: ..."); attach it as a detail.
+absl::Status withFieldFromMessage(absl::Status s) {
+  const std::string m(s.message());
+  const size_t colon = m.find(": ");
+  if (colon != std::string::npos && m.substr(0, colon).find(' ') == std::string::npos) {
+    return withField(std::move(s), m.substr(0, colon));
+  }
+  return s;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(InferenceServiceOptions options,
+                                                                           std::unique_ptr<tasks::ModelRegistry> models,
+                                                                           ServiceMetrics* metrics) {
+  if (!models) models = std::make_unique<tasks::ModelRegistry>(std::vector<std::shared_ptr<const tasks::ServedModel>>{});
+  std::unique_ptr<InferenceService> s(new InferenceService(std::move(options), std::move(models), metrics));
+  MeshStoreOptions mo;
+  mo.directory = (std::filesystem::path(s->options_.data_directory) / "meshes").string();
+  mo.memory_budget_bytes = s->options_.mesh_memory_bytes;
+  absl::StatusOr<std::unique_ptr<MeshStore>> store = MeshStore::open(mo);
+  if (!store.ok()) return store.status();
+  s->meshes_ = *std::move(store);
+  cache::OperatorCacheOptions co;
+  co.directory = (std::filesystem::path(s->options_.data_directory) / "operators").string();
+  co.memory_budget_bytes = s->options_.cache_memory_bytes;
+  s->cache_ = std::make_unique<cache::OperatorCache>(co);
+  s->runner_ = std::make_unique<tasks::TaskRunner>(*s->cache_, *s->models_, s->options_.runner);
+  if (metrics) {
+    metrics->setMeshesStored(s->meshes_->size());
+    s->queue_.on_depth = [metrics](int64_t depth) { metrics->setQueueDepth(depth); };
+    s->queue_.on_taken = [metrics](const pool::Job&, double wait) { metrics->observeQueueWait(wait); };
+  }
+  pool::WorkerPoolOptions po;
+  po.workers = s->options_.workers;
+  po.thread_budget = s->options_.thread_budget;
+  s->pool_ = std::make_unique<pool::WorkerPool>(s->queue_, *s->runner_, po);
+  InferenceService* raw = s.get();
+  s->pool_->on_start = [raw](const pool::Job&) {
+    if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
+  };
+  s->pool_->on_end = [raw](const pool::Job& job) { raw->jobEnded(job); };
+  return s;
+}
+
+InferenceService::InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,
+                                   ServiceMetrics* metrics)
+    : options_(std::move(options)),
+      models_(std::move(models)),
+      metrics_(metrics),
+      queue_(pool::JobQueueOptions{options_.queue_capacity}) {}
+
+InferenceService::~InferenceService() { drain(std::chrono::milliseconds(0)); }
+
+absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSession& session) {
+  if (metrics_) metrics_->addUploadedBytes(session.bytesReceived());
+  const int64_t bytes = session.bytesReceived();
+  absl::StatusOr<geometry::LoadedMesh> loaded = session.finish();
+  if (!loaded.ok()) {
+    absl::Status s = loaded.status();
+    return fieldOf(s) ? s : withField(s, "chunk");
+  }
+  absl::StatusOr<MeshStore::PutResult> put = meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
+  if (put.ok() && metrics_) metrics_->setMeshesStored(meshes_->size());
+  return put;
+}
+
+absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService::listMeshes(int page_size,
+                                                                                            const std::string& token) const {
+  const int size = page_size <= 0 || page_size > 1000 ? 1000 : page_size;
+  int64_t start = 0;
+  if (!token.empty() && (!absl::SimpleAtoi(token, &start) || start < 0)) {
+    return invalidField("page_token", absl::StrCat("\"", token, "\" is not a page token from ListMeshes"));
+  }
+  std::vector<MeshRecord> all = meshes_->list();
+  std::vector<MeshRecord> page;
+  for (int64_t i = start; i < int64_t(all.size()) && int64_t(page.size()) < size; ++i) page.push_back(all[i]);
+  const int64_t next = start + int64_t(page.size());
+  return std::make_pair(std::move(page), next < int64_t(all.size()) ? std::to_string(next) : std::string());
+}
+
+absl::Status InferenceService::deleteMesh(const std::string& id) {
+  absl::Status s = meshes_->remove(id);
+  if (metrics_) metrics_->setMeshesStored(meshes_->size());
+  return s;
+}
+
+absl::Status InferenceService::resolve(tasks::MeshRef& ref, const char* field) {
+  absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> m = meshes_->mesh(ref.id);
+  if (!m.ok()) return withField(m.status(), field);
+  ref.mesh = *m;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
+  if (draining_) {
+    return withRetryDelay(withReason(absl::UnavailableError("the server is draining and accepts no new work"), "DRAINING"),
+                          options_.retry_delay_seconds);
+  }
+  if (sub.priority < 0 || sub.priority > 9) {
+    return invalidField("priority", absl::StrCat(sub.priority, " is outside [0, 9]"));
+  }
+  absl::Status resolved = std::visit(
+      [&](auto& t) -> absl::Status {
+        if constexpr (std::is_same_v<std::decay_t<decltype(t)>, tasks::CorrespondTask>) {
+          if (absl::Status s = resolve(t.source, "source_mesh_id"); !s.ok()) return s;
+          return resolve(t.target, "target_mesh_id");
+        } else {
+          return resolve(t.mesh, "mesh_id");
+        }
+      },
+      sub.spec);
+  if (!resolved.ok()) return resolved;
+  if (absl::Status s = runner_->validate(sub.spec); !s.ok()) return withFieldFromMessage(s);
+  if (sub.deadline && pool::Clock::now() >= *sub.deadline) {
+    return absl::DeadlineExceededError("the request's deadline passed before it was queued");
+  }
+  auto job = std::make_shared<pool::Job>(newJobId(), std::move(sub.spec), sub.priority, sub.deadline);
+  if (absl::Status s = queue_.push(job); !s.ok()) {
+    if (s.code() == absl::StatusCode::kResourceExhausted) {
+      return withRetryDelay(withReason(s, "QUEUE_FULL"), options_.retry_delay_seconds);
+    }
+    return withRetryDelay(withReason(s, "DRAINING"), options_.retry_delay_seconds);
+  }
+  remember(job);
+  return job;
+}
+
+void InferenceService::remember(const pool::JobPtr& job) {
+  std::lock_guard<std::mutex> lock(jobs_mutex_);
+  jobs_.emplace(job->id(), job);
+  job_order_.push_back(job->id());
+  // Forget the oldest finished jobs beyond the retention; unfinished ones are always kept.
+  while (int64_t(job_order_.size()) > options_.job_retention) {
+    auto it = jobs_.find(job_order_.front());
+    if (it != jobs_.end() && !pool::isTerminal(it->second->snapshot().state)) break;
+    if (it != jobs_.end()) jobs_.erase(it);
+    job_order_.pop_front();
+  }
+}
+
+void InferenceService::jobEnded(const pool::Job& job) {
+  if (!metrics_) return;
+  metrics_->setRunningJobs(pool_ ? pool_->running() : 0);
+  const pool::JobSnapshot s = job.snapshot();
+  metrics_->recordJob(tasks::taskKindName(job.spec()), pool::toString(s.state));
+  if (s.result) {
+    for (const auto& [stage, seconds] : s.result->operator_stages.seconds) metrics_->observeOperatorStage(stage, seconds);
+    if (!s.result->model.empty()) metrics_->observeModel(s.result->model, s.result->model_seconds);
+  }
+}
+
+absl::StatusOr<pool::JobPtr> InferenceService::job(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(jobs_mutex_);
+  auto it = jobs_.find(id);
+  if (it == jobs_.end()) return withField(absl::NotFoundError(absl::StrCat("no job with id \"", id, "\"")), "job_id");
+  return it->second;
+}
+
+absl::StatusOr<pool::JobPtr> InferenceService::cancel(const std::string& id) {
+  absl::StatusOr<pool::JobPtr> j = job(id);
+  if (j.ok()) (*j)->cancel();
+  return j;
+}
+
+std::vector<pool::JobPtr> InferenceService::jobs(int limit, std::optional<pool::JobState> state) const {
+  const int n = limit <= 0 || limit > 1000 ? 1000 : limit;
+  std::lock_guard<std::mutex> lock(jobs_mutex_);
+  std::vector<pool::JobPtr> out;
+  for (auto it = job_order_.rbegin(); it != job_order_.rend() && int(out.size()) < n; ++it) {
+    auto j = jobs_.find(*it);
+    if (j == jobs_.end()) continue;
+    if (state && j->second->snapshot().state != *state) continue;
+    out.push_back(j->second);
+  }
+  return out;
+}
+
+void InferenceService::drain(std::chrono::milliseconds grace) {
+  std::lock_guard<std::mutex> lock(drain_mutex_);
+  if (drained_) return;
+  draining_ = true;
+  queue_.close(/*cancel_queued=*/false);
+  const auto until = pool::Clock::now() + grace;
+  while (pool::Clock::now() < until && (queue_.size() > 0 || pool_->running() > 0)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  // Out of time: cancel what is left; workers stop at their next check point.
+  queue_.close(/*cancel_queued=*/true);
+  {
+    std::lock_guard<std::mutex> jl(jobs_mutex_);
+    for (auto& [id, j] : jobs_) j->cancel();
+  }
+  pool_->join();
+  drained_ = true;
+}
+
+}  // namespace meshattn::server

@@ -1,0 +1,111 @@
+// InferenceService: the service without gRPC. Owns the mesh store, the operator cache, the job
+// queue, the worker pool and the job table; the gRPC handlers (grpc_service.h) translate protobuf
+// to these calls and back, and tests drive it directly.
+//
+//   upload -> MeshStore          submit -> admission (validate, queue capacity) -> JobQueue
+//   JobQueue -> WorkerPool -> TaskRunner (OperatorCache, ModelRegistry) -> Job result
+//
+// Errors are absl::Status with details from status_details.h (field, retry delay, reason).
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "server/mesh_store.h"
+#include "server/service_metrics.h"
+#include "server/upload_session.h"
+#include "worker/cache/operator_cache.h"
+#include "worker/pool/job_queue.h"
+#include "worker/pool/worker_pool.h"
+#include "worker/tasks/model_registry.h"
+#include "worker/tasks/task_runner.h"
+
+namespace meshattn::server {
+
+struct InferenceServiceOptions {
+  std::string data_directory = "var/meshattn";  // meshes/ and operators/ below it
+  int workers = 1;                               // worker threads
+  int thread_budget = 0;                         // threads for all workers; 0: the cores
+  int64_t queue_capacity = 64;                   // queued jobs before RESOURCE_EXHAUSTED
+  int64_t job_retention = 1000;                  // finished jobs kept for GetJob / ListJobs
+  double retry_delay_seconds = 1.0;              // suggested to clients refused for a full queue
+  UploadLimits upload;
+  int64_t cache_memory_bytes = int64_t{2} << 30;  // operator LRU
+  int64_t mesh_memory_bytes = int64_t{1} << 30;   // parsed meshes kept in memory
+  tasks::TaskRunnerOptions runner;
+};
+
+// A task request as parsed from protobuf: mesh ids in the MeshRefs, meshes not yet resolved.
+struct Submission {
+  tasks::TaskSpec spec;
+  int priority = 0;                                   // 0..9, higher first
+  std::optional<pool::Clock::time_point> deadline;    // none: no deadline
+};
+
+class InferenceService {
+ public:
+  static absl::StatusOr<std::unique_ptr<InferenceService>> create(InferenceServiceOptions options,
+                                                                  std::unique_ptr<tasks::ModelRegistry> models,
+                                                                  ServiceMetrics* metrics = nullptr);
+  ~InferenceService();  // drains with no grace period
+
+  // Meshes.
+  UploadSession newUpload() const { return UploadSession(options_.upload); }
+  absl::StatusOr<MeshStore::PutResult> finishUpload(UploadSession& session);
+  absl::StatusOr<MeshRecord> mesh(const std::string& id) const { return meshes_->record(id); }
+  // Paged, newest first; the token is the index of the next record. INVALID_ARGUMENT for a bad token.
+  absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> listMeshes(int page_size, const std::string& token) const;
+  absl::Status deleteMesh(const std::string& id);
+
+  // Jobs. submit: NOT_FOUND for an unknown mesh or model, INVALID_ARGUMENT (with the field) for
+  // a bad request, RESOURCE_EXHAUSTED (with a retry delay) when the queue is full, UNAVAILABLE
+  // while draining.
+  absl::StatusOr<pool::JobPtr> submit(Submission submission);
+  absl::StatusOr<pool::JobPtr> job(const std::string& id) const;
+  absl::StatusOr<pool::JobPtr> cancel(const std::string& id);
+  std::vector<pool::JobPtr> jobs(int limit, std::optional<pool::JobState> state) const;
+  int64_t queuePosition(const pool::Job& job) const { return queue_.position(job); }
+
+  const tasks::ModelRegistry& models() const { return *models_; }
+  cache::OperatorCache& operatorCache() { return *cache_; }
+  MeshStore& meshStore() { return *meshes_; }
+  int threadsPerWorker() const { return pool_->threadsPerWorker(); }
+
+  // Stops accepting jobs, lets queued and running ones finish for up to `grace`, then cancels the
+  // rest and joins the workers. Idempotent.
+  void drain(std::chrono::milliseconds grace);
+  bool draining() const { return draining_.load(); }
+
+ private:
+  InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models, ServiceMetrics* metrics);
+  absl::Status resolve(tasks::MeshRef& ref, const char* field);
+  void remember(const pool::JobPtr& job);
+  void jobEnded(const pool::Job& job);
+
+  InferenceServiceOptions options_;
+  std::unique_ptr<tasks::ModelRegistry> models_;
+  ServiceMetrics* metrics_;
+  std::unique_ptr<MeshStore> meshes_;
+  std::unique_ptr<cache::OperatorCache> cache_;
+  std::unique_ptr<tasks::TaskRunner> runner_;
+  pool::JobQueue queue_;
+  std::unique_ptr<pool::WorkerPool> pool_;
+
+  mutable std::mutex jobs_mutex_;
+  std::map<std::string, pool::JobPtr> jobs_;
+  std::deque<std::string> job_order_;  // submission order, oldest first
+  std::atomic<bool> draining_{false};
+  std::mutex drain_mutex_;
+  bool drained_ = false;
+};
+
+}  // namespace meshattn::server

@@ -1,0 +1,315 @@
+#include "server/mesh_store.h"
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "worker/cache/content_hash.h"
+
+namespace meshattn::server {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'A', 'M', 'E', 'S', 'H', '0', '1'};
+
+// Every integer count of the report, by name, for the JSON record.
+#define MESHATTN_REPORT_COUNTS(X)                                                                    \
+  X(num_vertices) X(num_faces) X(num_edges) X(non_finite_vertices) X(out_of_range_faces)             \
+  X(repeated_index_faces) X(zero_area_faces) X(needle_faces) X(boundary_edges) X(boundary_loops)     \
+  X(non_manifold_edges) X(non_manifold_vertices) X(inconsistently_oriented_edges) X(duplicate_faces) \
+  X(unreferenced_vertices) X(connected_components) X(euler_characteristic) X(genus)
+
+json reportToJson(const geometry::ValidationReport& r) {
+  json j;
+#define X(name) j[#name] = r.name;
+  MESHATTN_REPORT_COUNTS(X)
+#undef X
+  j["min_face_quality"] = r.min_face_quality;
+  j["total_area"] = r.total_area;
+  j["bounding_box_min"] = {r.bounding_box.min.x(), r.bounding_box.min.y(), r.bounding_box.min.z()};
+  j["bounding_box_max"] = {r.bounding_box.max.x(), r.bounding_box.max.y(), r.bounding_box.max.z()};
+  return j;
+}
+
+geometry::ValidationReport reportFromJson(const json& j) {
+  geometry::ValidationReport r;
+#define X(name) r.name = j.at(#name).get<int64_t>();
+  MESHATTN_REPORT_COUNTS(X)
+#undef X
+  r.min_face_quality = j.at("min_face_quality").get<double>();
+  r.total_area = j.at("total_area").get<double>();
+  for (int i = 0; i < 3; ++i) {
+    r.bounding_box.min[i] = j.at("bounding_box_min").at(i).get<double>();
+    r.bounding_box.max[i] = j.at("bounding_box_max").at(i).get<double>();
+  }
+  return r;
+}
+#undef MESHATTN_REPORT_COUNTS
+
+absl::Status writeAtomically(const fs::path& path, const std::string& bytes) {
+  const fs::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(bytes.data(), std::streamsize(bytes.size()));
+    out.flush();
+    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp.string()));
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot rename ", tmp.string(), ": ", ec.message()));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::string> readFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot open ", path.string()));
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::string meshBytes(const geometry::SurfaceMesh& m) {
+  const uint64_t nv = m.V.rows(), nf = m.F.rows();
+  std::string b;
+  b.append(kMagic, sizeof kMagic);
+  b.append(reinterpret_cast<const char*>(&nv), 8);
+  b.append(reinterpret_cast<const char*>(&nf), 8);
+  b.append(reinterpret_cast<const char*>(m.V.data()), nv * 3 * sizeof(double));
+  b.append(reinterpret_cast<const char*>(m.F.data()), nf * 3 * sizeof(int32_t));
+  const cache::Digest d = cache::sha256(b);
+  b.append(reinterpret_cast<const char*>(d.data()), d.size());
+  return b;
+}
+
+absl::StatusOr<geometry::SurfaceMesh> meshFromBytes(const std::string& b, const std::string& what) {
+  auto corrupt = [&](const char* why) { return absl::DataLossError(absl::StrCat(what, " is corrupt: ", why)); };
+  if (b.size() < sizeof kMagic + 16 + 32 || std::memcmp(b.data(), kMagic, sizeof kMagic) != 0) return corrupt("bad header");
+  uint64_t nv, nf;
+  std::memcpy(&nv, b.data() + 8, 8);
+  std::memcpy(&nf, b.data() + 16, 8);
+  const uint64_t expected = 24 + nv * 24 + nf * 12 + 32;
+  if (nv > (uint64_t{1} << 40) || nf > (uint64_t{1} << 40) || b.size() != expected) return corrupt("wrong size");
+  const cache::Digest d = cache::sha256(std::string_view(b.data(), b.size() - 32));
+  if (std::memcmp(d.data(), b.data() + b.size() - 32, 32) != 0) return corrupt("checksum mismatch");
+  geometry::SurfaceMesh m;
+  m.V.resize(Eigen::Index(nv), 3);
+  m.F.resize(Eigen::Index(nf), 3);
+  std::memcpy(m.V.data(), b.data() + 24, nv * 24);
+  std::memcpy(m.F.data(), b.data() + 24 + nv * 24, nf * 12);
+  return m;
+}
+
+int64_t meshBytesInMemory(const geometry::SurfaceMesh& m) { return m.V.size() * 8 + m.F.size() * 4; }
+
+}  // namespace
+
+std::string meshRecordToJson(const MeshRecord& r) {
+  json j = {{"id", r.id},
+            {"name", r.name},
+            {"format", r.format},
+            {"num_vertices", r.num_vertices},
+            {"num_faces", r.num_faces},
+            {"uploaded_bytes", r.uploaded_bytes},
+            {"report", reportToJson(r.report)},
+            {"operator_problem", r.operator_problem},
+            {"created_at_ms", std::chrono::duration_cast<std::chrono::milliseconds>(r.created_at.time_since_epoch()).count()},
+            {"vertices_welded", r.vertices_welded},
+            {"polygons_triangulated", r.polygons_triangulated},
+            {"vertices_unreferenced", r.vertices_unreferenced}};
+  return j.dump(2);
+}
+
+absl::StatusOr<MeshRecord> meshRecordFromJson(const std::string& text) {
+  json j = json::parse(text, nullptr, false);
+  if (j.is_discarded()) return absl::DataLossError("mesh record is not JSON");
+  try {
+    MeshRecord r;
+    r.id = j.at("id").get<std::string>();
+    r.name = j.at("name").get<std::string>();
+    r.format = j.at("format").get<std::string>();
+    r.num_vertices = j.at("num_vertices").get<int64_t>();
+    r.num_faces = j.at("num_faces").get<int64_t>();
+    r.uploaded_bytes = j.at("uploaded_bytes").get<int64_t>();
+    r.report = reportFromJson(j.at("report"));
+    r.operator_problem = j.at("operator_problem").get<std::string>();
+    r.created_at = std::chrono::system_clock::time_point(std::chrono::milliseconds(j.at("created_at_ms").get<int64_t>()));
+    r.vertices_welded = j.at("vertices_welded").get<int64_t>();
+    r.polygons_triangulated = j.at("polygons_triangulated").get<int64_t>();
+    r.vertices_unreferenced = j.at("vertices_unreferenced").get<int64_t>();
+    return r;
+  } catch (const json::exception& e) {
+    return absl::DataLossError(absl::StrCat("mesh record: ", e.what()));
+  }
+}
+
+MeshStore::MeshStore(MeshStoreOptions options) : options_(std::move(options)) {}
+
+absl::StatusOr<std::unique_ptr<MeshStore>> MeshStore::open(MeshStoreOptions options) {
+  if (options.directory.empty()) return absl::InvalidArgumentError("mesh store: no directory");
+  std::error_code ec;
+  fs::create_directories(options.directory, ec);
+  if (ec) return absl::InternalError(absl::StrCat("mesh store: cannot create ", options.directory, ": ", ec.message()));
+  std::unique_ptr<MeshStore> store(new MeshStore(std::move(options)));
+  for (const auto& e : fs::directory_iterator(store->options_.directory)) {
+    const fs::path& p = e.path();
+    if (p.extension() == ".tmp") {
+      fs::remove(p, ec);  // a write that never finished
+      continue;
+    }
+    if (p.extension() != ".json") continue;
+    absl::StatusOr<std::string> text = readFile(p);
+    absl::StatusOr<MeshRecord> r = text.ok() ? meshRecordFromJson(*text) : absl::StatusOr<MeshRecord>(text.status());
+    if (!r.ok() || r->id != p.stem().string() || !fs::exists(store->pathFor(r->id, ".mesh"))) continue;
+    store->records_.emplace(r->id, *std::move(r));
+  }
+  return store;
+}
+
+std::string MeshStore::meshId(const geometry::SurfaceMesh& mesh) {
+  cache::Sha256 h;
+  const int64_t nv = mesh.V.rows(), nf = mesh.F.rows();
+  h.updateValue(nv).updateValue(nf);
+  h.update(mesh.V.data(), mesh.V.size() * sizeof(double));
+  h.update(mesh.F.data(), mesh.F.size() * sizeof(int32_t));
+  return cache::toHex(h.finish());
+}
+
+absl::Status MeshStore::checkId(const std::string& id) {
+  if (id.empty()) return absl::InvalidArgumentError("mesh id is empty");
+  if (id.size() != 64 || id.find_first_not_of("0123456789abcdef") != std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat("\"", id.substr(0, 80), "\" is not a mesh id (64 hex digits)"));
+  }
+  return absl::OkStatus();
+}
+
+std::string MeshStore::pathFor(const std::string& id, const char* extension) const {
+  return (fs::path(options_.directory) / (id + extension)).string();
+}
+
+absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& loaded, const std::string& name,
+                                                    const std::string& format, int64_t uploaded_bytes) {
+  const geometry::SurfaceMesh& m = loaded.mesh;
+  const std::string id = meshId(m);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = records_.find(id);
+    if (it != records_.end()) return PutResult{it->second, false};
+  }
+  MeshRecord r;
+  r.id = id;
+  r.name = name;
+  r.format = format;
+  r.num_vertices = m.numVertices();
+  r.num_faces = m.numFaces();
+  r.uploaded_bytes = uploaded_bytes;
+  r.report = geometry::validateMesh(m);
+  if (!r.report.isUsable()) {
+    return absl::InvalidArgumentError(r.report.num_faces == 0 ? "the mesh has no faces"
+                                      : r.report.non_finite_vertices > 0
+                                          ? absl::StrCat("vertex ", r.report.non_finite_vertex_list.front(),
+                                                         " has a non-finite coordinate (", r.report.non_finite_vertices,
+                                                         " such vertices)")
+                                          : r.report.first_out_of_range);
+  }
+  const absl::Status strict = geometry::checkForOperators(r.report, geometry::OperatorMode::kStrict);
+  if (!strict.ok()) r.operator_problem = std::string(strict.message());
+  r.created_at = std::chrono::system_clock::now();
+  r.vertices_welded = loaded.vertices_welded;
+  r.polygons_triangulated = loaded.polygons_triangulated;
+  r.vertices_unreferenced = loaded.vertices_unreferenced;
+
+  if (absl::Status s = writeAtomically(pathFor(id, ".mesh"), meshBytes(m)); !s.ok()) return s;
+  if (absl::Status s = writeAtomically(pathFor(id, ".json"), meshRecordToJson(r)); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto [it, inserted] = records_.emplace(id, r);  // a concurrent identical upload may have won
+  rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
+  return PutResult{it->second, inserted};
+}
+
+absl::StatusOr<MeshRecord> MeshStore::record(const std::string& id) const {
+  if (absl::Status s = checkId(id); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto it = records_.find(id);
+  if (it == records_.end()) return absl::NotFoundError(absl::StrCat("no mesh with id ", id));
+  return it->second;
+}
+
+absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> MeshStore::mesh(const std::string& id) {
+  if (absl::Status s = record(id).status(); !s.ok()) return s;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (auto it = loaded_.begin(); it != loaded_.end(); ++it) {
+      if (it->first == id) {
+        loaded_.splice(loaded_.begin(), loaded_, it);
+        return it->second;
+      }
+    }
+  }
+  absl::StatusOr<std::string> bytes = readFile(pathFor(id, ".mesh"));
+  if (!bytes.ok()) return absl::DataLossError(absl::StrCat("mesh ", id, " lost its data file"));
+  absl::StatusOr<geometry::SurfaceMesh> m = meshFromBytes(*bytes, "mesh " + id);
+  if (!m.ok()) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    records_.erase(id);
+    std::error_code ec;
+    fs::remove(pathFor(id, ".mesh"), ec);
+    fs::remove(pathFor(id, ".json"), ec);
+    return m.status();
+  }
+  auto ptr = std::make_shared<const geometry::SurfaceMesh>(*std::move(m));
+  std::lock_guard<std::mutex> lock(mutex_);
+  rememberLocked(id, ptr);
+  return ptr;
+}
+
+void MeshStore::rememberLocked(const std::string& id, std::shared_ptr<const geometry::SurfaceMesh> mesh) {
+  for (auto it = loaded_.begin(); it != loaded_.end(); ++it) {
+    if (it->first == id) return;
+  }
+  loaded_bytes_ += meshBytesInMemory(*mesh);
+  loaded_.emplace_front(id, std::move(mesh));
+  while (loaded_bytes_ > options_.memory_budget_bytes && loaded_.size() > 1) {
+    loaded_bytes_ -= meshBytesInMemory(*loaded_.back().second);
+    loaded_.pop_back();
+  }
+}
+
+std::vector<MeshRecord> MeshStore::list() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<MeshRecord> out;
+  for (const auto& [id, r] : records_) out.push_back(r);
+  std::stable_sort(out.begin(), out.end(), [](const MeshRecord& a, const MeshRecord& b) {
+    return a.created_at != b.created_at ? a.created_at > b.created_at : a.id < b.id;
+  });
+  return out;
+}
+
+absl::Status MeshStore::remove(const std::string& id) {
+  if (absl::Status s = checkId(id); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (records_.erase(id) == 0) return absl::NotFoundError(absl::StrCat("no mesh with id ", id));
+  for (auto it = loaded_.begin(); it != loaded_.end(); ++it) {
+    if (it->first == id) {
+      loaded_bytes_ -= meshBytesInMemory(*it->second);
+      loaded_.erase(it);
+      break;
+    }
+  }
+  std::error_code ec;
+  fs::remove(pathFor(id, ".json"), ec);
+  fs::remove(pathFor(id, ".mesh"), ec);
+  return absl::OkStatus();
+}
+
+int64_t MeshStore::size() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return int64_t(records_.size());
+}
+
+}  // namespace meshattn::server

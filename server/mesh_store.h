@@ -1,0 +1,89 @@
+// MeshStore: uploaded meshes, content addressed, on disk, surviving restarts.
+//
+// A mesh's id is the hex SHA-256 of its vertex and face arrays after parsing and welding, so the
+// same surface uploaded twice (even in another format) is stored once. Per mesh the folder holds
+//   <id>.mesh  magic | #V u64 | #F u64 | V (#V x 3 float64) | F (#F x 3 int32) | SHA-256 of all before
+//   <id>.json  the record (name, format, counts, validation report, created_at)
+// both written to a temporary file and renamed, so a crash never leaves a half-written entry; an
+// entry whose checksum fails is reported as DATA_LOSS and removed. Loaded meshes are kept in a
+// memory LRU. Thread safe.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "worker/geometry/mesh_io.h"
+#include "worker/geometry/mesh_validation.h"
+
+namespace meshattn::server {
+
+struct MeshRecord {
+  std::string id;
+  std::string name;
+  std::string format;  // "obj", "ply", "off", "stl", "raw"
+  int64_t num_vertices = 0;
+  int64_t num_faces = 0;
+  int64_t uploaded_bytes = 0;
+  geometry::ValidationReport report;
+  std::string operator_problem;  // empty when strict-mode operators can be computed
+  std::chrono::system_clock::time_point created_at;
+  int64_t vertices_welded = 0;
+  int64_t polygons_triangulated = 0;
+  int64_t vertices_unreferenced = 0;
+};
+
+struct MeshStoreOptions {
+  std::string directory;                            // required
+  int64_t memory_budget_bytes = int64_t{1} << 30;  // loaded meshes kept in memory
+};
+
+class MeshStore {
+ public:
+  // Opens (creating if needed) the folder and reads every record in it.
+  static absl::StatusOr<std::unique_ptr<MeshStore>> open(MeshStoreOptions options);
+
+  // The content id of a mesh.
+  static std::string meshId(const geometry::SurfaceMesh& mesh);
+  // INVALID_ARGUMENT unless `id` looks like one (64 lower-case hex digits).
+  static absl::Status checkId(const std::string& id);
+
+  struct PutResult {
+    MeshRecord record;
+    bool created = false;  // false: already stored (idempotent re-upload)
+  };
+  // Stores a parsed mesh (validating it) and returns its record.
+  absl::StatusOr<PutResult> put(const geometry::LoadedMesh& loaded, const std::string& name,
+                                const std::string& format, int64_t uploaded_bytes);
+
+  absl::StatusOr<MeshRecord> record(const std::string& id) const;
+  absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> mesh(const std::string& id);
+  // Newest first.
+  std::vector<MeshRecord> list() const;
+  // NOT_FOUND if absent.
+  absl::Status remove(const std::string& id);
+  int64_t size() const;
+
+ private:
+  explicit MeshStore(MeshStoreOptions options);
+  std::string pathFor(const std::string& id, const char* extension) const;
+  void rememberLocked(const std::string& id, std::shared_ptr<const geometry::SurfaceMesh> mesh);
+
+  MeshStoreOptions options_;
+  mutable std::mutex mutex_;
+  std::map<std::string, MeshRecord> records_;
+  std::list<std::pair<std::string, std::shared_ptr<const geometry::SurfaceMesh>>> loaded_;  // most recent first
+  int64_t loaded_bytes_ = 0;
+};
+
+// The record as JSON and back (the .json file; also used by the CLI's --json).
+std::string meshRecordToJson(const MeshRecord& record);
+absl::StatusOr<MeshRecord> meshRecordFromJson(const std::string& json);
+
+}  // namespace meshattn::server

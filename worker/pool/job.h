@@ -1,0 +1,99 @@
+// Job: one task on its way through the queue and a worker, observable from any thread.
+//
+// A job is created at submission, then moves queued -> running -> succeeded | failed | cancelled |
+// expired. Progress and the state are versioned: watchers (gRPC streams) subscribe and are called
+// on every change, and read a consistent snapshot. Cancellation and the deadline are checked by
+// the worker at its check points through `progress()`.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "worker/geometry/progress.h"
+#include "worker/tasks/task.h"
+
+namespace meshattn::pool {
+
+enum class JobState { kQueued, kRunning, kSucceeded, kFailed, kCancelled, kExpired };
+const char* toString(JobState state);
+inline bool isTerminal(JobState s) { return s != JobState::kQueued && s != JobState::kRunning; }
+
+using Clock = std::chrono::steady_clock;
+using WallClock = std::chrono::system_clock;
+
+struct JobSnapshot {
+  JobState state = JobState::kQueued;
+  std::string stage = "queued";
+  double fraction = 0;
+  uint64_t version = 0;  // increases on every change
+  absl::Status status;   // the error of a failed, cancelled or expired job
+  std::shared_ptr<const tasks::TaskResult> result;  // succeeded jobs
+  WallClock::time_point submitted_at, started_at, finished_at;
+  double queue_seconds = 0;  // submitted -> started (or now, while queued)
+};
+
+class Job {
+ public:
+  Job(std::string id, tasks::TaskSpec spec, int priority, std::optional<Clock::time_point> deadline);
+
+  const std::string& id() const { return id_; }
+  const tasks::TaskSpec& spec() const { return spec_; }
+  int priority() const { return priority_; }
+  const std::optional<Clock::time_point>& deadline() const { return deadline_; }
+  Clock::time_point submittedAt() const { return submitted_; }
+  bool deadlinePassed(Clock::time_point now = Clock::now()) const { return deadline_ && now >= *deadline_; }
+
+  // Asks the job to stop: a queued job ends as cancelled when a worker takes it (or at once via
+  // finish), a running one at its next check point. Returns false if it had already ended.
+  bool cancel();
+  bool cancelRequested() const { return cancel_requested_.load(); }
+
+  // Worker side.
+  void markRunning();
+  void setProgress(std::string_view stage, double fraction);
+  // Ends the job: result -> succeeded; CANCELLED -> cancelled (expired if the deadline passed);
+  // DEADLINE_EXCEEDED -> expired; anything else -> failed. Only the first call has an effect.
+  void finish(absl::StatusOr<tasks::TaskResult> result);
+  // The check points' view: reports progress, stops on cancellation or a passed deadline.
+  geometry::Progress progress();
+
+  JobSnapshot snapshot() const;
+
+  // Calls `listener` (from the thread that made the change, without the job's lock held) after
+  // every change. Returns a token for unsubscribe; unsubscribe waits for a running call to end,
+  // so after it returns the listener is never called again.
+  uint64_t subscribe(std::function<void()> listener);
+  void unsubscribe(uint64_t token);
+
+ private:
+  void notify();
+
+  const std::string id_;
+  const tasks::TaskSpec spec_;
+  const int priority_;
+  const std::optional<Clock::time_point> deadline_;
+  const Clock::time_point submitted_;
+  const WallClock::time_point submitted_wall_;
+  std::atomic<bool> cancel_requested_{false};
+
+  mutable std::mutex mutex_;
+  JobSnapshot state_;
+  Clock::time_point started_{};
+
+  std::mutex listeners_mutex_;  // held while listeners run
+  uint64_t next_token_ = 1;
+  std::map<uint64_t, std::function<void()>> listeners_;
+};
+
+using JobPtr = std::shared_ptr<Job>;
+
+}  // namespace meshattn::pool

@@ -1,0 +1,347 @@
+#include "worker/tasks/task_runner.h"
+
+#include <omp.h>
+#include <torch/torch.h>
+
+#include <chrono>
+
+#include "absl/strings/str_cat.h"
+#include "worker/geometry/geometry_error.h"
+#include "worker/geometry/heat_kernel_signature.h"
+#include "worker/tasks/model_inputs.h"
+#include "worker/tasks/nearest_neighbors.h"
+
+namespace meshattn::tasks {
+
+namespace {
+
+using geometry::GeometryError;
+using geometry::GeometryErrorKind;
+
+// A Status thrown through the task code and caught once in run().
+struct StatusError {
+  absl::Status status;
+};
+
+[[noreturn]] void fail(absl::Status status) { throw StatusError{std::move(status)}; }
+
+double secondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// [rows, cols] float tensor -> a result array.
+ResultArray floatArray(std::string name, const torch::Tensor& t) {
+  const torch::Tensor c = t.to(torch::kFloat32).contiguous();
+  ResultArray a;
+  a.name = std::move(name);
+  a.rows = c.size(0);
+  a.columns = c.dim() == 2 ? int(c.size(1)) : 1;
+  a.values.assign(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+  return a;
+}
+
+ResultArray indexArray(std::string name, const torch::Tensor& t) {
+  const torch::Tensor c = t.to(torch::kInt64).contiguous();
+  ResultArray a;
+  a.name = std::move(name);
+  a.rows = c.size(0);
+  a.columns = 1;
+  a.indices.assign(c.data_ptr<int64_t>(), c.data_ptr<int64_t>() + c.numel());
+  return a;
+}
+
+void requireEigenpairs(const geometry::OperatorSet& ops, const char* what) {
+  if (ops.eigenbasis.values.size() < 2) {
+    fail(absl::InvalidArgumentError(absl::StrCat(what, " needs eigenpairs: set operators.eigenpairs >= 2")));
+  }
+}
+
+// log HKS standardised by the reference's column statistics: comparable across meshes, local
+// (so partial meshes keep their values).
+std::pair<torch::Tensor, torch::Tensor> hksFeatures(const geometry::OperatorSet& source,
+                                                    const geometry::OperatorSet& target, int times_count) {
+  const Eigen::VectorXd times = geometry::hksTimes(source.eigenbasis.values, times_count);
+  torch::Tensor s = nn::toTensor(geometry::heatKernelSignature(source.eigenbasis, times)).clamp_min(1e-30).log();
+  torch::Tensor t = nn::toTensor(geometry::heatKernelSignature(target.eigenbasis, times)).clamp_min(1e-30).log();
+  const torch::Tensor mean = s.mean(0, true);
+  const torch::Tensor std = s.std(0, true, true).clamp_min(1e-12);
+  return {(s - mean) / std, (t - mean) / std};
+}
+
+}  // namespace
+
+geometry::OperatorOptions operatorOptions(const OperatorRequest& request) {
+  geometry::OperatorOptions o;
+  o.mode = request.mode;
+  o.eigen.k = request.eigenpairs;
+  return o;
+}
+
+TaskRunner::TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models, TaskRunnerOptions options)
+    : cache_(cache), models_(models), options_(options) {}
+
+absl::StatusOr<TaskResult> TaskRunner::execute(pool::Job& job) { return run(job.spec(), job.progress()); }
+
+void TaskRunner::prepareThread(int threads) {
+  at::get_num_threads();  // LibTorch's per-thread lazy init first, so it does not override ours
+  omp_set_num_threads(std::max(1, threads));
+  at::set_num_interop_threads(1);
+}
+
+absl::Status TaskRunner::validate(const TaskSpec& spec) const {
+  const OperatorRequest& ops = std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
+  if (ops.eigenpairs < 0 || ops.eigenpairs > options_.max_eigenpairs) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("operators.eigenpairs: ", ops.eigenpairs, " is outside [0, ", options_.max_eigenpairs, "]"));
+  }
+  auto needModel = [&](const std::string& name, ModelTask task, const char* field) -> absl::Status {
+    absl::StatusOr<std::shared_ptr<const ServedModel>> m = models_.resolve(name, task);
+    if (!m.ok()) return absl::Status(m.status().code(), absl::StrCat(field, ": ", m.status().message()));
+    if ((*m)->model->config.backbone == nn::Backbone::kDiffusionNet && ops.eigenpairs < 2) {
+      return absl::InvalidArgumentError(absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name,
+                                                     "\" is a DiffusionNet and needs eigenpairs"));
+    }
+    if ((*m)->model->config.input == nn::InputFeatures::kHks && ops.eigenpairs < 2) {
+      return absl::InvalidArgumentError(absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name,
+                                                     "\" takes HKS input and needs eigenpairs"));
+    }
+    return absl::OkStatus();
+  };
+  auto needMesh = [](const MeshRef& m, const char* field) -> absl::Status {
+    if (!m.mesh) return absl::InvalidArgumentError(absl::StrCat(field, ": no mesh"));
+    return absl::OkStatus();
+  };
+  if (const auto* t = std::get_if<ComputeOperatorsTask>(&spec)) return needMesh(t->mesh, "mesh_id");
+  if (const auto* t = std::get_if<DescribeTask>(&spec)) {
+    if (absl::Status s = needMesh(t->mesh, "mesh_id"); !s.ok()) return s;
+    switch (t->kind) {
+      case DescriptorKind::kExactHks:
+        if (t->hks_times < 1 || t->hks_times > options_.max_hks_times) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("hks_times: ", t->hks_times, " is outside [1, ", options_.max_hks_times, "]"));
+        }
+        if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: exact HKS needs at least 2");
+        return absl::OkStatus();
+      case DescriptorKind::kPredictedHks: return needModel(t->model, ModelTask::kHks, "model");
+      case DescriptorKind::kCanonicalSignals:
+      case DescriptorKind::kFeatures: return needModel(t->model, ModelTask::kSignals, "model");
+    }
+  }
+  if (const auto* t = std::get_if<DeformTask>(&spec)) {
+    if (absl::Status s = needMesh(t->mesh, "mesh_id"); !s.ok()) return s;
+    if (absl::Status s = needModel(t->model, ModelTask::kDeform, "model"); !s.ok()) return s;
+    const auto model = *models_.resolve(t->model, ModelTask::kDeform);
+    const int64_t want = model->poseLength();
+    if (int64_t(t->pose.size()) != want) {
+      return absl::InvalidArgumentError(absl::StrCat("pose: model \"", model->card.name, "\" takes ", want,
+                                                     " pose values (", want / 3, " joints x 3), got ", t->pose.size()));
+    }
+    for (size_t i = 0; i < t->pose.size(); ++i) {
+      if (!std::isfinite(t->pose[i])) return absl::InvalidArgumentError(absl::StrCat("pose: value ", i, " is not finite"));
+    }
+    return absl::OkStatus();
+  }
+  const auto& t = std::get<CorrespondTask>(spec);
+  if (absl::Status s = needMesh(t.source, "source_mesh_id"); !s.ok()) return s;
+  if (absl::Status s = needMesh(t.target, "target_mesh_id"); !s.ok()) return s;
+  if (t.use_hks) {
+    if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: HKS features need at least 2");
+    if (t.hks_times < 1 || t.hks_times > options_.max_hks_times) {
+      return absl::InvalidArgumentError(absl::StrCat("hks_times: ", t.hks_times, " is outside [1, ", options_.max_hks_times, "]"));
+    }
+    return absl::OkStatus();
+  }
+  return needModel(t.model, ModelTask::kSignals, "model");
+}
+
+absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry::Progress& progress) {
+  if (absl::Status s = validate(spec); !s.ok()) return s;
+  const auto start = std::chrono::steady_clock::now();
+  try {
+    torch::NoGradGuard no_grad;
+    TaskResult result = std::visit(
+        [&](const auto& task) -> TaskResult {
+          using T = std::decay_t<decltype(task)>;
+          if constexpr (std::is_same_v<T, ComputeOperatorsTask>) return computeOperators(task, progress);
+          if constexpr (std::is_same_v<T, DescribeTask>) return describe(task, progress);
+          if constexpr (std::is_same_v<T, DeformTask>) return deform(task, progress);
+          if constexpr (std::is_same_v<T, CorrespondTask>) return correspond(task, progress);
+        },
+        spec);
+    result.compute_seconds = secondsSince(start);
+    return result;
+  } catch (const StatusError& e) {
+    return e.status;
+  } catch (const GeometryError& e) {
+    return geometry::toStatus(e);
+  } catch (const c10::Error& e) {
+    return absl::InternalError(absl::StrCat("model: ", e.what_without_backtrace()));
+  } catch (const std::exception& e) {
+    return absl::InternalError(e.what());
+  }
+}
+
+TaskRunner::Prepared TaskRunner::operators(const MeshRef& mesh, const OperatorRequest& request,
+                                           const geometry::Progress& progress, TaskResult* result) {
+  const auto start = std::chrono::steady_clock::now();
+  const geometry::OperatorOptions options = operatorOptions(request);
+  Prepared p;
+  const cache::Digest key = cache::operatorKey(*mesh.mesh, options);
+  p.key = cache::toHex(key);
+  absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(key);
+  if (hit.ok()) {
+    p.ops = *hit;
+  } else {
+    absl::StatusOr<cache::OperatorSetPtr> got = cache_.get(*mesh.mesh, options, progress);
+    if (!got.ok()) fail(got.status());
+    p.ops = *got;
+    result->operators_cached = false;
+    const geometry::OperatorTimings& t = p.ops->timings;
+    auto& s = result->operator_stages.seconds;
+    s["laplacian"] += t.laplacian;
+    s["mass"] += t.mass;
+    s["face_gradient"] += t.face_gradient;
+    s["frames_gradients"] += t.frames_gradients;
+    s["eigenpairs"] += t.eigenpairs;
+  }
+  result->operator_seconds += secondsSince(start);
+  return p;
+}
+
+std::shared_ptr<const nn::MeshTensors> TaskRunner::tensorsFor(const MeshRef& mesh, const Prepared& prepared) {
+  const std::string& key = prepared.key;
+  {
+    std::lock_guard<std::mutex> lock(tensors_mutex_);
+    for (auto it = tensors_.begin(); it != tensors_.end(); ++it) {
+      if (it->first == key) {
+        tensors_.splice(tensors_.begin(), tensors_, it);
+        return it->second;
+      }
+    }
+  }
+  auto tensors = std::make_shared<const nn::MeshTensors>(nn::makeMeshTensors(*mesh.mesh, *prepared.ops));
+  std::lock_guard<std::mutex> lock(tensors_mutex_);
+  tensors_.emplace_front(key, tensors);
+  while (int(tensors_.size()) > std::max(0, options_.mesh_tensor_entries)) tensors_.pop_back();
+  return tensors;
+}
+
+torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh, const Prepared& prepared,
+                                  const torch::Tensor& pose, const geometry::Progress& progress, TaskResult* result) {
+  const auto start = std::chrono::steady_clock::now();
+  const auto tensors = tensorsFor(mesh, prepared);
+  nn::ModelInput input;
+  input.mesh = tensors.get();
+  input.features = modelFeatures(model.model->config, *mesh.mesh, *prepared.ops);
+  input.pose = pose;
+  nn::MeshModel network = model.model;  // shares the module; forward is read-only under NoGradGuard
+  std::vector<nn::ModelOutput> out = network->forward({input}, progress);
+  result->model_seconds += secondsSince(start);
+  result->model = model.qualifiedName();
+  return out[0].values;
+}
+
+TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress) {
+  TaskResult r;
+  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  r.mesh_id = task.mesh.id;
+  r.num_vertices = p.ops->num_vertices;
+  r.num_faces = p.ops->faces.rows();
+  if (task.return_eigenvalues) {
+    r.eigenvalues.assign(p.ops->eigenbasis.values.data(), p.ops->eigenbasis.values.data() + p.ops->eigenbasis.values.size());
+  }
+  r.scalars["eigenpairs"] = double(p.ops->eigenbasis.values.size());
+  r.scalars["mean_edge_length"] = p.ops->meanEdgeLength();
+  r.scalars["total_area"] = p.ops->face_areas.sum();
+  r.scalars["mollification_epsilon"] = p.ops->mollification_epsilon;
+  r.scalars["operator_bytes"] = double(p.ops->bytes());
+  if (p.ops->eigenbasis.values.size() > 0) r.scalars["eigen_max_residual"] = p.ops->eigenbasis.max_residual;
+  return r;
+}
+
+TaskResult TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
+  TaskResult r;
+  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  r.mesh_id = task.mesh.id;
+  r.num_vertices = p.ops->num_vertices;
+  r.num_faces = p.ops->faces.rows();
+  progress.check("describe", 0.0);
+  switch (task.kind) {
+    case DescriptorKind::kExactHks: {
+      requireEigenpairs(*p.ops, "exact HKS");
+      const Eigen::VectorXd times = geometry::hksTimes(p.ops->eigenbasis.values, task.hks_times);
+      geometry::HksOptions o;
+      o.scaled = task.hks_scaled;
+      r.arrays.push_back(floatArray("hks", nn::toTensor(geometry::heatKernelSignature(p.ops->eigenbasis, times, o))));
+      for (int i = 0; i < times.size(); ++i) r.scalars[absl::StrCat("hks_time_", i)] = times[i];
+      break;
+    }
+    case DescriptorKind::kPredictedHks: {
+      const auto model = *models_.resolve(task.model, ModelTask::kHks);
+      r.arrays.push_back(floatArray("hks", predict(*model, task.mesh, p, {}, progress, &r)));
+      break;
+    }
+    case DescriptorKind::kCanonicalSignals:
+    case DescriptorKind::kFeatures: {
+      const auto model = *models_.resolve(task.model, ModelTask::kSignals);
+      torch::Tensor y = predict(*model, task.mesh, p, {}, progress, &r);
+      if (task.kind == DescriptorKind::kFeatures) {
+        r.arrays.push_back(floatArray("features", normalizeRows(y)));
+      } else {
+        r.arrays.push_back(floatArray("signals", y));
+      }
+      break;
+    }
+  }
+  return r;
+}
+
+TaskResult TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
+  TaskResult r;
+  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  r.mesh_id = task.mesh.id;
+  r.num_vertices = p.ops->num_vertices;
+  r.num_faces = p.ops->faces.rows();
+  const auto model = *models_.resolve(task.model, ModelTask::kDeform);
+  const torch::Tensor pose = torch::from_blob(const_cast<float*>(task.pose.data()), {int64_t(task.pose.size())},
+                                              torch::kFloat32).clone();
+  const torch::Tensor out = predict(*model, task.mesh, p, pose, progress, &r);
+  if (model->model->config.head != nn::HeadType::kNjf) {
+    r.arrays.push_back(floatArray("positions", out));
+    return r;
+  }
+  const Normalization n = unitAreaNormalization(*task.mesh.mesh, p.ops->M);
+  const geometry::Vertices V = denormalizePositions(out, n);
+  r.arrays.push_back(floatArray("positions", nn::toTensor(V)));
+  r.scalars["max_displacement"] = (V - task.mesh.mesh->V).rowwise().norm().maxCoeff();
+  return r;
+}
+
+TaskResult TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
+  TaskResult r;
+  const Prepared src = operators(task.source, task.operators, progress, &r);
+  const Prepared tgt = operators(task.target, task.operators, progress, &r);
+  r.mesh_id = task.target.id;
+  r.num_vertices = tgt.ops->num_vertices;
+  r.num_faces = tgt.ops->faces.rows();
+  torch::Tensor fs, ft;
+  if (task.use_hks) {
+    requireEigenpairs(*src.ops, "HKS correspondence");
+    requireEigenpairs(*tgt.ops, "HKS correspondence");
+    std::tie(fs, ft) = hksFeatures(*src.ops, *tgt.ops, task.hks_times);
+  } else {
+    const auto model = *models_.resolve(task.model, ModelTask::kSignals);
+    fs = predict(*model, task.source, src, {}, progress, &r);
+    ft = predict(*model, task.target, tgt, {}, progress, &r);
+  }
+  progress.check("correspond", 0.0);
+  const auto start = std::chrono::steady_clock::now();
+  const NearestNeighbors nn = nearestNeighbors(normalizeRows(ft), normalizeRows(fs));
+  r.arrays.push_back(indexArray("source_vertex", nn.index));
+  r.arrays.push_back(floatArray("distance", nn.distance.unsqueeze(1)));
+  r.scalars["mean_distance"] = nn.distance.mean().item<double>();
+  r.scalars["search_seconds"] = secondsSince(start);
+  return r;
+}
+
+}  // namespace meshattn::tasks

@@ -1,0 +1,74 @@
+// TaskRunner: runs one task on the worker side: operators through the cache, then HKS, a model's
+// forward pass or a correspondence search, into a TaskResult.
+//
+// Thread safe: several workers share one runner. Mesh tensors (float copies of the operators and
+// the Poisson factor) are kept in a small LRU keyed by the operator cache key, so a repeated
+// request on a cached mesh does no setup work. `progress` is checked between stages and inside the
+// operators and the network (cancellation and deadlines stop the work there).
+#pragma once
+
+#include <list>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "worker/cache/operator_cache.h"
+#include "worker/geometry/progress.h"
+#include "worker/nn/mesh_tensors.h"
+#include "worker/pool/worker_pool.h"
+#include "worker/tasks/model_registry.h"
+#include "worker/tasks/task.h"
+
+namespace meshattn::tasks {
+
+struct TaskRunnerOptions {
+  int mesh_tensor_entries = 16;  // meshes whose tensors stay prepared
+  int max_eigenpairs = 512;      // upper limit on OperatorRequest::eigenpairs
+  int max_hks_times = 256;
+};
+
+class TaskRunner : public pool::JobExecutor {
+ public:
+  TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models, TaskRunnerOptions options = {});
+
+  // Checks what can be checked before queueing: models exist and fit the task, pose length,
+  // option ranges. INVALID_ARGUMENT (with the field) or NOT_FOUND.
+  absl::Status validate(const TaskSpec& spec) const;
+
+  // Runs a task. Errors: INVALID_ARGUMENT for a mesh the operators refuse, CANCELLED when
+  // `progress` reports cancellation, INTERNAL for a bug.
+  absl::StatusOr<TaskResult> run(const TaskSpec& spec, const geometry::Progress& progress);
+
+  // JobExecutor: sets a worker thread's OpenMP (and so LibTorch, OpenBLAS, CHOLMOD) thread
+  // count; runs a job's spec with the job's progress (cancellation, deadline).
+  void prepareThread(int threads) override;
+  absl::StatusOr<TaskResult> execute(pool::Job& job) override;
+
+ private:
+  struct Prepared {
+    std::string key;  // operator cache key (hex)
+    cache::OperatorSetPtr ops;
+  };
+  Prepared operators(const MeshRef& mesh, const OperatorRequest& request, const geometry::Progress& progress,
+                     TaskResult* result);
+  std::shared_ptr<const nn::MeshTensors> tensorsFor(const MeshRef& mesh, const Prepared& prepared);
+  torch::Tensor predict(const ServedModel& model, const MeshRef& mesh, const Prepared& prepared,
+                        const torch::Tensor& pose, const geometry::Progress& progress, TaskResult* result);
+
+  TaskResult computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress);
+  TaskResult describe(const DescribeTask& task, const geometry::Progress& progress);
+  TaskResult deform(const DeformTask& task, const geometry::Progress& progress);
+  TaskResult correspond(const CorrespondTask& task, const geometry::Progress& progress);
+
+  cache::OperatorCache& cache_;
+  const ModelRegistry& models_;
+  TaskRunnerOptions options_;
+  std::mutex tensors_mutex_;
+  std::list<std::pair<std::string, std::shared_ptr<const nn::MeshTensors>>> tensors_;  // most recent first
+};
+
+// The operator options a request maps to (the cache key uses them).
+geometry::OperatorOptions operatorOptions(const OperatorRequest& request);
+
+}  // namespace meshattn::tasks
