@@ -136,13 +136,46 @@ add_library(meshattn_service
 target_link_libraries(meshattn_service PUBLIC meshattn_worker prometheus-cpp::core absl::strings PRIVATE OpenSSL::Crypto)
 meshattn_target_warnings(meshattn_service)
 
+add_library(meshattn_server
+  server/status_mapping.cpp
+  server/bearer_auth.cpp
+  server/proto_conversion.cpp
+  server/grpc_service.cpp
+  server/server_config.cpp
+  server/structured_log.cpp
+  server/metrics_endpoint.cpp
+  server/meshattn_server.cpp
+)
+target_link_libraries(meshattn_server
+  PUBLIC meshattn_service meshattn_proto gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::core
+  PRIVATE OpenSSL::Crypto)
+meshattn_target_warnings(meshattn_server)
+
+# --- client: the C++ client library (proto + gRPC only) and the meshattn CLI -----------------
+add_library(meshattn_client client/meshattn_client.cpp)
+target_include_directories(meshattn_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(meshattn_client PUBLIC meshattn_proto absl::statusor absl::strings)
+meshattn_target_warnings(meshattn_client)
+
+add_library(meshattn_progress_bar tools/progress_bar.cpp)
+target_include_directories(meshattn_progress_bar PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+meshattn_target_warnings(meshattn_progress_bar)
+
+add_executable(meshattn client/cli/meshattn_main.cpp client/cli/colormap.cpp)
+target_link_libraries(meshattn PRIVATE meshattn_client meshattn_geometry meshattn_progress_bar nlohmann_json::nlohmann_json)
+meshattn_target_warnings(meshattn)
+
+add_executable(meshattn-server server/main.cpp)
+target_link_libraries(meshattn-server PRIVATE meshattn_server meshattn_runtime)
+meshattn_target_warnings(meshattn-server)
+
 # --- executables -------------------------------------------------------------------------
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp)
 target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
 meshattn_target_warnings(meshattn-bench)
 
-add_executable(meshattn-operators tools/meshattn_operators_main.cpp tools/progress_bar.cpp)
-target_link_libraries(meshattn-operators PRIVATE meshattn_cache meshattn_runtime)
+add_executable(meshattn-operators tools/meshattn_operators_main.cpp)
+target_link_libraries(meshattn-operators PRIVATE meshattn_cache meshattn_runtime meshattn_progress_bar)
 meshattn_target_warnings(meshattn-operators)
 
 # --- tests -------------------------------------------------------------------------------

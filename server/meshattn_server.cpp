@@ -1,0 +1,140 @@
+#include "server/meshattn_server.h"
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/server_credentials.h>
+#include <grpcpp/server_builder.h>
+#include <prometheus/registry.h>
+
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "server/structured_log.h"
+
+namespace meshattn::server {
+
+namespace {
+
+absl::StatusOr<std::string> readPem(const std::string& path, const char* what) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot read the ", what, " file ", path));
+  std::stringstream s;
+  s << in.rdbuf();
+  if (s.str().find("-----BEGIN") == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(path, " is not a PEM file (", what, ")"));
+  }
+  return s.str();
+}
+
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials(const ServerConfig& c) {
+  if (c.tls_cert.empty()) return grpc::InsecureServerCredentials();
+  grpc::SslServerCredentialsOptions o;
+  absl::StatusOr<std::string> cert = readPem(c.tls_cert, "TLS certificate");
+  if (!cert.ok()) return cert.status();
+  absl::StatusOr<std::string> key = readPem(c.tls_key, "TLS key");
+  if (!key.ok()) return key.status();
+  o.pem_key_cert_pairs.push_back({*key, *cert});
+  if (!c.tls_client_ca.empty()) {
+    absl::StatusOr<std::string> ca = readPem(c.tls_client_ca, "client CA");
+    if (!ca.ok()) return ca.status();
+    o.pem_root_certs = *ca;
+    o.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+  }
+  return grpc::SslServerCredentials(o);
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<MeshattnServer>> MeshattnServer::start(const ServerConfig& config) {
+  std::unique_ptr<MeshattnServer> s(new MeshattnServer());
+  s->config_ = config;
+  s->registry_ = std::make_shared<prometheus::Registry>();
+  s->metrics_ = std::make_unique<ServiceMetrics>(*s->registry_);
+  if (!config.metrics_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint = MetricsEndpoint::start(config.metrics_listen);
+    if (!endpoint.ok()) return endpoint.status();
+    s->exposer_ = *std::move(endpoint);
+    s->exposer_->add(s->registry_);
+  }
+  if (!config.auth_tokens_file.empty()) {
+    absl::StatusOr<std::vector<std::string>> tokens = readTokens(config.auth_tokens_file);
+    if (!tokens.ok()) return tokens.status();
+    s->auth_ = std::make_unique<BearerAuth>(*tokens);
+  }
+  s->grpc_service_ = std::make_unique<GrpcService>(s->auth_.get(), s->metrics_.get());
+
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds = credentials(config);
+  if (!creds.ok()) return creds.status();
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(config.listen, *creds, &s->port_);
+  builder.RegisterService(s->grpc_service_.get());
+  builder.SetMaxReceiveMessageSize(int(config.max_receive_message_bytes));
+  s->server_ = builder.BuildAndStart();
+  if (!s->server_ || s->port_ == 0) return absl::UnavailableError(absl::StrCat("cannot listen on ", config.listen));
+  auto* health = s->server_->GetHealthCheckService();
+  health->SetServingStatus("", false);
+  health->SetServingStatus("meshattn.v1.MeshAttn", false);
+  logEvent(LogLevel::kInfo, "listening",
+           {{"address", config.listen}, {"port", s->port_}, {"tls", !config.tls_cert.empty()},
+            {"mtls", !config.tls_client_ca.empty()}, {"auth", s->auth_ != nullptr}, {"metrics", config.metrics_listen}});
+  return s;
+}
+
+MeshattnServer::~MeshattnServer() { stop(); }
+
+int MeshattnServer::metricsPort() const {
+  return exposer_ ? exposer_->port() : 0;
+}
+
+absl::Status MeshattnServer::loadAndServe(std::unique_ptr<tasks::ModelRegistry> models) {
+  if (!models) {
+    absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> loaded = tasks::ModelRegistry::load(config_.models);
+    if (!loaded.ok()) return loaded.status();
+    models = *std::move(loaded);
+  }
+  for (const auto& m : models->models()) {
+    logEvent(LogLevel::kInfo, "model_loaded",
+             {{"model", m->qualifiedName()}, {"task", tasks::toString(m->card.task)}, {"architecture", m->architecture()},
+              {"parameters", m->parameters}});
+  }
+  absl::StatusOr<std::unique_ptr<InferenceService>> service =
+      InferenceService::create(config_.service, std::move(models), metrics_.get());
+  if (!service.ok()) return service.status();
+  service_ = *std::move(service);
+  cache_collector_ = std::make_shared<OperatorCacheCollector>(service_->operatorCache());
+  if (exposer_) exposer_->add(cache_collector_);
+  grpc_service_->attach(service_.get());
+  auto* health = server_->GetHealthCheckService();
+  health->SetServingStatus("", true);
+  health->SetServingStatus("meshattn.v1.MeshAttn", true);
+  logEvent(LogLevel::kInfo, "serving",
+           {{"workers", config_.service.workers}, {"threads_per_worker", service_->threadsPerWorker()},
+            {"queue_capacity", config_.service.queue_capacity}, {"meshes_stored", service_->meshStore().size()},
+            {"models", service_->models().models().size()}});
+  return absl::OkStatus();
+}
+
+void MeshattnServer::stop() {
+  if (stopped_ || !server_) return;
+  stopped_ = true;
+  auto* health = server_->GetHealthCheckService();
+  health->SetServingStatus("", false);
+  health->SetServingStatus("meshattn.v1.MeshAttn", false);
+  logEvent(LogLevel::kInfo, "draining", {{"grace_seconds", config_.grace_seconds}});
+  if (config_.drain_delay_seconds > 0) {
+    std::this_thread::sleep_for(std::chrono::duration<double>(config_.drain_delay_seconds));
+  }
+  const auto grace = std::chrono::milliseconds(int64_t(config_.grace_seconds * 1000));
+  std::thread drainer;
+  if (service_) drainer = std::thread([this, grace] { service_->drain(grace); });
+  server_->Shutdown(std::chrono::system_clock::now() + grace + std::chrono::seconds(2));
+  if (drainer.joinable()) drainer.join();
+  server_->Wait();
+  logEvent(LogLevel::kInfo, "stopped");
+}
+
+}  // namespace meshattn::server

@@ -1,0 +1,64 @@
+// MeshattnServer: the assembled server (gRPC, health, reflection, metrics exposer, the
+// InferenceService), used by meshattn-server's main and by the integration tests.
+//
+// Start-up order: the gRPC port opens first with health NOT_SERVING and every meshattn call
+// UNAVAILABLE; then the models load and the service starts; then health turns SERVING. Stop:
+// health NOT_SERVING, optional delay (so load balancers notice), then the service drains (queued
+// and running work may finish within the grace period, then it is cancelled) while gRPC stops
+// accepting calls and waits for the streams to end.
+#pragma once
+
+#include <grpcpp/server.h>
+
+#include <memory>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "server/bearer_auth.h"
+#include "server/grpc_service.h"
+#include "server/metrics_endpoint.h"
+#include "server/server_config.h"
+
+namespace prometheus {
+class Registry;
+}  // namespace prometheus
+
+namespace meshattn::server {
+
+class MeshattnServer {
+ public:
+  // Opens the ports (health NOT_SERVING). Fails naming the address, the certificate file, ...
+  static absl::StatusOr<std::unique_ptr<MeshattnServer>> start(const ServerConfig& config);
+  ~MeshattnServer();
+
+  // Loads the models (or uses `models` when given: tests), starts the service, turns health
+  // SERVING.
+  absl::Status loadAndServe(std::unique_ptr<tasks::ModelRegistry> models = nullptr);
+
+  // Graceful stop (idempotent).
+  void stop();
+  void wait() { server_->Wait(); }
+
+  int port() const { return port_; }
+  int metricsPort() const;
+  InferenceService* service() { return service_.get(); }
+  prometheus::Registry& registry() { return *registry_; }
+  MetricsEndpoint* metrics() { return exposer_.get(); }
+
+ private:
+  MeshattnServer() = default;
+
+  ServerConfig config_;
+  std::shared_ptr<prometheus::Registry> registry_;
+  std::unique_ptr<ServiceMetrics> metrics_;
+  std::unique_ptr<MetricsEndpoint> exposer_;
+  std::unique_ptr<BearerAuth> auth_;
+  std::unique_ptr<GrpcService> grpc_service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<InferenceService> service_;
+  std::shared_ptr<OperatorCacheCollector> cache_collector_;
+  int port_ = 0;
+  bool stopped_ = false;
+};
+
+}  // namespace meshattn::server
