@@ -151,6 +151,10 @@ target_link_libraries(meshattn_server
   PRIVATE OpenSSL::Crypto)
 meshattn_target_warnings(meshattn_server)
 
+add_executable(meshattn-model tools/meshattn_model_main.cpp)
+target_link_libraries(meshattn-model PRIVATE meshattn_worker)
+meshattn_target_warnings(meshattn-model)
+
 # --- client: the C++ client library (proto + gRPC only) and the meshattn CLI -----------------
 add_library(meshattn_client client/meshattn_client.cpp)
 target_include_directories(meshattn_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

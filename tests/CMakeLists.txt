@@ -38,3 +38,11 @@ meshattn_add_test(cross_attention_test worker/nn/cross_attention_test.cpp nn mes
 meshattn_add_test(mesh_autograd_test worker/nn/mesh_autograd_test.cpp nn meshattn_nn)
 meshattn_add_test(poisson_block_test worker/nn/poisson_block_test.cpp nn meshattn_nn)
 meshattn_add_test(model_test worker/nn/model_test.cpp nn meshattn_nn)
+
+# Service: in-process server on loopback ports, C++ client, small models built by the fixture.
+add_library(meshattn_service_fixture STATIC service_fixture.cpp)
+target_include_directories(meshattn_service_fixture PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_client GTest::gtest)
+meshattn_target_warnings(meshattn_service_fixture)
+
+meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)

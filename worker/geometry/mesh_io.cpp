@@ -50,6 +50,7 @@ class SoupImporter final : public OpenMesh::IO::BaseImporter {
     return VH(static_cast<int>(points_.size()) - 1);
   }
   VH add_vertex() override { return add_vertex(OpenMesh::Vec3d(0, 0, 0)); }
+  size_t vertexCount() const { return points_.size(); }
   HH add_edge(VH, VH) override { return HH(); }
   FH add_face(const VHandles& idx) override {
     if (idx.size() < 3) {
@@ -230,6 +231,41 @@ std::string stripOffComments(std::string_view bytes) {
     pos = end + 1;
   }
   return out;
+}
+
+// Every "v x y z" line must have given a vertex: compares the count of vertex lines with what the
+// parser kept and names the first line whose coordinates are not finite numbers.
+absl::Status checkObjVertexLines(std::string_view bytes, size_t parsed, const std::string& what) {
+  size_t lines = 0, pos = 0, line_number = 0, first_bad = 0;
+  std::string first_bad_text;
+  while (pos < bytes.size()) {
+    size_t end = bytes.find('\n', pos);
+    if (end == std::string_view::npos) end = bytes.size();
+    ++line_number;
+    std::string_view line = bytes.substr(pos, end - pos);
+    const size_t start = line.find_first_not_of(" \t");
+    if (start != std::string_view::npos && line.size() > start + 1 && line[start] == 'v' &&
+        (line[start + 1] == ' ' || line[start + 1] == '\t')) {
+      ++lines;
+      if (first_bad == 0) {
+        std::istringstream in{std::string(line.substr(start + 2))};
+        double x, y, z;
+        if (!(in >> x >> y >> z) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) {
+          first_bad = line_number;
+          first_bad_text = std::string(line.substr(0, 60));
+        }
+      }
+    }
+    pos = end + 1;
+  }
+  if (first_bad > 0) {
+    return absl::InvalidArgumentError(absl::StrCat(what, ": line ", first_bad, " \"", first_bad_text,
+                                                   "\" has non-finite or missing coordinates"));
+  }
+  if (lines != parsed) {
+    return absl::InvalidArgumentError(absl::StrCat(what, ": ", lines, " vertex lines but ", parsed, " vertices parsed"));
+  }
+  return absl::OkStatus();
 }
 
 bool isBinaryOff(std::string_view bytes) {
@@ -492,6 +528,11 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
     return absl::InvalidArgumentError(absl::StrCat(
         what, ": not a valid ", toString(options.format), " file",
         diagnostics.empty() ? "" : absl::StrCat(" (", diagnostics, ")")));
+  }
+  if (options.format == MeshFormat::kObj) {
+    // OpenMesh skips a "v" line whose coordinates do not parse ("v nan 0 0"); every later index
+    // would then point one vertex off. Refuse instead, naming the line.
+    if (absl::Status s = checkObjVertexLines(bytes, soup.vertexCount(), what); !s.ok()) return s;
   }
   return finishSoup(soup, what, options, options.format);
 }

@@ -74,6 +74,19 @@ std::string modelCardToJson(const ModelCard& card) {
   return j.dump(2);
 }
 
+absl::Status saveModelWithCard(const std::string& folder, const ModelCard& card, nn::MeshModel& model) {
+  if (card.name.empty() || card.package.empty()) return absl::InvalidArgumentError("model card needs a name and a package");
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", folder, ": ", ec.message()));
+  if (absl::Status s = nn::saveModel((fs::path(folder) / card.package).string(), model); !s.ok()) return s;
+  const fs::path card_path = fs::path(folder) / (card.name + ".json");
+  std::ofstream out(card_path);
+  out << modelCardToJson(card) << "\n";
+  if (!out) return absl::InternalError(absl::StrCat("cannot write ", card_path.string()));
+  return absl::OkStatus();
+}
+
 std::string ServedModel::architecture() const {
   const nn::ModelConfig& c = model->config;
   std::string a = c.backbone == nn::Backbone::kPoissonNet ? "poissonnet" : "diffusionnet";

@@ -37,6 +37,10 @@ struct ModelCard {
 absl::StatusOr<ModelCard> parseModelCard(const std::string& json);
 std::string modelCardToJson(const ModelCard& card);
 
+// Writes `card.package` (the model package) and `<card.name>.json` into `folder` (created if
+// needed): what the trainer and meshattn-model produce and ModelRegistry::load reads.
+absl::Status saveModelWithCard(const std::string& folder, const ModelCard& card, nn::MeshModel& model);
+
 struct ServedModel {
   ModelCard card;
   nn::MeshModel model{nullptr};  // eval mode; inference only under torch::NoGradGuard

@@ -85,7 +85,6 @@ absl::StatusOr<TaskResult> TaskRunner::execute(pool::Job& job) { return run(job.
 void TaskRunner::prepareThread(int threads) {
   at::get_num_threads();  // LibTorch's per-thread lazy init first, so it does not override ours
   omp_set_num_threads(std::max(1, threads));
-  at::set_num_interop_threads(1);
 }
 
 absl::Status TaskRunner::validate(const TaskSpec& spec) const {
