@@ -46,3 +46,7 @@ target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_c
 meshattn_target_warnings(meshattn_service_fixture)
 
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)
+meshattn_add_test(mesh_store_test server/mesh_store_test.cpp service meshattn_service_fixture)
+meshattn_add_test(upload_session_test server/upload_session_test.cpp service meshattn_service)
+meshattn_add_test(job_queue_test worker/pool/job_queue_test.cpp service meshattn_worker)
+meshattn_add_test(nearest_neighbors_test worker/tasks/nearest_neighbors_test.cpp service meshattn_worker)

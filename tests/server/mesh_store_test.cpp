@@ -1,0 +1,95 @@
+#include "server/mesh_store.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "tests/service_fixture.h"
+#include "tests/test_meshes.h"
+
+namespace meshattn::server {
+namespace {
+
+geometry::LoadedMesh loaded(const geometry::SurfaceMesh& m) { return geometry::cleanMesh(m, {}); }
+
+TEST(MeshStore, IdsAreContentHashesAndPutIsIdempotent) {
+  const std::string dir = testing::freshDirectory("store");
+  auto store = *MeshStore::open({dir});
+  for (const auto& [name, mesh, closed] : testing::testMeshes()) {
+    auto first = store->put(loaded(mesh), name, "obj", 10);
+    ASSERT_TRUE(first.ok()) << name << ": " << first.status();
+    EXPECT_TRUE(first->created);
+    EXPECT_TRUE(MeshStore::checkId(first->record.id).ok());
+    EXPECT_EQ(first->record.id, MeshStore::meshId(mesh));
+    auto second = store->put(loaded(mesh), "other name", "ply", 20);
+    ASSERT_TRUE(second.ok());
+    EXPECT_FALSE(second->created);
+    EXPECT_EQ(second->record.name, name);
+    auto back = store->mesh(first->record.id);
+    ASSERT_TRUE(back.ok());
+    EXPECT_EQ((*back)->V, mesh.V);
+    EXPECT_EQ((*back)->F, mesh.F);
+  }
+  EXPECT_EQ(store->size(), int64_t(testing::testMeshes().size()));
+}
+
+TEST(MeshStore, SurvivesReopeningAndDetectsCorruption) {
+  const std::string dir = testing::freshDirectory("store");
+  const geometry::SurfaceMesh& torus = testing::testMeshes()[0].mesh;
+  std::string id;
+  {
+    auto store = *MeshStore::open({dir});
+    id = store->put(loaded(torus), "torus", "obj", 1)->record.id;
+  }
+  {
+    auto store = *MeshStore::open({dir, /*memory_budget_bytes=*/0});
+    auto r = store->record(id);
+    ASSERT_TRUE(r.ok());
+    EXPECT_EQ(r->name, "torus");
+    EXPECT_EQ(r->report.genus, 1);
+    EXPECT_EQ((*store->mesh(id))->V, torus.V);
+  }
+  // Flip one byte of the data file: the store reports DATA_LOSS and forgets the entry.
+  const std::string path = dir + "/" + id + ".mesh";
+  std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+  f.seekp(100);
+  f.put('\x7f');
+  f.close();
+  auto store = *MeshStore::open({dir, 0});
+  EXPECT_EQ(store->mesh(id).status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_EQ(store->record(id).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_FALSE(std::filesystem::exists(path));
+}
+
+TEST(MeshStore, RefusesBadIdsAndUnusableMeshes) {
+  auto store = *MeshStore::open({testing::freshDirectory("store")});
+  EXPECT_EQ(store->record("../../etc/passwd").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(store->record(std::string(64, 'f')).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->remove(std::string(64, 'f')).code(), absl::StatusCode::kNotFound);
+  geometry::SurfaceMesh nan = testing::testMeshes()[0].mesh;
+  nan.V(5, 1) = std::nan("");
+  const absl::Status s = store->put(loaded(nan), "nan", "obj", 1).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("vertex 5"), std::string::npos) << s;
+  EXPECT_EQ(store->size(), 0);
+}
+
+TEST(MeshRecord, JsonRoundTrip) {
+  MeshRecord r;
+  r.id = std::string(64, 'a');
+  r.name = "x";
+  r.format = "ply";
+  r.num_vertices = 3;
+  r.report = geometry::validateMesh(testing::testMeshes()[1].mesh);
+  r.created_at = std::chrono::system_clock::time_point(std::chrono::milliseconds(1234567));
+  auto back = meshRecordFromJson(meshRecordToJson(r));
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->report.boundary_loops, r.report.boundary_loops);
+  EXPECT_EQ(back->report.bounding_box.max, r.report.bounding_box.max);
+  EXPECT_EQ(back->created_at, r.created_at);
+  EXPECT_EQ(meshRecordFromJson("{").status().code(), absl::StatusCode::kDataLoss);
+}
+
+}  // namespace
+}  // namespace meshattn::server

@@ -1,0 +1,124 @@
+#include "worker/pool/job_queue.h"
+
+#include <gtest/gtest.h>
+
+#include <thread>
+
+#include "worker/geometry/geometry_error.h"
+#include "worker/pool/worker_pool.h"
+
+namespace meshattn::pool {
+namespace {
+
+JobPtr job(const std::string& id, int priority, std::optional<Clock::time_point> deadline = std::nullopt) {
+  return std::make_shared<Job>(id, tasks::ComputeOperatorsTask{}, priority, deadline);
+}
+
+TEST(JobQueue, HigherPriorityFirstThenFifo) {
+  JobQueue q(JobQueueOptions{10});
+  ASSERT_TRUE(q.push(job("a", 0)).ok());
+  ASSERT_TRUE(q.push(job("b", 5)).ok());
+  ASSERT_TRUE(q.push(job("c", 0)).ok());
+  ASSERT_TRUE(q.push(job("d", 5)).ok());
+  std::string order;
+  for (int i = 0; i < 4; ++i) order += q.next()->id();
+  EXPECT_EQ(order, "bdac");
+}
+
+TEST(JobQueue, FullIsResourceExhaustedAndClosedIsUnavailable) {
+  JobQueue q(JobQueueOptions{2});
+  ASSERT_TRUE(q.push(job("a", 0)).ok());
+  ASSERT_TRUE(q.push(job("b", 0)).ok());
+  EXPECT_EQ(q.push(job("c", 0)).code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(q.size(), 2);
+  q.close(/*cancel_queued=*/false);
+  EXPECT_EQ(q.push(job("d", 0)).code(), absl::StatusCode::kUnavailable);
+  EXPECT_EQ(q.next()->id(), "a");  // closed queues still drain
+  EXPECT_EQ(q.next()->id(), "b");
+  EXPECT_EQ(q.next(), nullptr);
+}
+
+TEST(JobQueue, CancelledAndExpiredJobsAreDroppedBeforeCompute) {
+  JobQueue q;
+  JobPtr cancelled = job("cancelled", 0);
+  JobPtr expired = job("expired", 0, Clock::now() - std::chrono::seconds(1));
+  JobPtr live = job("live", 0);
+  for (const JobPtr& j : {cancelled, expired, live}) ASSERT_TRUE(q.push(j).ok());
+  EXPECT_EQ(q.position(*live), 2);
+  cancelled->cancel();
+  EXPECT_EQ(q.next()->id(), "live");
+  EXPECT_EQ(cancelled->snapshot().state, JobState::kCancelled);
+  EXPECT_EQ(expired->snapshot().state, JobState::kExpired);
+  EXPECT_EQ(expired->snapshot().status.code(), absl::StatusCode::kDeadlineExceeded);
+}
+
+TEST(JobQueue, CloseWithCancelEndsQueuedJobs) {
+  JobQueue q;
+  JobPtr a = job("a", 0);
+  ASSERT_TRUE(q.push(a).ok());
+  q.close(/*cancel_queued=*/true);
+  EXPECT_EQ(a->snapshot().state, JobState::kCancelled);
+  EXPECT_EQ(q.next(), nullptr);
+}
+
+TEST(Job, StatesAndListeners) {
+  JobPtr j = job("j", 0);
+  int calls = 0;
+  const uint64_t token = j->subscribe([&] { ++calls; });
+  j->markRunning();
+  j->setProgress("eigenpairs", 0.5);
+  EXPECT_EQ(j->snapshot().stage, "eigenpairs");
+  j->finish(tasks::TaskResult{});
+  EXPECT_EQ(j->snapshot().state, JobState::kSucceeded);
+  EXPECT_FALSE(j->cancel());  // already over
+  j->finish(absl::InternalError("late"));  // only the first finish counts
+  EXPECT_EQ(j->snapshot().state, JobState::kSucceeded);
+  EXPECT_EQ(calls, 3);
+  j->unsubscribe(token);
+  j->setProgress("x", 1);
+  EXPECT_EQ(calls, 3);
+}
+
+TEST(Job, ProgressStopsAtTheDeadline) {
+  JobPtr j = job("j", 0, Clock::now() + std::chrono::milliseconds(30));
+  geometry::Progress p = j->progress();
+  EXPECT_NO_THROW(p.check("stage", 0.1));
+  std::this_thread::sleep_for(std::chrono::milliseconds(40));
+  EXPECT_THROW(p.check("stage", 0.2), geometry::GeometryError);
+  j->finish(absl::CancelledError("stopped"));
+  EXPECT_EQ(j->snapshot().state, JobState::kExpired);
+}
+
+class CountingExecutor : public JobExecutor {
+ public:
+  void prepareThread(int threads) override { threads_seen = threads; }
+  absl::StatusOr<tasks::TaskResult> execute(Job& job) override {
+    ++executed;
+    if (job.id() == "fail") return absl::InvalidArgumentError("bad");
+    return tasks::TaskResult{};
+  }
+  std::atomic<int> executed{0};
+  std::atomic<int> threads_seen{0};
+};
+
+TEST(WorkerPool, RunsEveryJobWithinTheThreadBudget) {
+  JobQueue q;
+  CountingExecutor e;
+  std::vector<JobPtr> jobs;
+  for (int i = 0; i < 20; ++i) jobs.push_back(job(i == 7 ? "fail" : std::to_string(i), 0));
+  {
+    WorkerPool pool(q, e, WorkerPoolOptions{2, 4});
+    EXPECT_EQ(pool.threadsPerWorker(), 2);
+    for (const JobPtr& j : jobs) ASSERT_TRUE(q.push(j).ok());
+    q.close(false);
+    pool.join();
+  }
+  EXPECT_EQ(e.executed.load(), 20);
+  EXPECT_EQ(e.threads_seen.load(), 2);
+  for (const JobPtr& j : jobs) {
+    EXPECT_EQ(j->snapshot().state, j->id() == "fail" ? JobState::kFailed : JobState::kSucceeded);
+  }
+}
+
+}  // namespace
+}  // namespace meshattn::pool
