@@ -50,3 +50,13 @@ meshattn_add_test(mesh_store_test server/mesh_store_test.cpp service meshattn_se
 meshattn_add_test(upload_session_test server/upload_session_test.cpp service meshattn_service)
 meshattn_add_test(job_queue_test worker/pool/job_queue_test.cpp service meshattn_worker)
 meshattn_add_test(nearest_neighbors_test worker/tasks/nearest_neighbors_test.cpp service meshattn_worker)
+
+add_executable(meshattn-test-models write_test_models_main.cpp)
+target_link_libraries(meshattn-test-models PRIVATE meshattn_service_fixture)
+meshattn_target_warnings(meshattn-test-models)
+
+# Real clients against a real meshattn-server process: Python (Debian's grpcio) and Node (grpc-js).
+add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test python $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli $<TARGET_FILE_DIR:meshattn-server>)
+set_tests_properties(python_client_test node_client_test cli_client_test PROPERTIES LABELS service TIMEOUT 300)
