@@ -169,6 +169,10 @@ add_executable(meshattn client/cli/meshattn_main.cpp client/cli/colormap.cpp)
 target_link_libraries(meshattn PRIVATE meshattn_client meshattn_geometry meshattn_progress_bar nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn)
 
+add_executable(meshattn-load bench/meshattn_load_main.cpp)
+target_link_libraries(meshattn-load PRIVATE meshattn_client nlohmann_json::nlohmann_json)
+meshattn_target_warnings(meshattn-load)
+
 add_executable(meshattn-server server/main.cpp)
 target_link_libraries(meshattn-server PRIVATE meshattn_server meshattn_runtime)
 meshattn_target_warnings(meshattn-server)

@@ -17,6 +17,16 @@ namespace meshattn::server {
 
 namespace {
 
+// Peak resident set of this process (VmHWM), for the stop log; 0 when unknown.
+int64_t peakResidentBytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::stoll(line.substr(6)) * 1024;
+  }
+  return 0;
+}
+
 absl::StatusOr<std::string> readPem(const std::string& path, const char* what) {
   std::ifstream in(path);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot read the ", what, " file ", path));
@@ -134,7 +144,7 @@ void MeshattnServer::stop() {
   server_->Shutdown(std::chrono::system_clock::now() + grace + std::chrono::seconds(2));
   if (drainer.joinable()) drainer.join();
   server_->Wait();
-  logEvent(LogLevel::kInfo, "stopped");
+  logEvent(LogLevel::kInfo, "stopped", {{"peak_resident_bytes", peakResidentBytes()}});
 }
 
 }  // namespace meshattn::server
