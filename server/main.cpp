@@ -21,6 +21,14 @@ int main(int argc, char** argv) {
     std::cerr << "meshattn-server: " << config.status().message() << "\n" << serverConfigUsage();
     return 2;
   }
+  if (config->check_config) {
+    std::cout << "meshattn-server: configuration OK: listen " << config->listen << ", metrics "
+              << (config->metrics_listen.empty() ? "off" : config->metrics_listen) << ", models " << config->models
+              << ", data " << config->service.data_directory << ", " << config->service.workers << " worker(s), queue "
+              << config->service.queue_capacity << (config->tls_cert.empty() ? "" : ", TLS")
+              << (config->auth_tokens_file.empty() ? "" : ", bearer auth") << "\n";
+    return 0;
+  }
   // SIGTERM / SIGINT are taken by a waiting thread (blocked here, before any thread starts).
   sigset_t signals;
   sigemptyset(&signals);

@@ -74,6 +74,7 @@ std::map<std::string, Setter> setters(ServerConfig& c) {
       {"auth_tokens_file", text(&c.auth_tokens_file)},
       {"max_receive_message_bytes", number(&c.max_receive_message_bytes)},
       {"log_requests", boolean(&c.log_requests)},
+      {"check_config", boolean(&c.check_config)},
   };
 }
 
@@ -154,6 +155,7 @@ std::string serverConfigUsage() {
   --tls_cert=PEM --tls_key=PEM [--tls_client_ca=PEM]   TLS, and mTLS with a client CA
   --auth_tokens_file=FILE       bearer tokens, one per line
   --log_requests                one JSON log line per RPC
+  --check_config                parse the configuration, print a summary and exit
 )";
 }
 

@@ -26,6 +26,7 @@ struct ServerConfig {
   std::string auth_tokens_file;
   int64_t max_receive_message_bytes = int64_t{4} << 20;  // gRPC limit (chunks are 1 MiB)
   bool log_requests = false;                              // one log line per finished RPC
+  bool check_config = false;  // parse the configuration, print it, exit (deploy checks)
 };
 
 // argv without the program name. INVALID_ARGUMENT names the bad key or value.

@@ -60,3 +60,8 @@ add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_
 add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node $<TARGET_FILE_DIR:meshattn-server>)
 add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli $<TARGET_FILE_DIR:meshattn-server>)
 set_tests_properties(python_client_test node_client_test cli_client_test PROPERTIES LABELS service TIMEOUT 300)
+
+# The shipped deployment configuration parses, and the Prometheus files pass promtool.
+add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE_SOURCE_DIR}/deploy/k8s/server.json --check_config)
+add_test(NAME deploy_prometheus_config_test COMMAND promtool check config ${CMAKE_SOURCE_DIR}/deploy/prometheus/prometheus.yml)
+set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PROPERTIES LABELS service)
