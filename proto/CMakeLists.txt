@@ -7,16 +7,21 @@ set(MESHATTN_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
 file(MAKE_DIRECTORY ${MESHATTN_PROTO_OUT})
 get_target_property(MESHATTN_GRPC_PLUGIN gRPC::grpc_cpp_plugin LOCATION)
 
-# grpc.health.v1 (client side: the server's health service is gRPC's default one), from Debian's
-# grpc-proto package.
-find_file(MESHATTN_HEALTH_PROTO grpc/health/v1/health.proto PATHS /usr/share/grpc-proto REQUIRED NO_DEFAULT_PATH)
-add_custom_command(
-  OUTPUT ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.pb.cc ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.pb.h
-         ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.grpc.pb.cc ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.grpc.pb.h
-  COMMAND protobuf::protoc --proto_path=/usr/share/grpc-proto --cpp_out=${MESHATTN_PROTO_OUT}
-          --grpc_out=${MESHATTN_PROTO_OUT} --plugin=protoc-gen-grpc=${MESHATTN_GRPC_PLUGIN} ${MESHATTN_HEALTH_PROTO}
-  DEPENDS ${MESHATTN_HEALTH_PROTO} protobuf::protoc
-  COMMENT "protoc grpc/health/v1/health.proto")
+# grpc.health.v1 and grpc.reflection.v1alpha client stubs (the server side of both is gRPC's own),
+# from Debian's grpc-proto package.
+set(MESHATTN_SYSTEM_PROTO_SRCS)
+foreach(rel grpc/health/v1/health grpc/reflection/v1alpha/reflection)
+  find_file(MESHATTN_SYSTEM_PROTO_${rel} ${rel}.proto PATHS /usr/share/grpc-proto REQUIRED NO_DEFAULT_PATH)
+  set(outs ${MESHATTN_PROTO_OUT}/${rel}.pb.cc ${MESHATTN_PROTO_OUT}/${rel}.pb.h
+           ${MESHATTN_PROTO_OUT}/${rel}.grpc.pb.cc ${MESHATTN_PROTO_OUT}/${rel}.grpc.pb.h)
+  add_custom_command(
+    OUTPUT ${outs}
+    COMMAND protobuf::protoc --proto_path=/usr/share/grpc-proto --cpp_out=${MESHATTN_PROTO_OUT}
+            --grpc_out=${MESHATTN_PROTO_OUT} --plugin=protoc-gen-grpc=${MESHATTN_GRPC_PLUGIN} ${MESHATTN_SYSTEM_PROTO_${rel}}
+    DEPENDS ${MESHATTN_SYSTEM_PROTO_${rel}} protobuf::protoc
+    COMMENT "protoc ${rel}.proto")
+  list(APPEND MESHATTN_SYSTEM_PROTO_SRCS ${outs})
+endforeach()
 
 set(MESHATTN_PROTO_SRCS)
 foreach(proto ${MESHATTN_PROTOS})
@@ -36,7 +41,6 @@ foreach(proto ${MESHATTN_PROTOS})
   list(APPEND MESHATTN_PROTO_SRCS ${outs})
 endforeach()
 
-add_library(meshattn_proto ${MESHATTN_PROTO_SRCS}
-  ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.pb.cc ${MESHATTN_PROTO_OUT}/grpc/health/v1/health.grpc.pb.cc)
+add_library(meshattn_proto ${MESHATTN_PROTO_SRCS} ${MESHATTN_SYSTEM_PROTO_SRCS})
 target_include_directories(meshattn_proto SYSTEM PUBLIC ${MESHATTN_PROTO_OUT})
 target_link_libraries(meshattn_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)

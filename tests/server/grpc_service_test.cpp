@@ -2,6 +2,7 @@
 // path, a large chunked upload, bad input of every kind (right code, a message, server still
 // healthy), deadlines, cancellation, a full queue, restarts, metrics, auth and TLS.
 #include <arpa/inet.h>
+#include <grpcpp/create_channel.h>
 #include <gtest/gtest.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -10,6 +11,7 @@
 #include <fstream>
 #include <thread>
 
+#include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
 #include "tests/service_fixture.h"
 #include "tests/test_meshes.h"
 #include "worker/geometry/icosphere.h"
@@ -581,6 +583,69 @@ TEST(GrpcServiceTls, MutualTlsNeedsAClientCertificate) {
   plain.target = s.target;
   plain.timeout_seconds = 5;
   EXPECT_FALSE((*client::Client::connect(plain))->health().ok());
+}
+
+TEST(GrpcServiceLifecycle, NotServingUntilTheModelsAreLoadedThenReflectionListsTheService) {
+  const std::string dir = testing::freshDirectory("lifecycle");
+  testing::writeTestModels(dir + "/models");
+  auto server = *server::MeshattnServer::start(testing::testConfig(dir));
+  client::ClientOptions o;
+  o.target = "127.0.0.1:" + std::to_string(server->port());
+  auto c = *client::Client::connect(o);
+  EXPECT_FALSE(*c->health());
+  EXPECT_FALSE(*c->health("meshattn.v1.MeshAttn"));
+  const absl::Status loading = c->listModels().status();
+  EXPECT_EQ(loading.code(), absl::StatusCode::kUnavailable);
+  EXPECT_NE(loading.message().find("loading"), std::string::npos);
+  ASSERT_TRUE(server->loadAndServe().ok());
+  EXPECT_TRUE(*c->health());
+  EXPECT_TRUE(*c->health("meshattn.v1.MeshAttn"));
+  EXPECT_EQ(c->health("no.such.Service").status().code(), absl::StatusCode::kNotFound);
+
+  auto channel = grpc::CreateChannel(o.target, grpc::InsecureChannelCredentials());
+  auto reflection = grpc::reflection::v1alpha::ServerReflection::NewStub(channel);
+  grpc::ClientContext ctx;
+  auto stream = reflection->ServerReflectionInfo(&ctx);
+  grpc::reflection::v1alpha::ServerReflectionRequest request;
+  request.set_list_services("");
+  ASSERT_TRUE(stream->Write(request));
+  stream->WritesDone();
+  grpc::reflection::v1alpha::ServerReflectionResponse response;
+  ASSERT_TRUE(stream->Read(&response));
+  std::vector<std::string> services;
+  for (const auto& s : response.list_services_response().service()) services.push_back(s.name());
+  EXPECT_NE(std::find(services.begin(), services.end(), "meshattn.v1.MeshAttn"), services.end());
+  EXPECT_NE(std::find(services.begin(), services.end(), "grpc.health.v1.Health"), services.end());
+  EXPECT_TRUE(stream->Finish().ok());
+}
+
+// Level 6: 40,962 vertices; its operators take about a second.
+std::string mediumSphereObj() { return objBytes(geometry::icosphere(6)); }
+
+TEST(GrpcServiceLifecycle, DrainFinishesInFlightWorkWithinTheGraceAndCancelsTheRest) {
+  for (double grace : {30.0, 0.0}) {
+    const std::string dir = testing::freshDirectory("drain");
+    server::ServerConfig c = testing::testConfig(dir);
+    c.grace_seconds = grace;
+    RunningServer s = testing::startServer(c);
+    const std::string id = s.client->uploadBytes(mediumSphereObj(), v1::MESH_FORMAT_OBJ, "sphere6")->mesh().mesh_id();
+    v1::SubmitJobRequest job;
+    job.mutable_compute_operators()->set_mesh_id(id);
+    const std::string running = s.client->submitJob(job)->job_id();
+    job.mutable_compute_operators()->mutable_operators()->set_eigenpairs(64);
+    const std::string queued = s.client->submitJob(job)->job_id();
+    auto* service = s.server->service();
+    for (int i = 0; i < 500 && (*service->job(running))->snapshot().state != pool::JobState::kRunning; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    s.server->stop();  // SIGTERM's path
+    const pool::JobState want = grace > 0 ? pool::JobState::kSucceeded : pool::JobState::kCancelled;
+    EXPECT_EQ((*service->job(running))->snapshot().state, want) << "grace " << grace;
+    EXPECT_EQ((*service->job(queued))->snapshot().state, want) << "grace " << grace;
+    server::Submission late;
+    late.spec = tasks::ComputeOperatorsTask{{id, nullptr}, {}, false};
+    EXPECT_EQ(service->submit(late).status().code(), absl::StatusCode::kUnavailable);
+  }
 }
 
 }  // namespace
