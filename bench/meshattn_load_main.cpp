@@ -68,12 +68,18 @@ int main(int argc, char** argv) {
   Options o;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string k = argv[i], v = argv[i + 1];
-    if (k == "--server") o.server = v;
-    else if (k == "--mesh") o.meshes.push_back(v);
-    else if (k == "--token") o.token = v;
-    else if (k == "--requests" && absl::SimpleAtoi(v, &o.requests)) continue;
-    else if (k == "--seconds" && absl::SimpleAtod(v, &o.seconds)) continue;
-    else if (k == "--mix") o.mix = absl::StrSplit(v, ',');
+    if (k == "--server")
+      o.server = v;
+    else if (k == "--mesh")
+      o.meshes.push_back(v);
+    else if (k == "--token")
+      o.token = v;
+    else if (k == "--requests" && absl::SimpleAtoi(v, &o.requests))
+      continue;
+    else if (k == "--seconds" && absl::SimpleAtod(v, &o.seconds))
+      continue;
+    else if (k == "--mix")
+      o.mix = absl::StrSplit(v, ',');
     else if (k == "--clients") {
       o.clients.clear();
       for (absl::string_view c : absl::StrSplit(v, ',')) {
@@ -184,8 +190,12 @@ int main(int argc, char** argv) {
                  level["latency_p99_ms"].get<double>(), level["overhead_p50_ms"].get<double>(), errors.size());
     levels.push_back(level);
   }
-  json out = {{"benchmark", "load"}, {"server", o.server}, {"meshes", o.meshes}, {"mix", o.mix},
-              {"requests_per_level", o.requests}, {"levels", levels}};
+  json out = {{"benchmark", "load"},
+              {"server", o.server},
+              {"meshes", o.meshes},
+              {"mix", o.mix},
+              {"requests_per_level", o.requests},
+              {"levels", levels}};
   std::cout << out.dump(2) << "\n";
   return 0;
 }

@@ -4,8 +4,8 @@
 #include <grpcpp/security/credentials.h>
 
 #include <algorithm>
-#include <cstring>
 #include <cctype>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -239,8 +239,11 @@ absl::StatusOr<TaskOutput> Client::follow(const Request& request, Call call, con
         }
         break;
       }
-      case v1::TaskEvent::kSummary: out.summary = e.summary(); break;
-      default: break;
+      case v1::TaskEvent::kSummary:
+        out.summary = e.summary();
+        break;
+      default:
+        break;
     }
   }
   grpc::Status s = reader->Finish();
@@ -249,21 +252,26 @@ absl::StatusOr<TaskOutput> Client::follow(const Request& request, Call call, con
 }
 
 absl::StatusOr<TaskOutput> Client::computeOperators(const v1::ComputeOperatorsRequest& r, const ProgressCallback& p) {
-  return follow(r, [this](grpc::ClientContext* c, const auto& q) { return stub_->ComputeOperators(c, q); }, p);
+  return follow(
+      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->ComputeOperators(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::describe(const v1::DescribeRequest& r, const ProgressCallback& p) {
-  return follow(r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Describe(c, q); }, p);
+  return follow(
+      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Describe(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::deform(const v1::DeformRequest& r, const ProgressCallback& p) {
-  return follow(r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Deform(c, q); }, p);
+  return follow(
+      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Deform(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::correspond(const v1::CorrespondRequest& r, const ProgressCallback& p) {
-  return follow(r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Correspond(c, q); }, p);
+  return follow(
+      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Correspond(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::watchJob(const std::string& id, const ProgressCallback& p) {
   v1::WatchJobRequest r;
   r.set_job_id(id);
-  return follow(r, [this](grpc::ClientContext* c, const auto& q) { return stub_->WatchJob(c, q); }, p);
+  return follow(
+      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->WatchJob(c, q); }, p);
 }
 
 absl::StatusOr<v1::Job> Client::submitJob(const v1::SubmitJobRequest& r) {

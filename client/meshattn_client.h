@@ -25,8 +25,8 @@ namespace v1 = ::meshattn::v1;
 
 struct ClientOptions {
   std::string target = "localhost:50051";
-  std::string token;         // bearer token; empty: none
-  std::string tls_ca;        // PEM file of the server's CA; empty: plaintext
+  std::string token;              // bearer token; empty: none
+  std::string tls_ca;             // PEM file of the server's CA; empty: plaintext
   std::string tls_cert, tls_key;  // client certificate for mTLS
   std::string tls_server_name;    // override the name checked in the server certificate
   double timeout_seconds = 0;     // per call; 0: none
@@ -77,7 +77,8 @@ class Client {
   absl::StatusOr<std::vector<v1::MeshInfo>> listMeshes();
   absl::StatusOr<bool> deleteMesh(const std::string& id);
 
-  absl::StatusOr<TaskOutput> computeOperators(const v1::ComputeOperatorsRequest& request, const ProgressCallback& progress = {});
+  absl::StatusOr<TaskOutput> computeOperators(const v1::ComputeOperatorsRequest& request,
+                                              const ProgressCallback& progress = {});
   absl::StatusOr<TaskOutput> describe(const v1::DescribeRequest& request, const ProgressCallback& progress = {});
   absl::StatusOr<TaskOutput> deform(const v1::DeformRequest& request, const ProgressCallback& progress = {});
   absl::StatusOr<TaskOutput> correspond(const v1::CorrespondRequest& request, const ProgressCallback& progress = {});

@@ -30,7 +30,8 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
                                        v1::ListMeshesResponse* response) override;
   grpc::ServerUnaryReactor* DeleteMesh(Ctx* ctx, const v1::DeleteMeshRequest* request,
                                        v1::DeleteMeshResponse* response) override;
-  grpc::ServerWriteReactor<v1::TaskEvent>* ComputeOperators(Ctx* ctx, const v1::ComputeOperatorsRequest* request) override;
+  grpc::ServerWriteReactor<v1::TaskEvent>* ComputeOperators(Ctx* ctx,
+                                                            const v1::ComputeOperatorsRequest* request) override;
   grpc::ServerWriteReactor<v1::TaskEvent>* Describe(Ctx* ctx, const v1::DescribeRequest* request) override;
   grpc::ServerWriteReactor<v1::TaskEvent>* Deform(Ctx* ctx, const v1::DeformRequest* request) override;
   grpc::ServerWriteReactor<v1::TaskEvent>* Correspond(Ctx* ctx, const v1::CorrespondRequest* request) override;
@@ -38,7 +39,8 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
   grpc::ServerUnaryReactor* GetJob(Ctx* ctx, const v1::GetJobRequest* request, v1::Job* response) override;
   grpc::ServerWriteReactor<v1::TaskEvent>* WatchJob(Ctx* ctx, const v1::WatchJobRequest* request) override;
   grpc::ServerUnaryReactor* CancelJob(Ctx* ctx, const v1::CancelJobRequest* request, v1::Job* response) override;
-  grpc::ServerUnaryReactor* ListJobs(Ctx* ctx, const v1::ListJobsRequest* request, v1::ListJobsResponse* response) override;
+  grpc::ServerUnaryReactor* ListJobs(Ctx* ctx, const v1::ListJobsRequest* request,
+                                     v1::ListJobsResponse* response) override;
   grpc::ServerUnaryReactor* ListModels(Ctx* ctx, const v1::ListModelsRequest* request,
                                        v1::ListModelsResponse* response) override;
   grpc::ServerUnaryReactor* GetModel(Ctx* ctx, const v1::GetModelRequest* request, v1::ModelInfo* response) override;

@@ -35,7 +35,8 @@ absl::Status withFieldFromMessage(absl::Status s) {
 absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(InferenceServiceOptions options,
                                                                            std::unique_ptr<tasks::ModelRegistry> models,
                                                                            ServiceMetrics* metrics) {
-  if (!models) models = std::make_unique<tasks::ModelRegistry>(std::vector<std::shared_ptr<const tasks::ServedModel>>{});
+  if (!models)
+    models = std::make_unique<tasks::ModelRegistry>(std::vector<std::shared_ptr<const tasks::ServedModel>>{});
   std::unique_ptr<InferenceService> s(new InferenceService(std::move(options), std::move(models), metrics));
   MeshStoreOptions mo;
   mo.directory = (std::filesystem::path(s->options_.data_directory) / "meshes").string();
@@ -82,13 +83,14 @@ absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSessio
     absl::Status s = loaded.status();
     return fieldOf(s) ? s : withField(s, "chunk");
   }
-  absl::StatusOr<MeshStore::PutResult> put = meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
+  absl::StatusOr<MeshStore::PutResult> put =
+      meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
   if (put.ok() && metrics_) metrics_->setMeshesStored(meshes_->size());
   return put;
 }
 
-absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService::listMeshes(int page_size,
-                                                                                            const std::string& token) const {
+absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService::listMeshes(
+    int page_size, const std::string& token) const {
   const int size = page_size <= 0 || page_size > 1000 ? 1000 : page_size;
   int64_t start = 0;
   if (!token.empty() && (!absl::SimpleAtoi(token, &start) || start < 0)) {
@@ -116,8 +118,9 @@ absl::Status InferenceService::resolve(tasks::MeshRef& ref, const char* field) {
 
 absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
   if (draining_) {
-    return withRetryDelay(withReason(absl::UnavailableError("the server is draining and accepts no new work"), "DRAINING"),
-                          options_.retry_delay_seconds);
+    return withRetryDelay(
+        withReason(absl::UnavailableError("the server is draining and accepts no new work"), "DRAINING"),
+        options_.retry_delay_seconds);
   }
   if (sub.priority < 0 || sub.priority > 9) {
     return invalidField("priority", absl::StrCat(sub.priority, " is outside [0, 9]"));
@@ -167,7 +170,8 @@ void InferenceService::jobEnded(const pool::Job& job) {
   const pool::JobSnapshot s = job.snapshot();
   metrics_->recordJob(tasks::taskKindName(job.spec()), pool::toString(s.state));
   if (s.result) {
-    for (const auto& [stage, seconds] : s.result->operator_stages.seconds) metrics_->observeOperatorStage(stage, seconds);
+    for (const auto& [stage, seconds] : s.result->operator_stages.seconds)
+      metrics_->observeOperatorStage(stage, seconds);
     if (!s.result->model.empty()) metrics_->observeModel(s.result->model, s.result->model_seconds);
   }
 }

@@ -33,11 +33,11 @@ namespace meshattn::server {
 
 struct InferenceServiceOptions {
   std::string data_directory = "var/meshattn";  // meshes/ and operators/ below it
-  int workers = 1;                               // worker threads
-  int thread_budget = 0;                         // threads for all workers; 0: the cores
-  int64_t queue_capacity = 64;                   // queued jobs before RESOURCE_EXHAUSTED
-  int64_t job_retention = 1000;                  // finished jobs kept for GetJob / ListJobs
-  double retry_delay_seconds = 1.0;              // suggested to clients refused for a full queue
+  int workers = 1;                              // worker threads
+  int thread_budget = 0;                        // threads for all workers; 0: the cores
+  int64_t queue_capacity = 64;                  // queued jobs before RESOURCE_EXHAUSTED
+  int64_t job_retention = 1000;                 // finished jobs kept for GetJob / ListJobs
+  double retry_delay_seconds = 1.0;             // suggested to clients refused for a full queue
   UploadLimits upload;
   int64_t cache_memory_bytes = int64_t{2} << 30;  // operator LRU
   int64_t mesh_memory_bytes = int64_t{1} << 30;   // parsed meshes kept in memory
@@ -47,8 +47,8 @@ struct InferenceServiceOptions {
 // A task request as parsed from protobuf: mesh ids in the MeshRefs, meshes not yet resolved.
 struct Submission {
   tasks::TaskSpec spec;
-  int priority = 0;                                   // 0..9, higher first
-  std::optional<pool::Clock::time_point> deadline;    // none: no deadline
+  int priority = 0;                                 // 0..9, higher first
+  std::optional<pool::Clock::time_point> deadline;  // none: no deadline
 };
 
 class InferenceService {
@@ -63,7 +63,8 @@ class InferenceService {
   absl::StatusOr<MeshStore::PutResult> finishUpload(UploadSession& session);
   absl::StatusOr<MeshRecord> mesh(const std::string& id) const { return meshes_->record(id); }
   // Paged, newest first; the token is the index of the next record. INVALID_ARGUMENT for a bad token.
-  absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> listMeshes(int page_size, const std::string& token) const;
+  absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> listMeshes(int page_size,
+                                                                             const std::string& token) const;
   absl::Status deleteMesh(const std::string& id);
 
   // Jobs. submit: NOT_FOUND for an unknown mesh or model, INVALID_ARGUMENT (with the field) for
@@ -86,7 +87,8 @@ class InferenceService {
   bool draining() const { return draining_.load(); }
 
  private:
-  InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models, ServiceMetrics* metrics);
+  InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,
+                   ServiceMetrics* metrics);
   absl::Status resolve(tasks::MeshRef& ref, const char* field);
   void remember(const pool::JobPtr& job);
   void jobEnded(const pool::Job& job);

@@ -19,11 +19,12 @@ namespace {
 constexpr char kMagic[8] = {'M', 'A', 'M', 'E', 'S', 'H', '0', '1'};
 
 // Every integer count of the report, by name, for the JSON record.
-#define MESHATTN_REPORT_COUNTS(X)                                                                    \
-  X(num_vertices) X(num_faces) X(num_edges) X(non_finite_vertices) X(out_of_range_faces)             \
-  X(repeated_index_faces) X(zero_area_faces) X(needle_faces) X(boundary_edges) X(boundary_loops)     \
-  X(non_manifold_edges) X(non_manifold_vertices) X(inconsistently_oriented_edges) X(duplicate_faces) \
-  X(unreferenced_vertices) X(connected_components) X(euler_characteristic) X(genus)
+#define MESHATTN_REPORT_COUNTS(X)                                                                                   \
+  X(num_vertices)                                                                                                   \
+  X(num_faces) X(num_edges) X(non_finite_vertices) X(out_of_range_faces) X(repeated_index_faces) X(zero_area_faces) \
+      X(needle_faces) X(boundary_edges) X(boundary_loops) X(non_manifold_edges) X(non_manifold_vertices)            \
+          X(inconsistently_oriented_edges) X(duplicate_faces) X(unreferenced_vertices) X(connected_components)      \
+              X(euler_characteristic) X(genus)
 
 json reportToJson(const geometry::ValidationReport& r) {
   json j;
@@ -89,7 +90,8 @@ std::string meshBytes(const geometry::SurfaceMesh& m) {
 
 absl::StatusOr<geometry::SurfaceMesh> meshFromBytes(const std::string& b, const std::string& what) {
   auto corrupt = [&](const char* why) { return absl::DataLossError(absl::StrCat(what, " is corrupt: ", why)); };
-  if (b.size() < sizeof kMagic + 16 + 32 || std::memcmp(b.data(), kMagic, sizeof kMagic) != 0) return corrupt("bad header");
+  if (b.size() < sizeof kMagic + 16 + 32 || std::memcmp(b.data(), kMagic, sizeof kMagic) != 0)
+    return corrupt("bad header");
   uint64_t nv, nf;
   std::memcpy(&nv, b.data() + 8, 8);
   std::memcpy(&nf, b.data() + 16, 8);
@@ -110,18 +112,19 @@ int64_t meshBytesInMemory(const geometry::SurfaceMesh& m) { return m.V.size() * 
 }  // namespace
 
 std::string meshRecordToJson(const MeshRecord& r) {
-  json j = {{"id", r.id},
-            {"name", r.name},
-            {"format", r.format},
-            {"num_vertices", r.num_vertices},
-            {"num_faces", r.num_faces},
-            {"uploaded_bytes", r.uploaded_bytes},
-            {"report", reportToJson(r.report)},
-            {"operator_problem", r.operator_problem},
-            {"created_at_ms", std::chrono::duration_cast<std::chrono::milliseconds>(r.created_at.time_since_epoch()).count()},
-            {"vertices_welded", r.vertices_welded},
-            {"polygons_triangulated", r.polygons_triangulated},
-            {"vertices_unreferenced", r.vertices_unreferenced}};
+  json j = {
+      {"id", r.id},
+      {"name", r.name},
+      {"format", r.format},
+      {"num_vertices", r.num_vertices},
+      {"num_faces", r.num_faces},
+      {"uploaded_bytes", r.uploaded_bytes},
+      {"report", reportToJson(r.report)},
+      {"operator_problem", r.operator_problem},
+      {"created_at_ms", std::chrono::duration_cast<std::chrono::milliseconds>(r.created_at.time_since_epoch()).count()},
+      {"vertices_welded", r.vertices_welded},
+      {"polygons_triangulated", r.polygons_triangulated},
+      {"vertices_unreferenced", r.vertices_unreferenced}};
   return j.dump(2);
 }
 
@@ -138,7 +141,8 @@ absl::StatusOr<MeshRecord> meshRecordFromJson(const std::string& text) {
     r.uploaded_bytes = j.at("uploaded_bytes").get<int64_t>();
     r.report = reportFromJson(j.at("report"));
     r.operator_problem = j.at("operator_problem").get<std::string>();
-    r.created_at = std::chrono::system_clock::time_point(std::chrono::milliseconds(j.at("created_at_ms").get<int64_t>()));
+    r.created_at =
+        std::chrono::system_clock::time_point(std::chrono::milliseconds(j.at("created_at_ms").get<int64_t>()));
     r.vertices_welded = j.at("vertices_welded").get<int64_t>();
     r.polygons_triangulated = j.at("polygons_triangulated").get<int64_t>();
     r.vertices_unreferenced = j.at("vertices_unreferenced").get<int64_t>();

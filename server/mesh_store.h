@@ -40,7 +40,7 @@ struct MeshRecord {
 };
 
 struct MeshStoreOptions {
-  std::string directory;                            // required
+  std::string directory;                           // required
   int64_t memory_budget_bytes = int64_t{1} << 30;  // loaded meshes kept in memory
 };
 
@@ -59,8 +59,8 @@ class MeshStore {
     bool created = false;  // false: already stored (idempotent re-upload)
   };
   // Stores a parsed mesh (validating it) and returns its record.
-  absl::StatusOr<PutResult> put(const geometry::LoadedMesh& loaded, const std::string& name,
-                                const std::string& format, int64_t uploaded_bytes);
+  absl::StatusOr<PutResult> put(const geometry::LoadedMesh& loaded, const std::string& name, const std::string& format,
+                                int64_t uploaded_bytes);
 
   absl::StatusOr<MeshRecord> record(const std::string& id) const;
   absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> mesh(const std::string& id);

@@ -89,16 +89,18 @@ absl::StatusOr<std::unique_ptr<MeshattnServer>> MeshattnServer::start(const Serv
   health->SetServingStatus("", false);
   health->SetServingStatus("meshattn.v1.MeshAttn", false);
   logEvent(LogLevel::kInfo, "listening",
-           {{"address", config.listen}, {"port", s->port_}, {"tls", !config.tls_cert.empty()},
-            {"mtls", !config.tls_client_ca.empty()}, {"auth", s->auth_ != nullptr}, {"metrics", config.metrics_listen}});
+           {{"address", config.listen},
+            {"port", s->port_},
+            {"tls", !config.tls_cert.empty()},
+            {"mtls", !config.tls_client_ca.empty()},
+            {"auth", s->auth_ != nullptr},
+            {"metrics", config.metrics_listen}});
   return s;
 }
 
 MeshattnServer::~MeshattnServer() { stop(); }
 
-int MeshattnServer::metricsPort() const {
-  return exposer_ ? exposer_->port() : 0;
-}
+int MeshattnServer::metricsPort() const { return exposer_ ? exposer_->port() : 0; }
 
 absl::Status MeshattnServer::loadAndServe(std::unique_ptr<tasks::ModelRegistry> models) {
   if (!models) {
@@ -108,7 +110,9 @@ absl::Status MeshattnServer::loadAndServe(std::unique_ptr<tasks::ModelRegistry> 
   }
   for (const auto& m : models->models()) {
     logEvent(LogLevel::kInfo, "model_loaded",
-             {{"model", m->qualifiedName()}, {"task", tasks::toString(m->card.task)}, {"architecture", m->architecture()},
+             {{"model", m->qualifiedName()},
+              {"task", tasks::toString(m->card.task)},
+              {"architecture", m->architecture()},
               {"parameters", m->parameters}});
   }
   absl::StatusOr<std::unique_ptr<InferenceService>> service =
@@ -122,8 +126,10 @@ absl::Status MeshattnServer::loadAndServe(std::unique_ptr<tasks::ModelRegistry> 
   health->SetServingStatus("", true);
   health->SetServingStatus("meshattn.v1.MeshAttn", true);
   logEvent(LogLevel::kInfo, "serving",
-           {{"workers", config_.service.workers}, {"threads_per_worker", service_->threadsPerWorker()},
-            {"queue_capacity", config_.service.queue_capacity}, {"meshes_stored", service_->meshStore().size()},
+           {{"workers", config_.service.workers},
+            {"threads_per_worker", service_->threadsPerWorker()},
+            {"queue_capacity", config_.service.queue_capacity},
+            {"meshes_stored", service_->meshStore().size()},
             {"models", service_->models().models().size()}});
   return absl::OkStatus();
 }

@@ -99,8 +99,9 @@ void MetricsEndpoint::loop() {
       status = "405 Method Not Allowed";
       body = "GET /metrics\n";
     }
-    const std::string response = absl::StrCat("HTTP/1.1 ", status, "\r\nContent-Type: ", type,
-                                              "\r\nContent-Length: ", body.size(), "\r\nConnection: close\r\n\r\n", body);
+    const std::string response =
+        absl::StrCat("HTTP/1.1 ", status, "\r\nContent-Type: ", type, "\r\nContent-Length: ", body.size(),
+                     "\r\nConnection: close\r\n\r\n", body);
     size_t sent = 0;
     while (sent < response.size()) {
       const ssize_t n = ::send(client, response.data() + sent, response.size() - sent, MSG_NOSIGNAL);

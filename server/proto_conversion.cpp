@@ -26,12 +26,23 @@ tasks::MeshRef ref(const std::string& id) { return tasks::MeshRef{id, nullptr}; 
 absl::StatusOr<UploadSpec> fromProto(const v1::UploadMetadata& m) {
   UploadSpec s;
   switch (m.format()) {
-    case v1::MESH_FORMAT_OBJ: s.format = UploadFormat::kObj; break;
-    case v1::MESH_FORMAT_PLY: s.format = UploadFormat::kPly; break;
-    case v1::MESH_FORMAT_OFF: s.format = UploadFormat::kOff; break;
-    case v1::MESH_FORMAT_STL: s.format = UploadFormat::kStl; break;
-    case v1::MESH_FORMAT_RAW: s.format = UploadFormat::kRaw; break;
-    default: return invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL or RAW)");
+    case v1::MESH_FORMAT_OBJ:
+      s.format = UploadFormat::kObj;
+      break;
+    case v1::MESH_FORMAT_PLY:
+      s.format = UploadFormat::kPly;
+      break;
+    case v1::MESH_FORMAT_OFF:
+      s.format = UploadFormat::kOff;
+      break;
+    case v1::MESH_FORMAT_STL:
+      s.format = UploadFormat::kStl;
+      break;
+    case v1::MESH_FORMAT_RAW:
+      s.format = UploadFormat::kRaw;
+      break;
+    default:
+      return invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL or RAW)");
   }
   s.name = m.name();
   s.weld = m.weld();
@@ -46,9 +57,14 @@ absl::StatusOr<tasks::OperatorRequest> fromProto(const v1::OperatorOptions& o) {
   tasks::OperatorRequest r;
   switch (o.mode()) {
     case v1::OPERATOR_MODE_UNSPECIFIED:
-    case v1::OPERATOR_MODE_STRICT: r.mode = geometry::OperatorMode::kStrict; break;
-    case v1::OPERATOR_MODE_ROBUST: r.mode = geometry::OperatorMode::kRobust; break;
-    default: return invalidField("operators.mode", absl::StrCat("unknown mode ", int(o.mode())));
+    case v1::OPERATOR_MODE_STRICT:
+      r.mode = geometry::OperatorMode::kStrict;
+      break;
+    case v1::OPERATOR_MODE_ROBUST:
+      r.mode = geometry::OperatorMode::kRobust;
+      break;
+    default:
+      return invalidField("operators.mode", absl::StrCat("unknown mode ", int(o.mode())));
   }
   if (o.eigenpairs() < 0) return invalidField("operators.eigenpairs", "must not be negative");
   r.eigenpairs = o.eigenpairs() == 0 ? 128 : o.eigenpairs();
@@ -69,10 +85,18 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::DescribeRequest& r) {
   tasks::DescribeTask t;
   t.mesh = ref(r.mesh_id());
   switch (r.kind()) {
-    case v1::DESCRIPTOR_KIND_EXACT_HKS: t.kind = tasks::DescriptorKind::kExactHks; break;
-    case v1::DESCRIPTOR_KIND_PREDICTED_HKS: t.kind = tasks::DescriptorKind::kPredictedHks; break;
-    case v1::DESCRIPTOR_KIND_CANONICAL_SIGNALS: t.kind = tasks::DescriptorKind::kCanonicalSignals; break;
-    case v1::DESCRIPTOR_KIND_FEATURES: t.kind = tasks::DescriptorKind::kFeatures; break;
+    case v1::DESCRIPTOR_KIND_EXACT_HKS:
+      t.kind = tasks::DescriptorKind::kExactHks;
+      break;
+    case v1::DESCRIPTOR_KIND_PREDICTED_HKS:
+      t.kind = tasks::DescriptorKind::kPredictedHks;
+      break;
+    case v1::DESCRIPTOR_KIND_CANONICAL_SIGNALS:
+      t.kind = tasks::DescriptorKind::kCanonicalSignals;
+      break;
+    case v1::DESCRIPTOR_KIND_FEATURES:
+      t.kind = tasks::DescriptorKind::kFeatures;
+      break;
     default:
       return invalidField("kind", "must be EXACT_HKS, PREDICTED_HKS, CANONICAL_SIGNALS or FEATURES");
   }
@@ -112,11 +136,20 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::CorrespondRequest& r) {
 absl::StatusOr<Submission> fromProto(const v1::SubmitJobRequest& r) {
   absl::StatusOr<tasks::TaskSpec> spec = absl::InvalidArgumentError("");
   switch (r.task_case()) {
-    case v1::SubmitJobRequest::kComputeOperators: spec = fromProto(r.compute_operators()); break;
-    case v1::SubmitJobRequest::kDescribe: spec = fromProto(r.describe()); break;
-    case v1::SubmitJobRequest::kDeform: spec = fromProto(r.deform()); break;
-    case v1::SubmitJobRequest::kCorrespond: spec = fromProto(r.correspond()); break;
-    default: return invalidField("task", "set one of compute_operators, describe, deform, correspond");
+    case v1::SubmitJobRequest::kComputeOperators:
+      spec = fromProto(r.compute_operators());
+      break;
+    case v1::SubmitJobRequest::kDescribe:
+      spec = fromProto(r.describe());
+      break;
+    case v1::SubmitJobRequest::kDeform:
+      spec = fromProto(r.deform());
+      break;
+    case v1::SubmitJobRequest::kCorrespond:
+      spec = fromProto(r.correspond());
+      break;
+    default:
+      return invalidField("task", "set one of compute_operators, describe, deform, correspond");
   }
   if (!spec.ok()) return spec.status();
   if (!(r.timeout_seconds() >= 0) || r.timeout_seconds() > 86400 * 7) {
@@ -126,22 +159,30 @@ absl::StatusOr<Submission> fromProto(const v1::SubmitJobRequest& r) {
   s.spec = *std::move(spec);
   s.priority = r.priority();
   if (r.timeout_seconds() > 0) {
-    s.deadline = pool::Clock::now() + std::chrono::duration_cast<pool::Clock::duration>(
-                                          std::chrono::duration<double>(r.timeout_seconds()));
+    s.deadline = pool::Clock::now() +
+                 std::chrono::duration_cast<pool::Clock::duration>(std::chrono::duration<double>(r.timeout_seconds()));
   }
   return s;
 }
 
 absl::StatusOr<std::optional<pool::JobState>> fromProto(v1::JobState state) {
   switch (state) {
-    case v1::JOB_STATE_UNSPECIFIED: return std::optional<pool::JobState>();
-    case v1::JOB_STATE_QUEUED: return std::optional(pool::JobState::kQueued);
-    case v1::JOB_STATE_RUNNING: return std::optional(pool::JobState::kRunning);
-    case v1::JOB_STATE_SUCCEEDED: return std::optional(pool::JobState::kSucceeded);
-    case v1::JOB_STATE_FAILED: return std::optional(pool::JobState::kFailed);
-    case v1::JOB_STATE_CANCELLED: return std::optional(pool::JobState::kCancelled);
-    case v1::JOB_STATE_EXPIRED: return std::optional(pool::JobState::kExpired);
-    default: return invalidField("state", absl::StrCat("unknown job state ", int(state)));
+    case v1::JOB_STATE_UNSPECIFIED:
+      return std::optional<pool::JobState>();
+    case v1::JOB_STATE_QUEUED:
+      return std::optional(pool::JobState::kQueued);
+    case v1::JOB_STATE_RUNNING:
+      return std::optional(pool::JobState::kRunning);
+    case v1::JOB_STATE_SUCCEEDED:
+      return std::optional(pool::JobState::kSucceeded);
+    case v1::JOB_STATE_FAILED:
+      return std::optional(pool::JobState::kFailed);
+    case v1::JOB_STATE_CANCELLED:
+      return std::optional(pool::JobState::kCancelled);
+    case v1::JOB_STATE_EXPIRED:
+      return std::optional(pool::JobState::kExpired);
+    default:
+      return invalidField("state", absl::StrCat("unknown job state ", int(state)));
   }
 }
 
@@ -198,12 +239,18 @@ v1::MeshInfo toProto(const MeshRecord& r) {
 
 v1::JobState toProto(pool::JobState s) {
   switch (s) {
-    case pool::JobState::kQueued: return v1::JOB_STATE_QUEUED;
-    case pool::JobState::kRunning: return v1::JOB_STATE_RUNNING;
-    case pool::JobState::kSucceeded: return v1::JOB_STATE_SUCCEEDED;
-    case pool::JobState::kFailed: return v1::JOB_STATE_FAILED;
-    case pool::JobState::kCancelled: return v1::JOB_STATE_CANCELLED;
-    case pool::JobState::kExpired: return v1::JOB_STATE_EXPIRED;
+    case pool::JobState::kQueued:
+      return v1::JOB_STATE_QUEUED;
+    case pool::JobState::kRunning:
+      return v1::JOB_STATE_RUNNING;
+    case pool::JobState::kSucceeded:
+      return v1::JOB_STATE_SUCCEEDED;
+    case pool::JobState::kFailed:
+      return v1::JOB_STATE_FAILED;
+    case pool::JobState::kCancelled:
+      return v1::JOB_STATE_CANCELLED;
+    case pool::JobState::kExpired:
+      return v1::JOB_STATE_EXPIRED;
   }
   return v1::JOB_STATE_UNSPECIFIED;
 }
@@ -233,7 +280,8 @@ v1::Job toProto(const pool::Job& job, int64_t queue_position) {
   j.set_state(toProto(s.state));
   j.mutable_progress()->set_stage(s.stage);
   j.mutable_progress()->set_fraction(s.fraction);
-  if (s.state == pool::JobState::kQueued && queue_position >= 0) j.mutable_progress()->set_queue_position(int32_t(queue_position));
+  if (s.state == pool::JobState::kQueued && queue_position >= 0)
+    j.mutable_progress()->set_queue_position(int32_t(queue_position));
   j.set_priority(job.priority());
   *j.mutable_submitted_at() = timestamp(s.submitted_at);
   if (s.state != pool::JobState::kQueued && s.started_at.time_since_epoch().count() != 0) {

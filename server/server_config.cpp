@@ -41,9 +41,12 @@ Setter text(std::string* out) {
 
 Setter boolean(bool* out) {
   return [out](const std::string& v) -> absl::Status {
-    if (v == "true" || v == "1") *out = true;
-    else if (v == "false" || v == "0") *out = false;
-    else return absl::InvalidArgumentError("not a boolean");
+    if (v == "true" || v == "1")
+      *out = true;
+    else if (v == "false" || v == "0")
+      *out = false;
+    else
+      return absl::InvalidArgumentError("not a boolean");
     return absl::OkStatus();
   };
 }
@@ -96,15 +99,19 @@ absl::StatusOr<ServerConfig> parseServerConfig(const std::vector<std::string>& a
   // The config file first, wherever --config appears.
   for (size_t i = 0; i < args.size(); ++i) {
     std::string file;
-    if (args[i] == "--config" && i + 1 < args.size()) file = args[i + 1];
-    else if (absl::StartsWith(args[i], "--config=")) file = args[i].substr(9);
-    else continue;
+    if (args[i] == "--config" && i + 1 < args.size())
+      file = args[i + 1];
+    else if (absl::StartsWith(args[i], "--config="))
+      file = args[i].substr(9);
+    else
+      continue;
     std::ifstream in(file);
     if (!in) return absl::NotFoundError(absl::StrCat("cannot read config file ", file));
     std::stringstream ss;
     ss << in.rdbuf();
     nlohmann::json j = nlohmann::json::parse(ss.str(), nullptr, false);
-    if (j.is_discarded() || !j.is_object()) return absl::InvalidArgumentError(absl::StrCat(file, ": not a JSON object"));
+    if (j.is_discarded() || !j.is_object())
+      return absl::InvalidArgumentError(absl::StrCat(file, ": not a JSON object"));
     for (auto& [k, v] : j.items()) {
       const std::string value = v.is_string() ? v.get<std::string>() : v.dump();
       if (absl::Status s = apply(set, k, value, file); !s.ok()) return s;

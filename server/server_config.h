@@ -13,20 +13,20 @@
 namespace meshattn::server {
 
 struct ServerConfig {
-  std::string listen = "0.0.0.0:50051";        // gRPC address
+  std::string listen = "0.0.0.0:50051";         // gRPC address
   std::string metrics_listen = "0.0.0.0:9464";  // Prometheus /metrics; empty: off
   std::string models = "models";                // model cards folder (model_registry.h)
   InferenceServiceOptions service;              // data_directory, workers, queue, limits ...
-  double grace_seconds = 20;       // SIGTERM: finish in-flight work for this long, then cancel it
-  double drain_delay_seconds = 0;  // SIGTERM: NOT_SERVING for this long before draining (probe period)
+  double grace_seconds = 20;                    // SIGTERM: finish in-flight work for this long, then cancel it
+  double drain_delay_seconds = 0;               // SIGTERM: NOT_SERVING for this long before draining (probe period)
   // TLS: server certificate and key (PEM files); with client_ca also mTLS (client certificates
   // required and verified against it). Empty: plaintext.
   std::string tls_cert, tls_key, tls_client_ca;
   // Bearer tokens, one per line in this file; empty: authentication off.
   std::string auth_tokens_file;
   int64_t max_receive_message_bytes = int64_t{4} << 20;  // gRPC limit (chunks are 1 MiB)
-  bool log_requests = false;                              // one log line per finished RPC
-  bool check_config = false;  // parse the configuration, print it, exit (deploy checks)
+  bool log_requests = false;                             // one log line per finished RPC
+  bool check_config = false;                             // parse the configuration, print it, exit (deploy checks)
 };
 
 // argv without the program name. INVALID_ARGUMENT names the bad key or value.

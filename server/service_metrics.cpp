@@ -20,14 +20,19 @@ ServiceMetrics::ServiceMetrics(prometheus::Registry& r)
                             .Name("meshattn_request_duration_seconds")
                             .Help("RPC latency from arrival to final status, by method")
                             .Register(r)),
-      queue_depth_(prometheus::BuildGauge().Name("meshattn_queue_depth").Help("Jobs waiting in the queue").Register(r).Add({})),
+      queue_depth_(
+          prometheus::BuildGauge().Name("meshattn_queue_depth").Help("Jobs waiting in the queue").Register(r).Add({})),
       queue_wait_(prometheus::BuildHistogram()
                       .Name("meshattn_queue_wait_seconds")
                       .Help("Time jobs waited in the queue before a worker took them")
                       .Register(r)
                       .Add({}, latencyBuckets())),
-      running_jobs_(prometheus::BuildGauge().Name("meshattn_running_jobs").Help("Jobs running on workers").Register(r).Add({})),
-      jobs_(prometheus::BuildCounter().Name("meshattn_jobs_total").Help("Finished jobs, by kind and final state").Register(r)),
+      running_jobs_(
+          prometheus::BuildGauge().Name("meshattn_running_jobs").Help("Jobs running on workers").Register(r).Add({})),
+      jobs_(prometheus::BuildCounter()
+                .Name("meshattn_jobs_total")
+                .Help("Finished jobs, by kind and final state")
+                .Register(r)),
       operator_seconds_(prometheus::BuildHistogram()
                             .Name("meshattn_operator_compute_seconds")
                             .Help("Operator computation time on cache misses, by stage")
@@ -41,7 +46,11 @@ ServiceMetrics::ServiceMetrics(prometheus::Registry& r)
                           .Help("Mesh bytes received by UploadMesh")
                           .Register(r)
                           .Add({})),
-      meshes_stored_(prometheus::BuildGauge().Name("meshattn_meshes_stored").Help("Meshes in the mesh store").Register(r).Add({})) {}
+      meshes_stored_(prometheus::BuildGauge()
+                         .Name("meshattn_meshes_stored")
+                         .Help("Meshes in the mesh store")
+                         .Register(r)
+                         .Add({})) {}
 
 void ServiceMetrics::recordRequest(const std::string& method, const std::string& code, double seconds) {
   requests_.Add({{"method", method}, {"code", code}}).Increment();
@@ -94,7 +103,8 @@ std::vector<prometheus::MetricFamily> OperatorCacheCollector::Collect() const {
          double(s.corrupt_entries.load()));
   simple("meshattn_operator_cache_disk_written_bytes_total", "Bytes written to the disk store",
          double(s.disk_bytes_written.load()));
-  simple("meshattn_operator_cache_disk_read_bytes_total", "Bytes read from the disk store", double(s.disk_bytes_read.load()));
+  simple("meshattn_operator_cache_disk_read_bytes_total", "Bytes read from the disk store",
+         double(s.disk_bytes_read.load()));
   auto mem = family("meshattn_operator_cache_memory_bytes", "Bytes held by the memory LRU", T::Gauge);
   prometheus::ClientMetric g;
   g.gauge.value = double(s.memory_bytes.load());

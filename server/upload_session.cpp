@@ -10,11 +10,16 @@ namespace meshattn::server {
 
 const char* toString(UploadFormat format) {
   switch (format) {
-    case UploadFormat::kObj: return "obj";
-    case UploadFormat::kPly: return "ply";
-    case UploadFormat::kOff: return "off";
-    case UploadFormat::kStl: return "stl";
-    case UploadFormat::kRaw: return "raw";
+    case UploadFormat::kObj:
+      return "obj";
+    case UploadFormat::kPly:
+      return "ply";
+    case UploadFormat::kOff:
+      return "off";
+    case UploadFormat::kStl:
+      return "stl";
+    case UploadFormat::kRaw:
+      return "raw";
   }
   return "?";
 }
@@ -37,8 +42,9 @@ absl::Status UploadSession::begin(const UploadSpec& spec) {
       return invalidField("metadata.raw_vertex_count", "raw uploads need positive raw_vertex_count and raw_face_count");
     }
     if (spec.raw_vertex_count > limits_.mesh.max_vertices) {
-      return invalidField("metadata.raw_vertex_count", absl::StrCat(spec.raw_vertex_count, " vertices exceed the limit of ",
-                                                                    limits_.mesh.max_vertices));
+      return invalidField(
+          "metadata.raw_vertex_count",
+          absl::StrCat(spec.raw_vertex_count, " vertices exceed the limit of ", limits_.mesh.max_vertices));
     }
     if (spec.raw_face_count > limits_.mesh.max_faces) {
       return invalidField("metadata.raw_face_count",
@@ -65,7 +71,8 @@ absl::Status UploadSession::append(std::string_view chunk) {
                                               limits_.max_chunk_bytes));
   }
   if (bytesReceived() + int64_t(chunk.size()) > limits_.max_upload_bytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("the upload exceeds the limit of ", limits_.max_upload_bytes, " bytes"));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the upload exceeds the limit of ", limits_.max_upload_bytes, " bytes"));
   }
   if (spec_.total_bytes > 0 && bytesReceived() + int64_t(chunk.size()) > spec_.total_bytes) {
     return invalidField("chunk", absl::StrCat("more bytes arrived than the declared total_bytes ", spec_.total_bytes));
@@ -91,8 +98,9 @@ absl::StatusOr<geometry::LoadedMesh> UploadSession::finish() {
     const int64_t nv = spec_.raw_vertex_count, nf = spec_.raw_face_count;
     const int64_t need = nv * 24 + nf * 12;
     if (bytesReceived() != need) {
-      return invalidField("chunk", absl::StrCat("a raw mesh of ", nv, " vertices and ", nf, " faces is ", need,
-                                                " bytes (float64 positions, int32 indices); ", bytesReceived(), " arrived"));
+      return invalidField("chunk",
+                          absl::StrCat("a raw mesh of ", nv, " vertices and ", nf, " faces is ", need,
+                                       " bytes (float64 positions, int32 indices); ", bytesReceived(), " arrived"));
     }
     std::vector<double> positions(size_t(nv) * 3);
     std::memcpy(positions.data(), bytes_.data(), positions.size() * 8);

@@ -21,8 +21,8 @@
 #include <fstream>
 #include <iostream>
 #include <map>
-#include <set>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -123,8 +123,8 @@ class Cli {
       return arg;
     }
     tools::ProgressBar bar;
-    absl::StatusOr<v1::UploadMeshResponse> up = client_.uploadFile(
-        arg, args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
+    absl::StatusOr<v1::UploadMeshResponse> up =
+        client_.uploadFile(arg, args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
           if (!json_) bar.update("upload", total > 0 ? double(sent) / double(total) : 1.0);
         });
     bar.finish();
@@ -142,7 +142,8 @@ class Cli {
   client::ProgressCallback progress() {
     return [this](const v1::Progress& p) {
       if (json_) return;
-      const std::string stage = p.stage() == "queued" ? absl::StrCat("queued (position ", p.queue_position(), ")") : p.stage();
+      const std::string stage =
+          p.stage() == "queued" ? absl::StrCat("queued (position ", p.queue_position(), ")") : p.stage();
       bar_.update(stage, p.fraction());
     };
   }
@@ -161,11 +162,13 @@ class Cli {
       std::cout << j.dump(2) << "\n";
     } else {
       const v1::TaskSummary& s = out->summary;
-      std::printf("job %s: %lld vertices, %lld faces; operators %s (%.3f s), model %s (%.3f s), compute %.3f s, queue %.3f s\n",
-                  out->job_id.c_str(), (long long)s.num_vertices(), (long long)s.num_faces(),
-                  s.operators_cached() ? "cached" : "computed", s.operator_seconds(), s.model().empty() ? "-" : s.model().c_str(),
-                  s.model_seconds(), s.compute_seconds(), s.queue_seconds());
-      for (const auto& [name, a] : out->arrays) std::printf("  %s: %lld x %d\n", name.c_str(), (long long)a.rows, a.columns);
+      std::printf(
+          "job %s: %lld vertices, %lld faces; operators %s (%.3f s), model %s (%.3f s), compute %.3f s, queue %.3f s\n",
+          out->job_id.c_str(), (long long)s.num_vertices(), (long long)s.num_faces(),
+          s.operators_cached() ? "cached" : "computed", s.operator_seconds(),
+          s.model().empty() ? "-" : s.model().c_str(), s.model_seconds(), s.compute_seconds(), s.queue_seconds());
+      for (const auto& [name, a] : out->arrays)
+        std::printf("  %s: %lld x %d\n", name.c_str(), (long long)a.rows, a.columns);
       const std::map<std::string, double> scalars(s.scalars().begin(), s.scalars().end());  // sorted
       for (const auto& [k, v] : scalars) std::printf("  %s = %g\n", k.c_str(), v);
       if (s.eigenvalues_size() > 0) {
@@ -222,7 +225,8 @@ class Cli {
                                                              {"predicted-hks", v1::DESCRIPTOR_KIND_PREDICTED_HKS},
                                                              {"signals", v1::DESCRIPTOR_KIND_CANONICAL_SIGNALS},
                                                              {"features", v1::DESCRIPTOR_KIND_FEATURES}};
-    if (!kinds.count(kind)) return fail(absl::InvalidArgumentError("--kind: exact-hks, predicted-hks, signals or features"));
+    if (!kinds.count(kind))
+      return fail(absl::InvalidArgumentError("--kind: exact-hks, predicted-hks, signals or features"));
     r.set_kind(kinds.at(kind));
     r.set_model(args_.get("model"));
     int times = 0;
@@ -267,7 +271,8 @@ class Cli {
     v1::DeformRequest r;
     for (absl::string_view t : absl::StrSplit(pose_text, absl::ByAnyChar(", \n\t"), absl::SkipEmpty())) {
       float v;
-      if (!absl::SimpleAtof(t, &v)) return fail(absl::InvalidArgumentError(absl::StrCat("--pose: \"", t, "\" is not a number")));
+      if (!absl::SimpleAtof(t, &v))
+        return fail(absl::InvalidArgumentError(absl::StrCat("--pose: \"", t, "\" is not a number")));
       r.add_pose(v);
     }
     geometry::SurfaceMesh local;
@@ -364,8 +369,10 @@ class Cli {
     if (args_.positional.size() < 3) return usage();
     const std::string& id = args_.positional[2];
     if (sub == "watch") return printTask(client_.watchJob(id, progress()));
-    absl::StatusOr<v1::Job> job = sub == "get" ? client_.getJob(id) : sub == "cancel" ? client_.cancelJob(id)
-                                                                                     : absl::InvalidArgumentError("jobs: get, watch, cancel, submit or list");
+    absl::StatusOr<v1::Job> job = sub == "get" ? client_.getJob(id)
+                                  : sub == "cancel"
+                                      ? client_.cancelJob(id)
+                                      : absl::InvalidArgumentError("jobs: get, watch, cancel, submit or list");
     if (!job.ok()) return fail(job.status());
     std::cout << toJson(*job) << "\n";
     return 0;
@@ -382,8 +389,8 @@ class Cli {
     if (cmd == "upload") {
       if (args_.positional.size() < 2) return usage();
       tools::ProgressBar bar;
-      absl::StatusOr<v1::UploadMeshResponse> up =
-          client_.uploadFile(args_.positional[1], args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
+      absl::StatusOr<v1::UploadMeshResponse> up = client_.uploadFile(
+          args_.positional[1], args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
             if (!json_) bar.update("upload", total > 0 ? double(sent) / double(total) : 1.0);
           });
       bar.finish();
@@ -401,8 +408,11 @@ class Cli {
       absl::StatusOr<std::vector<v1::MeshInfo>> meshes = client_.listMeshes();
       if (!meshes.ok()) return fail(meshes.status());
       for (const v1::MeshInfo& m : *meshes) {
-        if (json_) std::cout << toJson(m) << "\n";
-        else std::printf("%s  %8lld V %8lld F  %s\n", m.mesh_id().c_str(), (long long)m.num_vertices(), (long long)m.num_faces(), m.name().c_str());
+        if (json_)
+          std::cout << toJson(m) << "\n";
+        else
+          std::printf("%s  %8lld V %8lld F  %s\n", m.mesh_id().c_str(), (long long)m.num_vertices(),
+                      (long long)m.num_faces(), m.name().c_str());
       }
       return 0;
     }
@@ -434,9 +444,11 @@ class Cli {
       absl::StatusOr<std::vector<v1::ModelInfo>> models = client_.listModels();
       if (!models.ok()) return fail(models.status());
       for (const v1::ModelInfo& m : *models) {
-        if (json_) std::cout << toJson(m) << "\n";
-        else std::printf("%-24s %-4s %-8s %-22s pose %3d  %s\n", m.name().c_str(), m.version().c_str(), m.task().c_str(),
-                         m.architecture().c_str(), m.pose_length(), m.is_default() ? "default" : "");
+        if (json_)
+          std::cout << toJson(m) << "\n";
+        else
+          std::printf("%-24s %-4s %-8s %-22s pose %3d  %s\n", m.name().c_str(), m.version().c_str(), m.task().c_str(),
+                      m.architecture().c_str(), m.pose_length(), m.is_default() ? "default" : "");
       }
       return 0;
     }

@@ -113,7 +113,8 @@ TEST_F(GrpcService, ComputeOperatorsStreamsProgressAndEigenvalues) {
   r.set_return_eigenvalues(true);
   r.mutable_operators()->set_eigenpairs(20);
   std::vector<std::string> stages;
-  absl::StatusOr<client::TaskOutput> out = c().computeOperators(r, [&](const v1::Progress& p) { stages.push_back(p.stage()); });
+  absl::StatusOr<client::TaskOutput> out =
+      c().computeOperators(r, [&](const v1::Progress& p) { stages.push_back(p.stage()); });
   ASSERT_TRUE(out.ok()) << out.status();
   ASSERT_EQ(out->summary.eigenvalues_size(), 20);
   EXPECT_NEAR(out->summary.eigenvalues(0), 0.0, 1e-8);
@@ -304,13 +305,28 @@ TEST_F(GrpcService, BadUploadsGetTheRightCodeAndAMessage) {
   const std::vector<Case> cases = {
       {"garbage", {metadata(v1::MESH_FORMAT_PLY), chunk("\x01\x02garbage\xff not a mesh")}, grpc::INVALID_ARGUMENT, ""},
       {"truncated", {metadata(v1::MESH_FORMAT_PLY), chunk(truncated)}, grpc::INVALID_ARGUMENT, ""},
-      {"shorter than declared", {metadata(v1::MESH_FORMAT_PLY, int64_t(ply.size())), chunk(truncated)}, grpc::INVALID_ARGUMENT, "truncated"},
-      {"nan", {metadata(v1::MESH_FORMAT_OBJ), chunk("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")}, grpc::INVALID_ARGUMENT, "line 3"},
-      {"out of range", {metadata(v1::MESH_FORMAT_OBJ), chunk("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")}, grpc::INVALID_ARGUMENT, ""},
+      {"shorter than declared",
+       {metadata(v1::MESH_FORMAT_PLY, int64_t(ply.size())), chunk(truncated)},
+       grpc::INVALID_ARGUMENT,
+       "truncated"},
+      {"nan",
+       {metadata(v1::MESH_FORMAT_OBJ), chunk("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")},
+       grpc::INVALID_ARGUMENT,
+       "line 3"},
+      {"out of range",
+       {metadata(v1::MESH_FORMAT_OBJ), chunk("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")},
+       grpc::INVALID_ARGUMENT,
+       ""},
       {"chunk first", {chunk("v 0 0 0\n")}, grpc::INVALID_ARGUMENT, "first message"},
       {"no format", {metadata(v1::MESH_FORMAT_UNSPECIFIED)}, grpc::INVALID_ARGUMENT, "format"},
-      {"metadata twice", {metadata(v1::MESH_FORMAT_OBJ), metadata(v1::MESH_FORMAT_OBJ)}, grpc::INVALID_ARGUMENT, "once"},
-      {"chunk too large", {metadata(v1::MESH_FORMAT_OBJ), chunk(std::string(2 << 20, ' '))}, grpc::INVALID_ARGUMENT, "at most 1048576"},
+      {"metadata twice",
+       {metadata(v1::MESH_FORMAT_OBJ), metadata(v1::MESH_FORMAT_OBJ)},
+       grpc::INVALID_ARGUMENT,
+       "once"},
+      {"chunk too large",
+       {metadata(v1::MESH_FORMAT_OBJ), chunk(std::string(2 << 20, ' '))},
+       grpc::INVALID_ARGUMENT,
+       "at most 1048576"},
       {"upload too large", {metadata(v1::MESH_FORMAT_OBJ, int64_t(1) << 30)}, grpc::RESOURCE_EXHAUSTED, "limit"},
       {"no bytes", {metadata(v1::MESH_FORMAT_OBJ)}, grpc::INVALID_ARGUMENT, "no bytes"},
   };
@@ -324,7 +340,8 @@ TEST_F(GrpcService, BadUploadsGetTheRightCodeAndAMessage) {
   const double nan = std::nan("");
   absl::StatusOr<v1::UploadMeshResponse> raw_nan = c().uploadArrays({0, 0, 0, 1, 0, 0, 0, nan, 0}, {0, 1, 2}, "nan");
   EXPECT_EQ(raw_nan.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_NE(raw_nan.status().message().find("vertex 2 has a non-finite coordinate"), std::string::npos) << raw_nan.status();
+  EXPECT_NE(raw_nan.status().message().find("vertex 2 has a non-finite coordinate"), std::string::npos)
+      << raw_nan.status();
   // Out of range in raw arrays names the face; too many faces for the server's limit.
   absl::StatusOr<v1::UploadMeshResponse> raw = c().uploadArrays({0, 0, 0, 1, 0, 0, 0, 1, 0}, {0, 1, 7}, "bad");
   EXPECT_EQ(raw.status().code(), absl::StatusCode::kInvalidArgument);
@@ -447,20 +464,21 @@ std::string httpGet(int port, const std::string& path) {
 
 TEST_F(GrpcService, MetricsScrapePassesPromtool) {
   ASSERT_TRUE(c().describe([&] {
-                  v1::DescribeRequest r;
-                  r.set_mesh_id(*torus_);
-                  r.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
-                  return r;
-                }())
+                   v1::DescribeRequest r;
+                   r.set_mesh_id(*torus_);
+                   r.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
+                   return r;
+                 }())
                   .ok());
   const std::string response = httpGet(server_->server->metricsPort(), "/metrics");
   ASSERT_NE(response.find("200 OK"), std::string::npos) << response.substr(0, 200);
   const std::string body = response.substr(response.find("\r\n\r\n") + 4);
-  for (const char* name : {"meshattn_requests_total{code=\"OK\",method=\"Describe\"}", "meshattn_request_duration_seconds_bucket",
-                           "meshattn_queue_depth", "meshattn_queue_wait_seconds_bucket", "meshattn_running_jobs",
-                           "meshattn_operator_cache_hits_total", "meshattn_operator_cache_misses_total",
-                           "meshattn_operator_compute_seconds_bucket{stage=\"eigenpairs\"", "meshattn_uploaded_bytes_total",
-                           "meshattn_jobs_total{kind=\"describe\",state=\"succeeded\"}"}) {
+  for (const char* name :
+       {"meshattn_requests_total{code=\"OK\",method=\"Describe\"}", "meshattn_request_duration_seconds_bucket",
+        "meshattn_queue_depth", "meshattn_queue_wait_seconds_bucket", "meshattn_running_jobs",
+        "meshattn_operator_cache_hits_total", "meshattn_operator_cache_misses_total",
+        "meshattn_operator_compute_seconds_bucket{stage=\"eigenpairs\"", "meshattn_uploaded_bytes_total",
+        "meshattn_jobs_total{kind=\"describe\",state=\"succeeded\"}"}) {
     EXPECT_NE(body.find(name), std::string::npos) << name;
   }
   const std::string file = testing::freshDirectory("metrics") + "/metrics.txt";
@@ -553,11 +571,13 @@ TEST(GrpcServiceAuth, UnauthenticatedCallsAreRefused) {
 TEST(GrpcServiceTls, MutualTlsNeedsAClientCertificate) {
   const std::string d = testing::freshDirectory("tls");
   const std::string script =
-      "cd " + d + " && "
+      "cd " + d +
+      " && "
       "openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -days 1 -subj /CN=meshattn-test-ca && "
       "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1' > san.ext && "
       "openssl req -newkey rsa:2048 -nodes -keyout server.key -out server.csr -subj /CN=localhost && "
-      "openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out server.pem -days 1 -extfile san.ext && "
+      "openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out server.pem -days 1 -extfile "
+      "san.ext && "
       "openssl req -newkey rsa:2048 -nodes -keyout client.key -out client.csr -subj /CN=client && "
       "openssl x509 -req -in client.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out client.pem -days 1";
   ASSERT_EQ(std::system((script + " > openssl.log 2>&1").c_str()), 0) << testing::readFile(d + "/openssl.log");

@@ -1,9 +1,10 @@
 #include "worker/geometry/mesh_io.h"
 
+#include <unistd.h>
+
 #include <OpenMesh/Core/IO/IOManager.hh>
 #include <OpenMesh/Core/IO/importer/BaseImporter.hh>
 #include <OpenMesh/Core/System/omstream.hh>
-
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -15,7 +16,6 @@
 #include <mutex>
 #include <sstream>
 #include <unordered_map>
-#include <unistd.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -120,11 +120,16 @@ class SoupImporter final : public OpenMesh::IO::BaseImporter {
 
 std::string extensionOf(MeshFormat format) {
   switch (format) {
-    case MeshFormat::kObj: return "obj";
-    case MeshFormat::kPly: return "ply";
-    case MeshFormat::kOff: return "off";
-    case MeshFormat::kStl: return "stl";
-    case MeshFormat::kAuto: break;
+    case MeshFormat::kObj:
+      return "obj";
+    case MeshFormat::kPly:
+      return "ply";
+    case MeshFormat::kOff:
+      return "off";
+    case MeshFormat::kStl:
+      return "stl";
+    case MeshFormat::kAuto:
+      break;
   }
   return "";
 }
@@ -148,17 +153,16 @@ bool runOpenMeshRead(ReadFn&& read, std::string* diagnostics) {
   return ok;
 }
 
-absl::StatusOr<LoadedMesh> finishSoup(SoupImporter& soup, const std::string& what,
-                                      const MeshReadOptions& options, MeshFormat format) {
+absl::StatusOr<LoadedMesh> finishSoup(SoupImporter& soup, const std::string& what, const MeshReadOptions& options,
+                                      MeshFormat format) {
   if (soup.exceeded_) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, ": exceeds the limits of ", options.limits.max_vertices, " vertices or ",
-        options.limits.max_faces, " faces"));
+    return absl::InvalidArgumentError(absl::StrCat(what, ": exceeds the limits of ", options.limits.max_vertices,
+                                                   " vertices or ", options.limits.max_faces, " faces"));
   }
   if (soup.points_.empty()) return absl::InvalidArgumentError(absl::StrCat(what, ": has no vertices"));
   if (soup.tris_.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, ": has ", soup.points_.size(), " vertices but no faces with at least 3 corners"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, ": has ", soup.points_.size(), " vertices but no faces with at least 3 corners"));
   }
   const int64_t nv = static_cast<int64_t>(soup.points_.size());
   SurfaceMesh mesh;
@@ -171,8 +175,8 @@ absl::StatusOr<LoadedMesh> finishSoup(SoupImporter& soup, const std::string& wha
     for (int c = 0; c < 3; ++c) {
       const int64_t idx = soup.tris_[f][c];
       if (idx < 0 || idx >= nv) {
-        return absl::InvalidArgumentError(absl::StrCat(what, ": face ", f, " references vertex ", idx,
-                                                       " but the mesh has ", nv, " vertices"));
+        return absl::InvalidArgumentError(
+            absl::StrCat(what, ": face ", f, " references vertex ", idx, " but the mesh has ", nv, " vertices"));
       }
       mesh.F(f, c) = static_cast<int32_t>(idx);
     }
@@ -259,11 +263,12 @@ absl::Status checkObjVertexLines(std::string_view bytes, size_t parsed, const st
     pos = end + 1;
   }
   if (first_bad > 0) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": line ", first_bad, " \"", first_bad_text,
-                                                   "\" has non-finite or missing coordinates"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, ": line ", first_bad, " \"", first_bad_text, "\" has non-finite or missing coordinates"));
   }
   if (lines != parsed) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": ", lines, " vertex lines but ", parsed, " vertices parsed"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, ": ", lines, " vertex lines but ", parsed, " vertices parsed"));
   }
   return absl::OkStatus();
 }
@@ -297,7 +302,7 @@ absl::Status checkDeclaredCounts(std::string_view bytes, MeshFormat format, cons
   if (format == MeshFormat::kOff) {
     std::istringstream in{std::string(bytes.substr(0, 4096))};
     std::string token;
-    in >> token;  // OFF, COFF, NOFF, ...
+    in >> token;                                                          // OFF, COFF, NOFF, ...
     if (token.find("OFF") == std::string::npos) return absl::OkStatus();  // let the parser report it
     std::string line;
     int64_t counts[3] = {0, 0, 0};
@@ -335,8 +340,8 @@ absl::Status checkDeclaredCounts(std::string_view bytes, MeshFormat format, cons
     uint32_t count = 0;
     std::memcpy(&count, bytes.data() + 80, 4);
     if (84 + 50 * static_cast<uint64_t>(count) > bytes.size()) {
-      return absl::InvalidArgumentError(absl::StrCat(what, ": binary STL declares ", count, " triangles but has only ",
-                                                     bytes.size(), " bytes"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(what, ": binary STL declares ", count, " triangles but has only ", bytes.size(), " bytes"));
     }
     return check(0, count);
   }
@@ -347,11 +352,16 @@ absl::Status checkDeclaredCounts(std::string_view bytes, MeshFormat format, cons
 
 const char* toString(MeshFormat format) {
   switch (format) {
-    case MeshFormat::kAuto: return "auto";
-    case MeshFormat::kObj: return "OBJ";
-    case MeshFormat::kPly: return "PLY";
-    case MeshFormat::kOff: return "OFF";
-    case MeshFormat::kStl: return "STL";
+    case MeshFormat::kAuto:
+      return "auto";
+    case MeshFormat::kObj:
+      return "OBJ";
+    case MeshFormat::kPly:
+      return "PLY";
+    case MeshFormat::kOff:
+      return "OFF";
+    case MeshFormat::kStl:
+      return "STL";
   }
   return "?";
 }
@@ -471,9 +481,8 @@ absl::StatusOr<LoadedMesh> readMesh(const std::string& path, const MeshReadOptio
   const auto size = std::filesystem::file_size(path, ec);
   if (ec) return absl::NotFoundError(absl::StrCat("cannot read mesh file '", path, "': ", ec.message()));
   if (static_cast<int64_t>(size) > options.limits.max_bytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("mesh file '", path, "' has ", size,
-                                                     " bytes, over the limit of ",
-                                                     options.limits.max_bytes));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("mesh file '", path, "' has ", size, " bytes, over the limit of ", options.limits.max_bytes));
   }
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot open mesh file '", path, "'"));
@@ -491,9 +500,8 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
   if (absl::Status s = checkFormatKnown(options.format); !s.ok()) return s;
   const std::string what = absl::StrCat(toString(options.format), " data");
   if (static_cast<int64_t>(bytes.size()) > options.limits.max_bytes) {
-    return absl::ResourceExhaustedError(absl::StrCat(what, " has ", bytes.size(),
-                                                     " bytes, over the limit of ",
-                                                     options.limits.max_bytes));
+    return absl::ResourceExhaustedError(
+        absl::StrCat(what, " has ", bytes.size(), " bytes, over the limit of ", options.limits.max_bytes));
   }
   if (bytes.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " is empty"));
   std::string stripped;
@@ -512,8 +520,7 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
         OpenMesh::IO::Options opt;
         if (options.format == MeshFormat::kStl || options.format == MeshFormat::kPly) {
           // OpenMesh's stream readers need to be told about binary content; they check the header.
-          const bool ascii_stl = bytes.substr(0, 5) == "solid" &&
-                                 bytes.find("facet", 0) != std::string_view::npos;
+          const bool ascii_stl = bytes.substr(0, 5) == "solid" && bytes.find("facet", 0) != std::string_view::npos;
           const bool ascii_ply = bytes.find("format ascii") != std::string_view::npos &&
                                  bytes.find("format ascii") < bytes.find("end_header");
           if ((options.format == MeshFormat::kStl && !ascii_stl) ||
@@ -525,9 +532,8 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
       },
       &diagnostics);
   if (!ok) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, ": not a valid ", toString(options.format), " file",
-        diagnostics.empty() ? "" : absl::StrCat(" (", diagnostics, ")")));
+    return absl::InvalidArgumentError(absl::StrCat(what, ": not a valid ", toString(options.format), " file",
+                                                   diagnostics.empty() ? "" : absl::StrCat(" (", diagnostics, ")")));
   }
   if (options.format == MeshFormat::kObj) {
     // OpenMesh skips a "v" line whose coordinates do not parse ("v nan 0 0"); every later index
@@ -537,28 +543,26 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
   return finishSoup(soup, what, options, options.format);
 }
 
-absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions,
-                                          const std::vector<int64_t>& triangles,
+absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions, const std::vector<int64_t>& triangles,
                                           const MeshReadOptions& options) {
   if (positions.size() % 3 != 0) {
-    return absl::InvalidArgumentError(absl::StrCat("positions has ", positions.size(),
-                                                   " values, not a multiple of 3"));
+    return absl::InvalidArgumentError(absl::StrCat("positions has ", positions.size(), " values, not a multiple of 3"));
   }
   if (triangles.size() % 3 != 0) {
-    return absl::InvalidArgumentError(absl::StrCat("triangles has ", triangles.size(),
-                                                   " indices, not a multiple of 3"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("triangles has ", triangles.size(), " indices, not a multiple of 3"));
   }
   const int64_t nv = static_cast<int64_t>(positions.size() / 3);
   const int64_t nf = static_cast<int64_t>(triangles.size() / 3);
   if (nv == 0) return absl::InvalidArgumentError("the mesh has no vertices");
   if (nf == 0) return absl::InvalidArgumentError("the mesh has no faces");
   if (nv > options.limits.max_vertices) {
-    return absl::InvalidArgumentError(absl::StrCat("the mesh has ", nv, " vertices, over the limit of ",
-                                                   options.limits.max_vertices));
+    return absl::InvalidArgumentError(
+        absl::StrCat("the mesh has ", nv, " vertices, over the limit of ", options.limits.max_vertices));
   }
   if (nf > options.limits.max_faces) {
-    return absl::InvalidArgumentError(absl::StrCat("the mesh has ", nf, " faces, over the limit of ",
-                                                   options.limits.max_faces));
+    return absl::InvalidArgumentError(
+        absl::StrCat("the mesh has ", nf, " faces, over the limit of ", options.limits.max_faces));
   }
   SurfaceMesh mesh;
   mesh.V = Eigen::Map<const Vertices>(positions.data(), nv, 3);
@@ -567,8 +571,8 @@ absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions,
     for (int c = 0; c < 3; ++c) {
       const int64_t idx = triangles[3 * f + c];
       if (idx < 0 || idx >= nv) {
-        return absl::InvalidArgumentError(absl::StrCat("face ", f, " references vertex ", idx,
-                                                       " but the mesh has ", nv, " vertices"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("face ", f, " references vertex ", idx, " but the mesh has ", nv, " vertices"));
       }
       mesh.F(f, c) = static_cast<int32_t>(idx);
     }
@@ -581,20 +585,19 @@ absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions,
 absl::StatusOr<std::string> writeMeshToString(const SurfaceMesh& mesh, const MeshWriteOptions& options) {
   const int64_t nv = mesh.numVertices();
   if (options.scalar_names.size() != options.scalars.size()) {
-    return absl::InvalidArgumentError(absl::StrCat(options.scalar_names.size(), " scalar names for ",
-                                                   options.scalars.size(), " scalar channels"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(options.scalar_names.size(), " scalar names for ", options.scalars.size(), " scalar channels"));
   }
   for (size_t s = 0; s < options.scalars.size(); ++s) {
     if (options.scalars[s].size() != nv) {
       return absl::InvalidArgumentError(absl::StrCat("scalar '", options.scalar_names[s], "' has ",
-                                                     options.scalars[s].size(), " values for ", nv,
-                                                     " vertices"));
+                                                     options.scalars[s].size(), " values for ", nv, " vertices"));
     }
   }
   const bool has_colors = options.colors.rows() > 0;
   if (has_colors && options.colors.rows() != nv) {
-    return absl::InvalidArgumentError(absl::StrCat("colors has ", options.colors.rows(), " rows for ", nv,
-                                                   " vertices"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("colors has ", options.colors.rows(), " rows for ", nv, " vertices"));
   }
   std::ostringstream out(std::ios::out | std::ios::binary);
   if (options.format == MeshFormat::kObj) {
@@ -608,8 +611,8 @@ absl::StatusOr<std::string> writeMeshToString(const SurfaceMesh& mesh, const Mes
     return out.str();
   }
   if (options.format != MeshFormat::kPly) {
-    return absl::InvalidArgumentError(absl::StrCat("writing ", toString(options.format),
-                                                   " is not supported (OBJ or PLY)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("writing ", toString(options.format), " is not supported (OBJ or PLY)"));
   }
   const bool binary = options.ply_encoding == PlyEncoding::kBinaryLittleEndian;
   out << "ply\nformat " << (binary ? "binary_little_endian" : "ascii") << " 1.0\ncomment meshattn\n"
@@ -639,7 +642,8 @@ absl::StatusOr<std::string> writeMeshToString(const SurfaceMesh& mesh, const Mes
       out << mesh.V(i, 0) << ' ' << mesh.V(i, 1) << ' ' << mesh.V(i, 2);
       if (has_colors)
         for (int c = 0; c < 3; ++c) out << ' ' << int{color_byte(i, c)};
-      for (const auto& s : options.scalars) out << ' ' << std::setprecision(9) << static_cast<float>(s[i]) << std::setprecision(17);
+      for (const auto& s : options.scalars)
+        out << ' ' << std::setprecision(9) << static_cast<float>(s[i]) << std::setprecision(17);
       out << '\n';
     }
     for (int64_t f = 0; f < mesh.numFaces(); ++f)

@@ -1,9 +1,9 @@
 #include "worker/nn/model.h"
 
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "worker/nn/cross_attention.h"
@@ -38,10 +38,21 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
     return absl::InvalidArgumentError(absl::StrCat("model config is not valid JSON: ", e.what()));
   }
   if (!j.is_object()) return absl::InvalidArgumentError("model config must be a JSON object");
-  static const std::vector<std::string> kKnown = {
-      "backbone", "input", "in_channels", "width", "blocks", "self_attention_blocks", "cross_attention_blocks",
-      "attention_heads", "naive_attention", "pose_joints", "token_channels", "cross_attention_width", "head",
-      "out_channels", "complex_layers"};
+  static const std::vector<std::string> kKnown = {"backbone",
+                                                  "input",
+                                                  "in_channels",
+                                                  "width",
+                                                  "blocks",
+                                                  "self_attention_blocks",
+                                                  "cross_attention_blocks",
+                                                  "attention_heads",
+                                                  "naive_attention",
+                                                  "pose_joints",
+                                                  "token_channels",
+                                                  "cross_attention_width",
+                                                  "head",
+                                                  "out_channels",
+                                                  "complex_layers"};
   for (const auto& [key, value] : j.items()) {
     if (std::find(kKnown.begin(), kKnown.end(), key) == kKnown.end()) {
       return absl::InvalidArgumentError(absl::StrCat("model config has an unknown field '", key, "'"));
@@ -49,44 +60,60 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
   }
   ModelConfig c;
   std::string backbone = "poissonnet", input = "xyz", head = "linear";
-  for (absl::Status s : {readField(j, "backbone", &backbone), readField(j, "input", &input), readField(j, "head", &head),
-                         readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width),
-                         readField(j, "blocks", &c.blocks), readField(j, "self_attention_blocks", &c.self_attention_blocks),
-                         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
-                         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
-                         readField(j, "pose_joints", &c.pose_joints), readField(j, "token_channels", &c.token_channels),
-                         readField(j, "cross_attention_width", &c.cross_attention_width),
-                         readField(j, "out_channels", &c.out_channels), readField(j, "complex_layers", &c.complex_layers)}) {
+  for (absl::Status s :
+       {readField(j, "backbone", &backbone), readField(j, "input", &input), readField(j, "head", &head),
+        readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width), readField(j, "blocks", &c.blocks),
+        readField(j, "self_attention_blocks", &c.self_attention_blocks),
+        readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
+        readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
+        readField(j, "pose_joints", &c.pose_joints), readField(j, "token_channels", &c.token_channels),
+        readField(j, "cross_attention_width", &c.cross_attention_width), readField(j, "out_channels", &c.out_channels),
+        readField(j, "complex_layers", &c.complex_layers)}) {
     if (!s.ok()) return s;
   }
-  if (backbone == "poissonnet") c.backbone = Backbone::kPoissonNet;
-  else if (backbone == "diffusionnet") c.backbone = Backbone::kDiffusionNet;
-  else return absl::InvalidArgumentError(absl::StrCat("model config: backbone '", backbone, "' is not poissonnet or diffusionnet"));
-  if (input == "xyz") c.input = InputFeatures::kXyz;
-  else if (input == "hks") c.input = InputFeatures::kHks;
-  else if (input == "custom") c.input = InputFeatures::kCustom;
-  else return absl::InvalidArgumentError(absl::StrCat("model config: input '", input, "' is not xyz, hks or custom"));
-  if (head == "linear") c.head = HeadType::kLinear;
-  else if (head == "njf") c.head = HeadType::kNjf;
-  else return absl::InvalidArgumentError(absl::StrCat("model config: head '", head, "' is not linear or njf"));
+  if (backbone == "poissonnet")
+    c.backbone = Backbone::kPoissonNet;
+  else if (backbone == "diffusionnet")
+    c.backbone = Backbone::kDiffusionNet;
+  else
+    return absl::InvalidArgumentError(
+        absl::StrCat("model config: backbone '", backbone, "' is not poissonnet or diffusionnet"));
+  if (input == "xyz")
+    c.input = InputFeatures::kXyz;
+  else if (input == "hks")
+    c.input = InputFeatures::kHks;
+  else if (input == "custom")
+    c.input = InputFeatures::kCustom;
+  else
+    return absl::InvalidArgumentError(absl::StrCat("model config: input '", input, "' is not xyz, hks or custom"));
+  if (head == "linear")
+    c.head = HeadType::kLinear;
+  else if (head == "njf")
+    c.head = HeadType::kNjf;
+  else
+    return absl::InvalidArgumentError(absl::StrCat("model config: head '", head, "' is not linear or njf"));
   if (c.in_channels < 1) return absl::InvalidArgumentError("model config: in_channels must be at least 1");
-  if (c.input == InputFeatures::kXyz && c.in_channels != 3) return absl::InvalidArgumentError("model config: xyz input has 3 channels");
+  if (c.input == InputFeatures::kXyz && c.in_channels != 3)
+    return absl::InvalidArgumentError("model config: xyz input has 3 channels");
   if (c.width < 1) return absl::InvalidArgumentError("model config: width must be at least 1");
   if (c.blocks < 1) return absl::InvalidArgumentError("model config: blocks must be at least 1");
   if (c.attention_heads < 1 || c.width % c.attention_heads != 0) {
-    return absl::InvalidArgumentError(absl::StrCat("model config: width ", c.width, " does not split into ", c.attention_heads, " attention heads"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("model config: width ", c.width, " does not split into ", c.attention_heads, " attention heads"));
   }
   for (const auto* list : {&c.self_attention_blocks, &c.cross_attention_blocks}) {
     for (int64_t b : *list) {
       if (b < 0 || b >= c.blocks) {
-        return absl::InvalidArgumentError(absl::StrCat("model config: attention after block ", b, " but the model has ", c.blocks, " blocks"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("model config: attention after block ", b, " but the model has ", c.blocks, " blocks"));
       }
     }
   }
   if (!c.cross_attention_blocks.empty() && c.pose_joints < 1) {
     return absl::InvalidArgumentError("model config: cross-attention needs pose_joints >= 1");
   }
-  if (c.head == HeadType::kLinear && c.out_channels < 1) return absl::InvalidArgumentError("model config: out_channels must be at least 1");
+  if (c.head == HeadType::kLinear && c.out_channels < 1)
+    return absl::InvalidArgumentError("model config: out_channels must be at least 1");
   if (c.complex_layers < 1) return absl::InvalidArgumentError("model config: complex_layers must be at least 1");
   return c;
 }
@@ -128,7 +155,9 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
     const bool ca = std::count(config.cross_attention_blocks.begin(), config.cross_attention_blocks.end(), b) > 0;
     sa_index.push_back(sa ? static_cast<int64_t>(self_attention->size()) : -1);
     ca_index.push_back(ca ? static_cast<int64_t>(cross_attention->size()) : -1);
-    if (sa) self_attention->push_back(MassAttention(MassAttentionOptions(w).heads(config.attention_heads).naive(config.naive_attention)));
+    if (sa)
+      self_attention->push_back(
+          MassAttention(MassAttentionOptions(w).heads(config.attention_heads).naive(config.naive_attention)));
     if (ca) {
       cross_attention->push_back(CrossAttention(CrossAttentionOptions(w, config.token_channels)
                                                     .width(config.cross_attention_width)
@@ -145,7 +174,8 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
   }
 }
 
-std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& batch, const geometry::Progress& progress) {
+std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& batch,
+                                                const geometry::Progress& progress) {
   TORCH_CHECK(!batch.empty(), "MeshModel: empty batch");
   std::vector<int64_t> sizes;
   std::vector<torch::Tensor> features;
@@ -158,7 +188,8 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
                 "MeshModel: batch item ", i, " features must be [", in.mesh->num_vertices, ", ", config.in_channels,
                 "], got ", in.features.sizes());
     if (!config.cross_attention_blocks.empty()) {
-      TORCH_CHECK(in.pose.defined(), "MeshModel: batch item ", i, " needs a pose of ", config.pose_joints * 3, " values");
+      TORCH_CHECK(in.pose.defined(), "MeshModel: batch item ", i, " needs a pose of ", config.pose_joints * 3,
+                  " values");
       tokens[i] = pose_tokens[0]->as<PoseTokens>()->forward(in.pose.to(torch::kFloat32));
     }
     sizes.push_back(in.mesh->num_vertices);
@@ -174,8 +205,9 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   progress.check("model", 0.0);
   for (int64_t b = 0; b < config.blocks; ++b) {
     x = per_mesh(x, [&](const torch::Tensor& xi, size_t i) -> torch::Tensor {
-      torch::Tensor y = config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
-                                                                 : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
+      torch::Tensor y = config.backbone == Backbone::kPoissonNet
+                            ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
+                            : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
       if (sa_index[b] >= 0) y = self_attention[sa_index[b]]->as<MassAttention>()->forward(y, batch[i].mesh->mass);
       if (ca_index[b] >= 0) y = cross_attention[ca_index[b]]->as<CrossAttention>()->forward(y, tokens[i]);
       return y;

@@ -9,13 +9,14 @@
 // attention never crosses meshes.
 #pragma once
 
-#include <nlohmann/json_fwd.hpp>
-#include <string>
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/modulelist.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/pimpl.h>
 #include <torch/types.h>
+
+#include <nlohmann/json_fwd.hpp>
+#include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -31,8 +32,8 @@ enum class InputFeatures { kXyz, kHks, kCustom };
 struct ModelConfig {
   Backbone backbone = Backbone::kPoissonNet;
   InputFeatures input = InputFeatures::kXyz;
-  int64_t in_channels = 3;       // 3 for xyz, the HKS count for hks
-  int64_t width = 128;           // channels of every block
+  int64_t in_channels = 3;  // 3 for xyz, the HKS count for hks
+  int64_t width = 128;      // channels of every block
   int64_t blocks = 4;
   std::vector<int64_t> self_attention_blocks;   // 0-based blocks followed by SA
   std::vector<int64_t> cross_attention_blocks;  // 0-based blocks followed by CA
@@ -42,8 +43,8 @@ struct ModelConfig {
   int64_t token_channels = 128;
   int64_t cross_attention_width = 128;
   HeadType head = HeadType::kLinear;
-  int64_t out_channels = 64;     // linear head only (NJF outputs 3)
-  int64_t complex_layers = 2;    // PoissonNet blocks
+  int64_t out_channels = 64;   // linear head only (NJF outputs 3)
+  int64_t complex_layers = 2;  // PoissonNet blocks
 };
 
 // Parses and checks a config; INVALID_ARGUMENT names the bad field.
@@ -57,7 +58,7 @@ struct ModelInput {
 };
 
 struct ModelOutput {
-  torch::Tensor values;  // [V, out_channels] (linear head) or [V, 3] vertex positions (NJF)
+  torch::Tensor values;                    // [V, out_channels] (linear head) or [V, 3] vertex positions (NJF)
   torch::Tensor jacobian_re, jacobian_im;  // NJF only, [F, 3]
 };
 

@@ -34,8 +34,8 @@ struct JobSnapshot {
   JobState state = JobState::kQueued;
   std::string stage = "queued";
   double fraction = 0;
-  uint64_t version = 0;  // increases on every change
-  absl::Status status;   // the error of a failed, cancelled or expired job
+  uint64_t version = 0;                             // increases on every change
+  absl::Status status;                              // the error of a failed, cancelled or expired job
   std::shared_ptr<const tasks::TaskResult> result;  // succeeded jobs
   WallClock::time_point submitted_at, started_at, finished_at;
   double queue_seconds = 0;  // submitted -> started (or now, while queued)

@@ -7,7 +7,8 @@ namespace meshattn::pool {
 WorkerPool::WorkerPool(JobSource& source, JobExecutor& executor, WorkerPoolOptions options)
     : source_(source), executor_(executor) {
   const int n = std::max(1, options.workers);
-  const int budget = options.thread_budget > 0 ? options.thread_budget : int(std::max(1u, std::thread::hardware_concurrency()));
+  const int budget =
+      options.thread_budget > 0 ? options.thread_budget : int(std::max(1u, std::thread::hardware_concurrency()));
   threads_per_worker_ = std::max(1, budget / n);
   for (int i = 0; i < n; ++i) threads_.emplace_back([this] { loop(); });
 }

@@ -43,7 +43,8 @@ torch::Tensor modelFeatures(const nn::ModelConfig& config, const geometry::Surfa
       return normalizedPositions(mesh, unitAreaNormalization(mesh, ops.M));
     case nn::InputFeatures::kHks: {
       if (ops.eigenbasis.values.size() < 2) {
-        throw GeometryError(GeometryErrorKind::kInvalidArgument, "an hks-input model needs eigenpairs (eigenpairs >= 2)");
+        throw GeometryError(GeometryErrorKind::kInvalidArgument,
+                            "an hks-input model needs eigenpairs (eigenpairs >= 2)");
       }
       const Eigen::VectorXd times = geometry::hksTimes(ops.eigenbasis.values, int(config.in_channels));
       geometry::HksOptions hks;

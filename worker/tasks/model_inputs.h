@@ -6,8 +6,9 @@
 // and the server both call these functions, so training and serving cannot drift apart.
 #pragma once
 
-#include <Eigen/Core>
 #include <torch/types.h>
+
+#include <Eigen/Core>
 
 #include "worker/geometry/operator_set.h"
 #include "worker/nn/model.h"

@@ -17,9 +17,12 @@ using nlohmann::json;
 
 const char* toString(ModelTask task) {
   switch (task) {
-    case ModelTask::kSignals: return "signals";
-    case ModelTask::kHks: return "hks";
-    case ModelTask::kDeform: return "deform";
+    case ModelTask::kSignals:
+      return "signals";
+    case ModelTask::kHks:
+      return "hks";
+    case ModelTask::kDeform:
+      return "deform";
   }
   return "?";
 }
@@ -37,21 +40,26 @@ absl::StatusOr<ModelCard> parseModelCard(const std::string& text) {
   ModelCard card;
   auto str = [&](const char* key, std::string* out, bool required) -> absl::Status {
     if (!j.contains(key)) {
-      return required ? absl::InvalidArgumentError(absl::StrCat("model card: missing \"", key, "\"")) : absl::OkStatus();
+      return required ? absl::InvalidArgumentError(absl::StrCat("model card: missing \"", key, "\""))
+                      : absl::OkStatus();
     }
-    if (!j[key].is_string()) return absl::InvalidArgumentError(absl::StrCat("model card: \"", key, "\" must be a string"));
+    if (!j[key].is_string())
+      return absl::InvalidArgumentError(absl::StrCat("model card: \"", key, "\" must be a string"));
     *out = j[key].get<std::string>();
     return absl::OkStatus();
   };
   std::string task;
-  for (auto [key, out, required] : {std::tuple{"name", &card.name, true}, {"version", &card.version, true},
-                                    {"task", &task, true}, {"package", &card.package, true},
+  for (auto [key, out, required] : {std::tuple{"name", &card.name, true},
+                                    {"version", &card.version, true},
+                                    {"task", &task, true},
+                                    {"package", &card.package, true},
                                     {"description", &card.description, false}}) {
     if (absl::Status s = str(key, out, required); !s.ok()) return s;
   }
   if (card.name.empty()) return absl::InvalidArgumentError("model card: \"name\" is empty");
   absl::StatusOr<ModelTask> t = parseModelTask(task);
-  if (!t.ok()) return absl::InvalidArgumentError(absl::StrCat("model card \"", card.name, "\": ", t.status().message()));
+  if (!t.ok())
+    return absl::InvalidArgumentError(absl::StrCat("model card \"", card.name, "\": ", t.status().message()));
   card.task = *t;
   if (j.contains("default")) {
     if (!j["default"].is_boolean()) return absl::InvalidArgumentError("model card: \"default\" must be a boolean");
@@ -60,7 +68,8 @@ absl::StatusOr<ModelCard> parseModelCard(const std::string& text) {
   if (j.contains("metrics")) {
     if (!j["metrics"].is_object()) return absl::InvalidArgumentError("model card: \"metrics\" must be an object");
     for (auto& [k, v] : j["metrics"].items()) {
-      if (!v.is_number()) return absl::InvalidArgumentError(absl::StrCat("model card: metric \"", k, "\" must be a number"));
+      if (!v.is_number())
+        return absl::InvalidArgumentError(absl::StrCat("model card: metric \"", k, "\" must be a number"));
       card.metrics[k] = v.get<double>();
     }
   }
@@ -68,14 +77,15 @@ absl::StatusOr<ModelCard> parseModelCard(const std::string& text) {
 }
 
 std::string modelCardToJson(const ModelCard& card) {
-  json j = {{"name", card.name},       {"version", card.version},         {"task", toString(card.task)},
-            {"package", card.package}, {"default", card.is_default},      {"description", card.description},
+  json j = {{"name", card.name},       {"version", card.version},    {"task", toString(card.task)},
+            {"package", card.package}, {"default", card.is_default}, {"description", card.description},
             {"metrics", card.metrics}};
   return j.dump(2);
 }
 
 absl::Status saveModelWithCard(const std::string& folder, const ModelCard& card, nn::MeshModel& model) {
-  if (card.name.empty() || card.package.empty()) return absl::InvalidArgumentError("model card needs a name and a package");
+  if (card.name.empty() || card.package.empty())
+    return absl::InvalidArgumentError("model card needs a name and a package");
   std::error_code ec;
   fs::create_directories(folder, ec);
   if (ec) return absl::InternalError(absl::StrCat("cannot create ", folder, ": ", ec.message()));
@@ -102,7 +112,8 @@ int64_t ServedModel::poseLength() const {
 
 absl::StatusOr<std::unique_ptr<ModelRegistry>> ModelRegistry::load(const std::string& folder) {
   std::error_code ec;
-  if (!fs::is_directory(folder, ec)) return absl::NotFoundError(absl::StrCat("model folder ", folder, " does not exist"));
+  if (!fs::is_directory(folder, ec))
+    return absl::NotFoundError(absl::StrCat("model folder ", folder, " does not exist"));
   std::vector<fs::path> cards;
   for (const auto& e : fs::directory_iterator(folder)) {
     if (e.is_regular_file() && e.path().extension() == ".json") cards.push_back(e.path());
@@ -152,7 +163,8 @@ bool ModelRegistry::isDefault(const ServedModel& model) const {
   return any_marked ? model.card.is_default : of_task == 1;
 }
 
-absl::StatusOr<std::shared_ptr<const ServedModel>> ModelRegistry::resolve(const std::string& name, ModelTask task) const {
+absl::StatusOr<std::shared_ptr<const ServedModel>> ModelRegistry::resolve(const std::string& name,
+                                                                          ModelTask task) const {
   if (!name.empty()) {
     absl::StatusOr<std::shared_ptr<const ServedModel>> m = find(name);
     if (!m.ok()) return m;

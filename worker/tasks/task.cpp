@@ -4,10 +4,14 @@ namespace meshattn::tasks {
 
 const char* taskKindName(const TaskSpec& spec) {
   switch (spec.index()) {
-    case 0: return "compute_operators";
-    case 1: return "describe";
-    case 2: return "deform";
-    default: return "correspond";
+    case 0:
+      return "compute_operators";
+    case 1:
+      return "describe";
+    case 2:
+      return "deform";
+    default:
+      return "correspond";
   }
 }
 

@@ -45,8 +45,8 @@ enum class DescriptorKind {
 struct DescribeTask {
   MeshRef mesh;
   DescriptorKind kind = DescriptorKind::kExactHks;
-  std::string model;    // empty: the task's default model
-  int hks_times = 16;   // exact HKS
+  std::string model;   // empty: the task's default model
+  int hks_times = 16;  // exact HKS
   bool hks_scaled = false;
   OperatorRequest operators;
 };
@@ -93,9 +93,9 @@ struct TaskResult {
   std::string model;  // "name@version", empty when none
   bool operators_cached = true;
   OperatorStageSeconds operator_stages;  // computed stages (cache misses only)
-  double operator_seconds = 0;  // getting the operators (cache or compute)
-  double model_seconds = 0;     // network forward passes
-  double compute_seconds = 0;   // the whole task in the worker
+  double operator_seconds = 0;           // getting the operators (cache or compute)
+  double model_seconds = 0;              // network forward passes
+  double compute_seconds = 0;            // the whole task in the worker
   int64_t num_vertices = 0;
   int64_t num_faces = 0;
   std::vector<double> eigenvalues;

@@ -97,12 +97,12 @@ absl::Status TaskRunner::validate(const TaskSpec& spec) const {
     absl::StatusOr<std::shared_ptr<const ServedModel>> m = models_.resolve(name, task);
     if (!m.ok()) return absl::Status(m.status().code(), absl::StrCat(field, ": ", m.status().message()));
     if ((*m)->model->config.backbone == nn::Backbone::kDiffusionNet && ops.eigenpairs < 2) {
-      return absl::InvalidArgumentError(absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name,
-                                                     "\" is a DiffusionNet and needs eigenpairs"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name, "\" is a DiffusionNet and needs eigenpairs"));
     }
     if ((*m)->model->config.input == nn::InputFeatures::kHks && ops.eigenpairs < 2) {
-      return absl::InvalidArgumentError(absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name,
-                                                     "\" takes HKS input and needs eigenpairs"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name, "\" takes HKS input and needs eigenpairs"));
     }
     return absl::OkStatus();
   };
@@ -121,9 +121,11 @@ absl::Status TaskRunner::validate(const TaskSpec& spec) const {
         }
         if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: exact HKS needs at least 2");
         return absl::OkStatus();
-      case DescriptorKind::kPredictedHks: return needModel(t->model, ModelTask::kHks, "model");
+      case DescriptorKind::kPredictedHks:
+        return needModel(t->model, ModelTask::kHks, "model");
       case DescriptorKind::kCanonicalSignals:
-      case DescriptorKind::kFeatures: return needModel(t->model, ModelTask::kSignals, "model");
+      case DescriptorKind::kFeatures:
+        return needModel(t->model, ModelTask::kSignals, "model");
     }
   }
   if (const auto* t = std::get_if<DeformTask>(&spec)) {
@@ -136,7 +138,8 @@ absl::Status TaskRunner::validate(const TaskSpec& spec) const {
                                                      " pose values (", want / 3, " joints x 3), got ", t->pose.size()));
     }
     for (size_t i = 0; i < t->pose.size(); ++i) {
-      if (!std::isfinite(t->pose[i])) return absl::InvalidArgumentError(absl::StrCat("pose: value ", i, " is not finite"));
+      if (!std::isfinite(t->pose[i]))
+        return absl::InvalidArgumentError(absl::StrCat("pose: value ", i, " is not finite"));
     }
     return absl::OkStatus();
   }
@@ -146,7 +149,8 @@ absl::Status TaskRunner::validate(const TaskSpec& spec) const {
   if (t.use_hks) {
     if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: HKS features need at least 2");
     if (t.hks_times < 1 || t.hks_times > options_.max_hks_times) {
-      return absl::InvalidArgumentError(absl::StrCat("hks_times: ", t.hks_times, " is outside [1, ", options_.max_hks_times, "]"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("hks_times: ", t.hks_times, " is outside [1, ", options_.max_hks_times, "]"));
     }
     return absl::OkStatus();
   }
@@ -247,7 +251,8 @@ TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const 
   r.num_vertices = p.ops->num_vertices;
   r.num_faces = p.ops->faces.rows();
   if (task.return_eigenvalues) {
-    r.eigenvalues.assign(p.ops->eigenbasis.values.data(), p.ops->eigenbasis.values.data() + p.ops->eigenbasis.values.size());
+    r.eigenvalues.assign(p.ops->eigenbasis.values.data(),
+                         p.ops->eigenbasis.values.data() + p.ops->eigenbasis.values.size());
   }
   r.scalars["eigenpairs"] = double(p.ops->eigenbasis.values.size());
   r.scalars["mean_edge_length"] = p.ops->meanEdgeLength();
@@ -302,8 +307,8 @@ TaskResult TaskRunner::deform(const DeformTask& task, const geometry::Progress& 
   r.num_vertices = p.ops->num_vertices;
   r.num_faces = p.ops->faces.rows();
   const auto model = *models_.resolve(task.model, ModelTask::kDeform);
-  const torch::Tensor pose = torch::from_blob(const_cast<float*>(task.pose.data()), {int64_t(task.pose.size())},
-                                              torch::kFloat32).clone();
+  const torch::Tensor pose =
+      torch::from_blob(const_cast<float*>(task.pose.data()), {int64_t(task.pose.size())}, torch::kFloat32).clone();
   const torch::Tensor out = predict(*model, task.mesh, p, pose, progress, &r);
   if (model->model->config.head != nn::HeadType::kNjf) {
     r.arrays.push_back(floatArray("positions", out));

@@ -70,7 +70,7 @@ TEST(Job, StatesAndListeners) {
   EXPECT_EQ(j->snapshot().stage, "eigenpairs");
   j->finish(tasks::TaskResult{});
   EXPECT_EQ(j->snapshot().state, JobState::kSucceeded);
-  EXPECT_FALSE(j->cancel());  // already over
+  EXPECT_FALSE(j->cancel());               // already over
   j->finish(absl::InternalError("late"));  // only the first finish counts
   EXPECT_EQ(j->snapshot().state, JobState::kSucceeded);
   EXPECT_EQ(calls, 3);
