@@ -213,6 +213,37 @@ TEST_F(GrpcService, CorrespondAMeshWithItselfByHksIsNearlyExact) {
   EXPECT_EQ(learned->arrays.at("source_vertex").rows, 288);
 }
 
+TEST_F(GrpcService, CorrespondAcceptsAPartialTarget) {
+  // The torus with a band of faces removed (a piece of the source's surface, one component).
+  const geometry::SurfaceMesh torus = geometry::readMesh(torusPath())->mesh;
+  geometry::SurfaceMesh piece;
+  piece.V = torus.V;
+  std::vector<int> kept;
+  for (int f = 0; f < torus.numFaces(); ++f) {
+    if (torus.V(torus.F(f, 0), 0) > -0.5) kept.push_back(f);
+  }
+  piece.F.resize(Eigen::Index(kept.size()), 3);
+  for (size_t i = 0; i < kept.size(); ++i) piece.F.row(Eigen::Index(i)) = torus.F.row(kept[i]);
+  const geometry::LoadedMesh partial = geometry::cleanMesh(piece, {});
+  ASSERT_LT(partial.mesh.numVertices(), torus.numVertices());
+  ASSERT_GT(partial.mesh.numFaces(), torus.numFaces() / 2);
+  absl::StatusOr<v1::UploadMeshResponse> up = c().uploadBytes(objBytes(partial.mesh), v1::MESH_FORMAT_OBJ, "partial torus");
+  ASSERT_TRUE(up.ok()) << up.status();
+  EXPECT_GT(up->mesh().report().boundary_loops(), 0);
+  v1::CorrespondRequest r;
+  r.set_source_mesh_id(*torus_);
+  r.set_target_mesh_id(up->mesh().mesh_id());
+  r.set_use_hks(true);
+  absl::StatusOr<client::TaskOutput> out = c().correspond(r);
+  ASSERT_TRUE(out.ok()) << out.status();
+  const client::Array& match = out->arrays.at("source_vertex");
+  ASSERT_EQ(match.rows, partial.mesh.numVertices());
+  for (int64_t v : match.indices) {
+    EXPECT_GE(v, 0);
+    EXPECT_LT(v, torus.numVertices());
+  }
+}
+
 TEST_F(GrpcService, JobsCanBeSubmittedWatchedListedAndCancelled) {
   v1::SubmitJobRequest s;
   s.mutable_describe()->set_mesh_id(*torus_);

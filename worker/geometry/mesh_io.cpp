@@ -535,7 +535,7 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
     return absl::InvalidArgumentError(absl::StrCat(what, ": not a valid ", toString(options.format), " file",
                                                    diagnostics.empty() ? "" : absl::StrCat(" (", diagnostics, ")")));
   }
-  if (options.format == MeshFormat::kObj) {
+  if (options.format == MeshFormat::kObj && !soup.exceeded_) {
     // OpenMesh skips a "v" line whose coordinates do not parse ("v nan 0 0"); every later index
     // would then point one vertex off. Refuse instead, naming the line.
     if (absl::Status s = checkObjVertexLines(bytes, soup.vertexCount(), what); !s.ok()) return s;

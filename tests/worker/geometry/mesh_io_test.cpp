@@ -161,6 +161,23 @@ TEST(MeshIo, BadInputGivesClearErrors) {
   EXPECT_EQ(meshFromArrays({0, 0}, {}).status().message(), "positions has 2 values, not a multiple of 3");
 }
 
+TEST(MeshIo, ObjVertexLinesThatDoNotParseAreRefusedNotSkipped) {
+  // OpenMesh drops "v nan ..." silently, which would shift every later index by one.
+  MeshReadOptions o;
+  o.format = MeshFormat::kObj;
+  const std::string obj = "v 0 0 0\nv nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 4\n";
+  absl::StatusOr<LoadedMesh> m = readMeshFromBytes(obj, o);
+  EXPECT_EQ(m.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(m.status().message()), HasSubstr("line 2 \"v nan 0 0\""));
+  absl::StatusOr<LoadedMesh> missing = readMeshFromBytes("v 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 2 3 4\n", o);
+  EXPECT_EQ(missing.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(missing.status().message()), HasSubstr("line 1"));
+  // Vertex normals and texture coordinates ("vn", "vt") are not vertex lines.
+  absl::StatusOr<LoadedMesh> ok = readMeshFromBytes("v 0 0 0\nvn 0 0 1\nvt 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", o);
+  ASSERT_TRUE(ok.ok()) << ok.status();
+  EXPECT_EQ(ok->mesh.numVertices(), 3);
+}
+
 TEST(MeshIo, LimitsAreEnforced) {
   MeshReadOptions o;
   o.format = MeshFormat::kObj;
