@@ -125,6 +125,16 @@ add_library(meshattn_worker
 target_link_libraries(meshattn_worker PUBLIC meshattn_nn meshattn_cache Threads::Threads)
 meshattn_target_warnings(meshattn_worker)
 
+# --- train: skinned characters (GLB, IQM), LBS posing; later datasets and the trainer ----------
+add_library(meshattn_data
+  train/skinned_character.cpp
+  train/skinning_weights.cpp
+  train/gltf_loader.cpp
+  train/iqm_loader.cpp
+)
+target_link_libraries(meshattn_data PUBLIC meshattn_geometry nlohmann_json::nlohmann_json absl::strings)
+meshattn_target_warnings(meshattn_data)
+
 # --- server: the service without gRPC (store, uploads, admission, metrics) and its gRPC layer --
 add_library(meshattn_service
   server/status_details.cpp

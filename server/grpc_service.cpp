@@ -160,6 +160,13 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
       return write();
     }
     if (s.state != pool::JobState::kSucceeded) return finishLocked(toGrpcStatus(s.status));
+    if (!chunked_ && s.arrays_released) {
+      return finishLocked(grpc::Status(grpc::FAILED_PRECONDITION,
+                                       "job " + job_->id() +
+                                           " finished, but its result arrays were released to keep the server's memory "
+                                           "bounded (result_memory_bytes); GetJob still has its summary, resubmit "
+                                           "the task for the arrays"));
+    }
     if (!chunked_) {
       chunks_ = toChunks(*s.result);
       chunked_ = true;

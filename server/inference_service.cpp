@@ -164,7 +164,26 @@ void InferenceService::remember(const pool::JobPtr& job) {
   }
 }
 
+void InferenceService::enforceResultBudget() {
+  // Newest first: keep arrays while they fit; never release the most recent job's.
+  std::lock_guard<std::mutex> lock(jobs_mutex_);
+  int64_t kept = 0;
+  bool newest = true;
+  for (auto it = job_order_.rbegin(); it != job_order_.rend(); ++it) {
+    auto j = jobs_.find(*it);
+    if (j == jobs_.end()) continue;
+    const pool::JobSnapshot s = j->second->snapshot();
+    if (!s.result || s.arrays_released) continue;
+    kept += s.result->arrayBytes();
+    if (!newest && kept > options_.result_memory_bytes) {
+      kept -= j->second->releaseArrays();
+    }
+    newest = false;
+  }
+}
+
 void InferenceService::jobEnded(const pool::Job& job) {
+  enforceResultBudget();
   if (!metrics_) return;
   metrics_->setRunningJobs(pool_ ? pool_->running() : 0);
   const pool::JobSnapshot s = job.snapshot();

@@ -32,12 +32,13 @@
 namespace meshattn::server {
 
 struct InferenceServiceOptions {
-  std::string data_directory = "var/meshattn";  // meshes/ and operators/ below it
-  int workers = 1;                              // worker threads
-  int thread_budget = 0;                        // threads for all workers; 0: the cores
-  int64_t queue_capacity = 64;                  // queued jobs before RESOURCE_EXHAUSTED
-  int64_t job_retention = 1000;                 // finished jobs kept for GetJob / ListJobs
-  double retry_delay_seconds = 1.0;             // suggested to clients refused for a full queue
+  std::string data_directory = "var/meshattn";     // meshes/ and operators/ below it
+  int workers = 1;                                 // worker threads
+  int thread_budget = 0;                           // threads for all workers; 0: the cores
+  int64_t queue_capacity = 64;                     // queued jobs before RESOURCE_EXHAUSTED
+  int64_t job_retention = 1000;                    // finished jobs kept for GetJob / ListJobs
+  int64_t result_memory_bytes = int64_t{1} << 30;  // result arrays kept for WatchJob (oldest released first)
+  double retry_delay_seconds = 1.0;                // suggested to clients refused for a full queue
   UploadLimits upload;
   int64_t cache_memory_bytes = int64_t{2} << 30;  // operator LRU
   int64_t mesh_memory_bytes = int64_t{1} << 30;   // parsed meshes kept in memory
@@ -92,6 +93,7 @@ class InferenceService {
   absl::Status resolve(tasks::MeshRef& ref, const char* field);
   void remember(const pool::JobPtr& job);
   void jobEnded(const pool::Job& job);
+  void enforceResultBudget();
 
   InferenceServiceOptions options_;
   std::unique_ptr<tasks::ModelRegistry> models_;

@@ -62,6 +62,7 @@ std::map<std::string, Setter> setters(ServerConfig& c) {
       {"threads", number(&s.thread_budget)},
       {"queue_capacity", number(&s.queue_capacity)},
       {"job_retention", number(&s.job_retention)},
+      {"result_memory_bytes", number(&s.result_memory_bytes)},
       {"retry_delay_seconds", number(&s.retry_delay_seconds)},
       {"cache_memory_bytes", number(&s.cache_memory_bytes)},
       {"mesh_memory_bytes", number(&s.mesh_memory_bytes)},

@@ -65,3 +65,7 @@ set_tests_properties(python_client_test node_client_test cli_client_test PROPERT
 add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE_SOURCE_DIR}/deploy/k8s/server.json --check_config)
 add_test(NAME deploy_prometheus_config_test COMMAND promtool check config ${CMAKE_SOURCE_DIR}/deploy/prometheus/prometheus.yml)
 set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PROPERTIES LABELS service)
+
+# Data: real skinned characters fetched by scripts/fetch-data.
+meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
+target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")

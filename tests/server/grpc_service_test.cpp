@@ -227,7 +227,8 @@ TEST_F(GrpcService, CorrespondAcceptsAPartialTarget) {
   const geometry::LoadedMesh partial = geometry::cleanMesh(piece, {});
   ASSERT_LT(partial.mesh.numVertices(), torus.numVertices());
   ASSERT_GT(partial.mesh.numFaces(), torus.numFaces() / 2);
-  absl::StatusOr<v1::UploadMeshResponse> up = c().uploadBytes(objBytes(partial.mesh), v1::MESH_FORMAT_OBJ, "partial torus");
+  absl::StatusOr<v1::UploadMeshResponse> up =
+      c().uploadBytes(objBytes(partial.mesh), v1::MESH_FORMAT_OBJ, "partial torus");
   ASSERT_TRUE(up.ok()) << up.status();
   EXPECT_GT(up->mesh().report().boundary_loops(), 0);
   v1::CorrespondRequest r;
@@ -553,6 +554,28 @@ TEST(GrpcServiceAdmission, AFullQueueIsResourceExhaustedWithARetryDelay) {
   absl::StatusOr<client::TaskOutput> watched = s.client->watchJob(running->job_id());
   EXPECT_EQ(watched.status().code(), absl::StatusCode::kCancelled);
   EXPECT_EQ(s.client->getJob(queued->job_id())->state(), v1::JOB_STATE_CANCELLED);
+}
+
+TEST(GrpcServiceAdmission, OldResultArraysAreReleasedBeyondTheMemoryBudget) {
+  const std::string dir = testing::freshDirectory("budget");
+  server::ServerConfig c = testing::testConfig(dir);
+  c.service.result_memory_bytes = 1;  // only the newest job keeps its arrays
+  RunningServer s = testing::startServer(c);
+  const std::string id = s.client->uploadFile(torusPath())->mesh().mesh_id();
+  v1::SubmitJobRequest job;
+  job.mutable_describe()->set_mesh_id(id);
+  job.mutable_describe()->set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
+  const std::string first = s.client->submitJob(job)->job_id();
+  ASSERT_TRUE(s.client->watchJob(first).ok());
+  const std::string second = s.client->submitJob(job)->job_id();
+  ASSERT_TRUE(s.client->watchJob(second).ok());
+  const absl::Status released = s.client->watchJob(first).status();
+  EXPECT_EQ(released.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(released.message().find("released"), std::string::npos) << released;
+  absl::StatusOr<v1::Job> summary = s.client->getJob(first);  // the summary stays
+  ASSERT_TRUE(summary.ok());
+  EXPECT_EQ(summary->state(), v1::JOB_STATE_SUCCEEDED);
+  EXPECT_EQ(summary->summary().num_vertices(), 288);
 }
 
 TEST(GrpcServiceRestart, MeshesAndOperatorsSurviveARestart) {

@@ -110,6 +110,17 @@ JobSnapshot Job::snapshot() const {
   return s;
 }
 
+int64_t Job::releaseArrays() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!state_.result || state_.arrays_released) return 0;
+  const int64_t bytes = state_.result->arrayBytes();
+  auto summary_only = std::make_shared<tasks::TaskResult>(*state_.result);
+  summary_only->arrays.clear();
+  state_.result = std::move(summary_only);
+  state_.arrays_released = true;
+  return bytes;
+}
+
 uint64_t Job::subscribe(std::function<void()> listener) {
   std::lock_guard<std::mutex> lock(listeners_mutex_);
   const uint64_t token = next_token_++;

@@ -37,6 +37,7 @@ struct JobSnapshot {
   uint64_t version = 0;                             // increases on every change
   absl::Status status;                              // the error of a failed, cancelled or expired job
   std::shared_ptr<const tasks::TaskResult> result;  // succeeded jobs
+  bool arrays_released = false;                     // the result's arrays were dropped (retention budget); scalars stay
   WallClock::time_point submitted_at, started_at, finished_at;
   double queue_seconds = 0;  // submitted -> started (or now, while queued)
 };
@@ -67,6 +68,10 @@ class Job {
   geometry::Progress progress();
 
   JobSnapshot snapshot() const;
+
+  // Drops the arrays of a succeeded job's result (its summary stays); returns the bytes freed, 0
+  // if there were none or they were already released.
+  int64_t releaseArrays();
 
   // Calls `listener` (from the thread that made the change, without the job's lock held) after
   // every change. Returns a token for unsubscribe; unsubscribe waits for a running call to end,

@@ -27,4 +27,11 @@ const MeshRef& primaryMesh(const TaskSpec& spec) {
       spec);
 }
 
+int64_t TaskResult::arrayBytes() const {
+  int64_t bytes = 0;
+  for (const ResultArray& a : arrays)
+    bytes += int64_t(a.values.size() * sizeof(float) + a.indices.size() * sizeof(int64_t));
+  return bytes;
+}
+
 }  // namespace meshattn::tasks

@@ -100,6 +100,9 @@ struct TaskResult {
   int64_t num_faces = 0;
   std::vector<double> eigenvalues;
   std::map<std::string, double> scalars;
+
+  // Bytes held by the arrays.
+  int64_t arrayBytes() const;
 };
 
 }  // namespace meshattn::tasks
