@@ -118,7 +118,7 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
   }
 
   void OnCancel() override {
-    if (owns_job_) job_->cancel();
+    if (owns_job_) (void)owner_.service().cancel(job_->id());  // a queued job ends at once
     std::lock_guard<std::mutex> lock(mutex_);
     cancelled_ = true;
     if (!writing_) finishLocked(grpc::Status(grpc::CANCELLED, "the client cancelled the call"));

@@ -62,7 +62,12 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   s->pool_->on_start = [raw](const pool::Job&) {
     if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
   };
-  s->pool_->on_end = [raw](const pool::Job& job) { raw->jobEnded(job); };
+  s->pool_->on_result = [raw](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
+    raw->recordOutcome(job, result);
+  };
+  s->pool_->on_end = [raw](const pool::Job&) {
+    if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
+  };
   return s;
 }
 
@@ -164,34 +169,27 @@ void InferenceService::remember(const pool::JobPtr& job) {
   }
 }
 
-void InferenceService::enforceResultBudget() {
-  // Newest first: keep arrays while they fit; never release the most recent job's.
+void InferenceService::enforceResultBudget(int64_t incoming_bytes) {
+  // The arriving result is kept; then newest first while the budget lasts.
   std::lock_guard<std::mutex> lock(jobs_mutex_);
-  int64_t kept = 0;
-  bool newest = true;
+  int64_t kept = incoming_bytes;
   for (auto it = job_order_.rbegin(); it != job_order_.rend(); ++it) {
     auto j = jobs_.find(*it);
     if (j == jobs_.end()) continue;
     const pool::JobSnapshot s = j->second->snapshot();
     if (!s.result || s.arrays_released) continue;
     kept += s.result->arrayBytes();
-    if (!newest && kept > options_.result_memory_bytes) {
-      kept -= j->second->releaseArrays();
-    }
-    newest = false;
+    if (kept > options_.result_memory_bytes) kept -= j->second->releaseArrays();
   }
 }
 
-void InferenceService::jobEnded(const pool::Job& job) {
-  enforceResultBudget();
+void InferenceService::recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
+  enforceResultBudget(result.ok() ? result->arrayBytes() : 0);
   if (!metrics_) return;
-  metrics_->setRunningJobs(pool_ ? pool_->running() : 0);
-  const pool::JobSnapshot s = job.snapshot();
-  metrics_->recordJob(tasks::taskKindName(job.spec()), pool::toString(s.state));
-  if (s.result) {
-    for (const auto& [stage, seconds] : s.result->operator_stages.seconds)
-      metrics_->observeOperatorStage(stage, seconds);
-    if (!s.result->model.empty()) metrics_->observeModel(s.result->model, s.result->model_seconds);
+  metrics_->recordJob(tasks::taskKindName(job.spec()), pool::toString(job.endState(result.status())));
+  if (result.ok()) {
+    for (const auto& [stage, seconds] : result->operator_stages.seconds) metrics_->observeOperatorStage(stage, seconds);
+    if (!result->model.empty()) metrics_->observeModel(result->model, result->model_seconds);
   }
 }
 
@@ -204,7 +202,10 @@ absl::StatusOr<pool::JobPtr> InferenceService::job(const std::string& id) const 
 
 absl::StatusOr<pool::JobPtr> InferenceService::cancel(const std::string& id) {
   absl::StatusOr<pool::JobPtr> j = job(id);
-  if (j.ok()) (*j)->cancel();
+  if (!j.ok()) return j;
+  (*j)->cancel();
+  // A queued job ends now; a running one at its next check point.
+  if (queue_.remove(**j)) (*j)->finish(absl::CancelledError("cancelled while queued"));
   return j;
 }
 

@@ -92,8 +92,8 @@ class InferenceService {
                    ServiceMetrics* metrics);
   absl::Status resolve(tasks::MeshRef& ref, const char* field);
   void remember(const pool::JobPtr& job);
-  void jobEnded(const pool::Job& job);
-  void enforceResultBudget();
+  void recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result);
+  void enforceResultBudget(int64_t incoming_bytes);
 
   InferenceServiceOptions options_;
   std::unique_ptr<tasks::ModelRegistry> models_;

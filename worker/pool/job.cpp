@@ -67,6 +67,14 @@ void Job::setProgress(std::string_view stage, double fraction) {
   notify();
 }
 
+JobState Job::endState(const absl::Status& s) const {
+  if (s.ok()) return JobState::kSucceeded;
+  if (s.code() == absl::StatusCode::kCancelled) {
+    return deadlinePassed() && !cancel_requested_ ? JobState::kExpired : JobState::kCancelled;
+  }
+  return s.code() == absl::StatusCode::kDeadlineExceeded ? JobState::kExpired : JobState::kFailed;
+}
+
 void Job::finish(absl::StatusOr<tasks::TaskResult> result) {
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -87,9 +95,7 @@ void Job::finish(absl::StatusOr<tasks::TaskResult> result) {
         s = absl::DeadlineExceededError("the job's deadline passed during " + state_.stage);
       }
       state_.status = s;
-      state_.state = s.code() == absl::StatusCode::kCancelled          ? JobState::kCancelled
-                     : s.code() == absl::StatusCode::kDeadlineExceeded ? JobState::kExpired
-                                                                       : JobState::kFailed;
+      state_.state = endState(s);
     }
     ++state_.version;
   }

@@ -61,6 +61,8 @@ class Job {
   // Worker side.
   void markRunning();
   void setProgress(std::string_view stage, double fraction);
+  // The state finish() gives a job for `status` now (succeeded for OK).
+  JobState endState(const absl::Status& status) const;
   // Ends the job: result -> succeeded; CANCELLED -> cancelled (expired if the deadline passed);
   // DEADLINE_EXCEEDED -> expired; anything else -> failed. Only the first call has an effect.
   void finish(absl::StatusOr<tasks::TaskResult> result);

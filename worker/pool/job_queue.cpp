@@ -1,5 +1,6 @@
 #include "worker/pool/job_queue.h"
 
+#include <algorithm>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -65,6 +66,19 @@ void JobQueue::close(bool cancel_queued) {
   ready_.notify_all();
   for (const JobPtr& j : dropped) j->finish(absl::CancelledError("the server shut down before the job ran"));
   if (cancel_queued && on_depth) on_depth(0);
+}
+
+bool JobQueue::remove(const Job& job) {
+  int64_t depth;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = std::find_if(entries_.begin(), entries_.end(), [&](const Entry& e) { return e.job.get() == &job; });
+    if (it == entries_.end()) return false;
+    entries_.erase(it);
+    depth = int64_t(entries_.size());
+  }
+  if (on_depth) on_depth(depth);
+  return true;
 }
 
 int64_t JobQueue::size() const {

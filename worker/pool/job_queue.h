@@ -42,6 +42,8 @@ class JobQueue : public JobSource {
   // drain them. Wakes every waiting worker.
   void close(bool cancel_queued);
 
+  // Takes a queued job out (a cancellation); false if it is not queued.
+  bool remove(const Job& job);
   int64_t size() const;
   int64_t capacity() const { return options_.capacity; }
   // 0-based position of a queued job (0: next), -1 if not queued.

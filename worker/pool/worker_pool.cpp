@@ -33,6 +33,7 @@ void WorkerPool::loop() {
     } catch (const std::exception& e) {
       result = absl::InternalError(e.what());
     }
+    if (on_result) on_result(*job, result);
     job->finish(std::move(result));
     --running_;
     if (on_end) on_end(*job);

@@ -40,6 +40,9 @@ class WorkerPool {
   int64_t running() const { return running_.load(); }
   // Called when a job starts and ends (metrics, logs).
   std::function<void(const Job&)> on_start;
+  // With the outcome, before the job ends (so whatever it records is in place when clients see
+  // the job finish); then on_end after.
+  std::function<void(const Job&, const absl::StatusOr<tasks::TaskResult>&)> on_result;
   std::function<void(const Job&)> on_end;
 
  private:
