@@ -131,8 +131,13 @@ add_library(meshattn_data
   train/skinning_weights.cpp
   train/gltf_loader.cpp
   train/iqm_loader.cpp
+  train/retriangulation.cpp
 )
-target_link_libraries(meshattn_data PUBLIC meshattn_geometry nlohmann_json::nlohmann_json absl::strings)
+target_link_libraries(meshattn_data PUBLIC meshattn_geometry nlohmann_json::nlohmann_json absl::strings
+  PRIVATE OpenMeshCore OpenMeshTools)
+# GCC 12 reports a false maybe-uninitialized inside libstdc++ for OpenMesh's property vectors
+# (OpenMesh::VectorT in the decimater); the warning stays on everywhere else.
+set_source_files_properties(train/retriangulation.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 meshattn_target_warnings(meshattn_data)
 
 # --- server: the service without gRPC (store, uploads, admission, metrics) and its gRPC layer --

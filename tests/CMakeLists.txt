@@ -69,3 +69,4 @@ set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PRO
 # Data: real skinned characters fetched by scripts/fetch-data.
 meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
 target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)

@@ -1,0 +1,106 @@
+// Re-triangulations with ground truth: every new vertex's source point maps back onto the source
+// surface (exactly, to round-off), counts behave as designed, results are deterministic, and
+// transferred eigenfunctions stay M-orthonormal on the new mesh within a stated tolerance.
+#include "train/retriangulation.h"
+
+#include <gtest/gtest.h>
+
+#include "tests/test_meshes.h"
+#include "worker/geometry/eigenbasis.h"
+#include "worker/geometry/mesh_validation.h"
+
+namespace meshattn::train {
+namespace {
+
+using geometry::SurfaceMesh;
+
+void expectOnSource(const SurfaceMesh& s, const Retriangulation& r, const std::string& what) {
+  ASSERT_EQ(int64_t(r.source.size()), r.mesh.numVertices()) << what;
+  const double tol = 1e-12 * geometry::boundingBox(s.V).diagonal();
+  for (size_t i = 0; i < r.source.size(); ++i) {
+    const SurfacePoint& p = r.source[i];
+    ASSERT_GE(p.face, 0) << what << " vertex " << i;
+    ASSERT_LT(p.face, s.numFaces()) << what;
+    EXPECT_GE(p.barycentric.minCoeff(), -1e-14) << what;
+    EXPECT_NEAR(p.barycentric.sum(), 1.0, 1e-12) << what;
+    EXPECT_LT((evaluate(s, p) - r.mesh.V.row(Eigen::Index(i))).norm(), tol) << what << " vertex " << i;
+  }
+  const geometry::ValidationReport rep = geometry::validateMesh(r.mesh);
+  EXPECT_TRUE(rep.isUsable()) << what;
+  EXPECT_EQ(rep.non_manifold_edges, 0) << what;
+  EXPECT_EQ(rep.inconsistently_oriented_edges, 0) << what;
+}
+
+std::vector<std::pair<std::string, SurfaceMesh>> closedMeshes() {
+  std::vector<std::pair<std::string, SurfaceMesh>> out;
+  for (const auto& m : testing::testMeshes())
+    if (m.closed && m.mesh.numVertices() > 100) out.push_back({m.name, m.mesh});
+  out.push_back({"uv-sphere", testing::uvSphere(16, 24)});
+  return out;
+}
+
+TEST(Retriangulation, EveryKindMapsBackOntoTheSource) {
+  for (const auto& [name, s] : closedMeshes()) {
+    const Retriangulation sub = subdivided(s);
+    expectOnSource(s, sub, name + " subdivided");
+    EXPECT_EQ(sub.mesh.numFaces(), 4 * s.numFaces());
+    absl::StatusOr<Retriangulation> coarse = coarsened(s, 0.5);
+    ASSERT_TRUE(coarse.ok()) << coarse.status();
+    expectOnSource(s, *coarse, name + " coarsened");
+    EXPECT_NEAR(double(coarse->mesh.numVertices()) / double(s.numVertices()), 0.5, 0.05) << name;
+    absl::StatusOr<Retriangulation> variable = variableDensity(s);
+    ASSERT_TRUE(variable.ok()) << variable.status();
+    expectOnSource(s, *variable, name + " variable density");
+    const Retriangulation remeshed = randomRemesh(s, 11);
+    expectOnSource(s, remeshed, name + " random remesh");
+    EXPECT_GT(remeshed.mesh.numVertices(), s.numVertices()) << name;
+    for (double fraction : {0.0, 0.1, 0.3}) {
+      const Retriangulation partial = removePatches(s, fraction, 5);
+      expectOnSource(s, partial, name + " partial");
+      EXPECT_EQ(geometry::validateMesh(partial.mesh).connected_components, 1) << name;
+      EXPECT_LE(partial.mesh.numFaces(), int64_t(double(s.numFaces()) * (1.0 - fraction)) + 1) << name;
+      EXPECT_GE(partial.mesh.numFaces(), int64_t(double(s.numFaces()) * (1.0 - fraction) * 0.5)) << name;
+    }
+  }
+}
+
+TEST(Retriangulation, VariableDensityIsCoarseOnOneSideAndFineOnTheOther) {
+  const SurfaceMesh s = testing::uvSphere(24, 32);
+  const Retriangulation v = *variableDensity(s);
+  // The principal axis of this sphere's vertices is z; count vertices per half.
+  int64_t low = 0, high = 0, low_src = 0, high_src = 0;
+  const double median = 0.0;
+  for (int64_t i = 0; i < v.mesh.numVertices(); ++i) (v.mesh.V(i, 2) > median ? high : low) += 1;
+  for (int64_t i = 0; i < s.numVertices(); ++i) (s.V(i, 2) > median ? high_src : low_src) += 1;
+  EXPECT_NE((high > high_src), (low > low_src));  // one half gained vertices, the other lost them
+}
+
+TEST(Retriangulation, IsDeterministic) {
+  const SurfaceMesh s = testing::uvSphere(12, 16);
+  EXPECT_EQ(randomRemesh(s, 3).mesh.F, randomRemesh(s, 3).mesh.F);
+  EXPECT_NE(randomRemesh(s, 3).mesh.F, randomRemesh(s, 4).mesh.F);
+  EXPECT_EQ(removePatches(s, 0.2, 9).mesh.F, removePatches(s, 0.2, 9).mesh.F);
+  EXPECT_EQ(coarsened(s)->mesh.F, coarsened(s)->mesh.F);
+}
+
+TEST(Retriangulation, TransferredEigenfunctionsStayMOrthonormal) {
+  const SurfaceMesh s = testing::uvSphere(24, 32);
+  geometry::EigenbasisOptions o;
+  o.k = 16;
+  const geometry::OperatorSet ops = testing::basicOperators(s);
+  const geometry::Eigenbasis basis = geometry::computeEigenbasis(ops.L, ops.M, o);
+  for (const auto& [what, r] : std::vector<std::pair<std::string, Retriangulation>>{{"subdivided", subdivided(s)},
+                                                                                    {"coarsened", *coarsened(s)},
+                                                                                    {"variable", *variableDensity(s)},
+                                                                                    {"remeshed", randomRemesh(s, 2)}}) {
+    const Eigen::MatrixXd phi = transfer(s, r, basis.vectors);
+    const Eigen::VectorXd M = testing::basicOperators(r.mesh).M;
+    const Eigen::MatrixXd gram = phi.transpose() * M.asDiagonal() * phi;
+    const double error = (gram - Eigen::MatrixXd::Identity(16, 16)).cwiseAbs().maxCoeff();
+    EXPECT_LT(error, 0.1) << what;  // the stated tolerance: 0.1 for the first 16 modes
+    RecordProperty(what + "_gram_error", std::to_string(error));
+  }
+}
+
+}  // namespace
+}  // namespace meshattn::train

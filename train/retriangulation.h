@@ -1,0 +1,58 @@
+// Re-triangulations of a source surface with exact ground truth: every vertex of the new mesh
+// carries the point of the source surface it lies on (a face and barycentric coordinates), so
+// signals and correspondences transfer exactly.
+//
+// - subdivide: 1-to-4 midpoint subdivision (new vertices at edge midpoints, on the surface);
+// - splitFaces: 1-to-3 splits at face barycentres of chosen faces (no T-junctions);
+// - coarsen: quadric decimation by halfedge collapses (OpenMesh's decimater), so every kept
+//   vertex is a source vertex;
+// - variableDensity: one half (by the first principal axis) coarsened, the other split;
+// - randomRemesh: random interior edge flips (vertices stay source vertices) plus random splits;
+// - removePatches: random geodesic-ball patches removed up to a fraction of the faces, the
+//   largest remaining component kept (partial shapes).
+// All are deterministic from their seed. Inputs must be edge-manifold (coarsen, flips).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "worker/geometry/surface_mesh.h"
+
+namespace meshattn::train {
+
+// A point of the source surface.
+struct SurfacePoint {
+  int32_t face = -1;
+  Eigen::Vector3d barycentric = Eigen::Vector3d::Zero();  // sums to 1, non-negative
+};
+
+struct Retriangulation {
+  geometry::SurfaceMesh mesh;
+  std::vector<SurfacePoint> source;  // one per vertex of `mesh`
+};
+
+// The position of a surface point on `source`.
+Eigen::RowVector3d evaluate(const geometry::SurfaceMesh& source, const SurfacePoint& p);
+// Interpolates per-vertex values (#V_source x C) at the new vertices (#V_new x C).
+Eigen::MatrixXd transfer(const geometry::SurfaceMesh& source, const Retriangulation& r, const Eigen::MatrixXd& values);
+
+// The identity re-triangulation (each vertex on one of its faces), the start of every chain.
+Retriangulation identity(const geometry::SurfaceMesh& source);
+
+Retriangulation subdivide(const geometry::SurfaceMesh& source, const Retriangulation& current);
+Retriangulation splitFaces(const geometry::SurfaceMesh& source, const Retriangulation& current,
+                           const std::vector<char>& split_face);
+// Keeps about `keep_fraction` of the vertices; `locked` (optional, #V) vertices are never removed.
+absl::StatusOr<Retriangulation> coarsen(const geometry::SurfaceMesh& source, const Retriangulation& current,
+                                        double keep_fraction, const std::vector<char>& locked = {});
+
+absl::StatusOr<Retriangulation> coarsened(const geometry::SurfaceMesh& source, double keep_fraction = 0.5);
+Retriangulation subdivided(const geometry::SurfaceMesh& source);
+absl::StatusOr<Retriangulation> variableDensity(const geometry::SurfaceMesh& source);
+Retriangulation randomRemesh(const geometry::SurfaceMesh& source, uint64_t seed, double flip_fraction = 0.3,
+                             double split_fraction = 0.2);
+Retriangulation removePatches(const geometry::SurfaceMesh& source, double remove_fraction, uint64_t seed);
+
+}  // namespace meshattn::train
