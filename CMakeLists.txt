@@ -132,6 +132,7 @@ add_library(meshattn_data
   train/gltf_loader.cpp
   train/iqm_loader.cpp
   train/retriangulation.cpp
+  train/shape_variation.cpp
 )
 target_link_libraries(meshattn_data PUBLIC meshattn_geometry nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)

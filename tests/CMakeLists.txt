@@ -70,3 +70,5 @@ set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PRO
 meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
 target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)
+meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_data)
+target_compile_definitions(shape_variation_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
