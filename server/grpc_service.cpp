@@ -8,6 +8,7 @@
 #include "server/proto_conversion.h"
 #include "server/status_details.h"
 #include "server/status_mapping.h"
+#include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
 

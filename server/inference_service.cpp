@@ -8,6 +8,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "server/status_details.h"
+#include "worker/tasks/model_registry.h"
+#include "worker/tasks/task_runner.h"
 
 namespace meshattn::server {
 

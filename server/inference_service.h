@@ -26,8 +26,13 @@
 #include "worker/cache/operator_cache.h"
 #include "worker/pool/job_queue.h"
 #include "worker/pool/worker_pool.h"
-#include "worker/tasks/model_registry.h"
-#include "worker/tasks/task_runner.h"
+#include "worker/tasks/task.h"
+#include "worker/tasks/task_runner_options.h"
+
+namespace meshattn::tasks {
+class ModelRegistry;  // worker/tasks/model_registry.h (LibTorch: kept out of the service headers)
+class TaskRunner;     // worker/tasks/task_runner.h
+}  // namespace meshattn::tasks
 
 namespace meshattn::server {
 

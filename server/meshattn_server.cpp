@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/structured_log.h"
+#include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
 
@@ -102,12 +103,13 @@ MeshattnServer::~MeshattnServer() { stop(); }
 
 int MeshattnServer::metricsPort() const { return exposer_ ? exposer_->port() : 0; }
 
-absl::Status MeshattnServer::loadAndServe(std::unique_ptr<tasks::ModelRegistry> models) {
-  if (!models) {
-    absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> loaded = tasks::ModelRegistry::load(config_.models);
-    if (!loaded.ok()) return loaded.status();
-    models = *std::move(loaded);
-  }
+absl::Status MeshattnServer::loadAndServe() {
+  absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> loaded = tasks::ModelRegistry::load(config_.models);
+  if (!loaded.ok()) return loaded.status();
+  return serve(*std::move(loaded));
+}
+
+absl::Status MeshattnServer::serve(std::unique_ptr<tasks::ModelRegistry> models) {
   for (const auto& m : models->models()) {
     logEvent(LogLevel::kInfo, "model_loaded",
              {{"model", m->qualifiedName()},

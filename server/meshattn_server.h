@@ -31,9 +31,11 @@ class MeshattnServer {
   static absl::StatusOr<std::unique_ptr<MeshattnServer>> start(const ServerConfig& config);
   ~MeshattnServer();
 
-  // Loads the models (or uses `models` when given: tests), starts the service, turns health
-  // SERVING.
-  absl::Status loadAndServe(std::unique_ptr<tasks::ModelRegistry> models = nullptr);
+  // Loads the models of config.models, then serve(). The registry is built in the .cpp (LibTorch
+  // stays out of this header).
+  absl::Status loadAndServe();
+  // Starts the service on `models`, turns health SERVING.
+  absl::Status serve(std::unique_ptr<tasks::ModelRegistry> models);
 
   // Graceful stop (idempotent).
   void stop();

@@ -4,6 +4,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/status_details.h"
+#include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
 

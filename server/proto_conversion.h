@@ -11,6 +11,10 @@
 #include "meshattn/v1/meshattn.grpc.pb.h"
 #include "server/inference_service.h"
 
+namespace meshattn::tasks {
+struct ServedModel;  // worker/tasks/model_registry.h
+}  // namespace meshattn::tasks
+
 namespace meshattn::server {
 
 namespace v1 = ::meshattn::v1;

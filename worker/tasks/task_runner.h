@@ -19,14 +19,9 @@
 #include "worker/pool/worker_pool.h"
 #include "worker/tasks/model_registry.h"
 #include "worker/tasks/task.h"
+#include "worker/tasks/task_runner_options.h"
 
 namespace meshattn::tasks {
-
-struct TaskRunnerOptions {
-  int mesh_tensor_entries = 16;  // meshes whose tensors stay prepared
-  int max_eigenpairs = 512;      // upper limit on OperatorRequest::eigenpairs
-  int max_hks_times = 256;
-};
 
 class TaskRunner : public pool::JobExecutor {
  public:
