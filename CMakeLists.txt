@@ -133,8 +133,9 @@ add_library(meshattn_data
   train/iqm_loader.cpp
   train/retriangulation.cpp
   train/shape_variation.cpp
+  train/signals_dataset.cpp
 )
-target_link_libraries(meshattn_data PUBLIC meshattn_geometry nlohmann_json::nlohmann_json absl::strings
+target_link_libraries(meshattn_data PUBLIC meshattn_geometry meshattn_cache nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)
 # GCC 12 reports a false maybe-uninitialized inside libstdc++ for OpenMesh's property vectors
 # (OpenMesh::VectorT in the decimater); the warning stays on everywhere else.

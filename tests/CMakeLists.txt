@@ -72,3 +72,5 @@ target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DI
 meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)
 meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_data)
 target_compile_definitions(shape_variation_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_data)
+target_compile_definitions(signals_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")

@@ -296,7 +296,13 @@ Retriangulation randomRemesh(const SurfaceMesh& s, uint64_t seed, double flip_fr
     m.F.row(f0) << c, a, d;
     m.F.row(f1) << d, b, c;
     touched[size_t(f0)] = touched[size_t(f1)] = 1;
-    edges = edgeFaces(m);
+    // Local update of the edge map: (a, b) becomes (c, d); (b, c) moves to f1, (a, d) to f0.
+    edges.erase(it);
+    edges[std::minmax(c, d)] = {f0, f1};
+    for (auto& g : edges[std::minmax(b, c)])
+      if (g == f0) g = f1;
+    for (auto& g : edges[std::minmax(a, d)])
+      if (g == f1) g = f0;
     ++done;
   }
   std::bernoulli_distribution coin(split_fraction);

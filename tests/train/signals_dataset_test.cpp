@@ -1,0 +1,104 @@
+#include "train/signals_dataset.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "tests/test_meshes.h"
+#include "train/gltf_loader.h"
+#include "worker/geometry/operator_set.h"
+
+namespace meshattn::train {
+namespace {
+
+const SkinnedCharacter& hand() {
+  static const SkinnedCharacter c = *loadGlbCharacter(std::string(MESHATTN_CHARACTERS_DIR) + "/hand/left.glb");
+  return c;
+}
+
+SignalsDatasetOptions small() {
+  SignalsDatasetOptions o;
+  o.signals = 16;
+  o.train = 4;
+  o.validation = 2;
+  o.test = 4;
+  return o;
+}
+
+std::string freshDir(const std::string& name) {
+  const auto p = std::filesystem::temp_directory_path() / ("meshattn-" + name + "-" + std::to_string(::getpid()));
+  std::filesystem::remove_all(p);
+  return p.string();
+}
+
+TEST(SignalsDataset, TemplateSignalsAreMOrthonormalAndPosedInstancesCarryThemExactly) {
+  const SignalsDataset d = *buildSignalsDataset(hand(), small());
+  geometry::OperatorOptions o;
+  o.vertex_operators = false;
+  o.eigen.k = 0;
+  const Eigen::VectorXd M = geometry::computeOperators(hand().rest, o).M;
+  const Eigen::MatrixXd gram = d.template_signals.transpose() * M.asDiagonal() * d.template_signals;
+  EXPECT_LT((gram - Eigen::MatrixXd::Identity(16, 16)).cwiseAbs().maxCoeff(), 1e-8);
+  ASSERT_EQ(d.samples.size(), 10u);
+  for (const SignalSample& s : d.samples) {
+    ASSERT_EQ(s.signals.rows(), s.mesh.numVertices());
+    ASSERT_EQ(s.signals.cols(), 16);
+    if (s.remeshing == Remeshing::kOriginal) {
+      EXPECT_EQ(s.mesh.F, hand().rest.F);
+      EXPECT_LT((s.signals.cast<double>() - d.template_signals).cwiseAbs().maxCoeff(), 1e-6);
+      EXPECT_GT((s.mesh.V - hand().rest.V).rowwise().norm().maxCoeff(), 1e-4);  // posed, not the rest
+    }
+  }
+  // Every held-out kind appears in the test split.
+  std::set<Remeshing> kinds;
+  for (const SignalSample* s : d.split(Split::kTest)) kinds.insert(s->remeshing);
+  EXPECT_EQ(kinds.size(), 4u);
+}
+
+TEST(SignalsDataset, SplitsNeverShareAPose) {
+  const SignalsDataset d = *buildSignalsDataset(hand(), small());
+  for (const SignalSample* a : d.split(Split::kTrain)) {
+    for (Split other : {Split::kValidation, Split::kTest}) {
+      for (const SignalSample* b : d.split(other)) EXPECT_GT((a->pose - b->pose).norm(), 1e-6);
+    }
+  }
+}
+
+TEST(SignalsDataset, IsDeterministicAndCachedOnDisk) {
+  const std::string dir = freshDir("signals-cache");
+  const SignalsDataset a = *buildSignalsDataset(hand(), small(), dir);
+  ASSERT_EQ(std::distance(std::filesystem::directory_iterator(dir), std::filesystem::directory_iterator{}), 1);
+  const SignalsDataset b = *buildSignalsDataset(hand(), small());       // fresh, no cache
+  const SignalsDataset c = *buildSignalsDataset(hand(), small(), dir);  // from the cache
+  for (size_t i = 0; i < a.samples.size(); ++i) {
+    EXPECT_EQ(a.samples[i].mesh.V, b.samples[i].mesh.V);
+    EXPECT_EQ(a.samples[i].mesh.F, c.samples[i].mesh.F);
+    EXPECT_EQ(a.samples[i].signals, c.samples[i].signals);
+    EXPECT_EQ(a.samples[i].pose, c.samples[i].pose);
+  }
+  // A corrupt cache file is rebuilt, not returned.
+  const auto file = std::filesystem::directory_iterator(dir)->path();
+  std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+  f.seekp(200);
+  f.put('\x55');
+  f.close();
+  const SignalsDataset rebuilt = *buildSignalsDataset(hand(), small(), dir);
+  EXPECT_EQ(rebuilt.samples[0].signals, a.samples[0].signals);
+  SignalsDatasetOptions other = small();
+  other.seed = 2;
+  EXPECT_NE(buildSignalsDataset(hand(), other)->samples[0].pose, a.samples[0].pose);
+}
+
+TEST(SignalsDataset, BadOptionsAreRefused) {
+  SignalsDatasetOptions o = small();
+  o.signals = 0;
+  EXPECT_EQ(buildSignalsDataset(hand(), o).status().code(), absl::StatusCode::kInvalidArgument);
+  o = small();
+  o.test_remeshing.clear();
+  EXPECT_EQ(buildSignalsDataset(hand(), o).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace meshattn::train

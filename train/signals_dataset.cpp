@@ -1,0 +1,240 @@
+#include "train/signals_dataset.h"
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <random>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "train/retriangulation.h"
+#include "worker/cache/content_hash.h"
+#include "worker/geometry/operator_set.h"
+
+namespace meshattn::train {
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'A', 'S', 'I', 'G', 'D', 'S', '1'};
+
+struct Writer {
+  std::string bytes;
+  template <typename T>
+  void put(const T& v) {
+    bytes.append(reinterpret_cast<const char*>(&v), sizeof v);
+  }
+  void raw(const void* p, size_t n) { bytes.append(static_cast<const char*>(p), n); }
+};
+
+struct Reader {
+  std::string_view bytes;
+  size_t at = 0;
+  bool ok = true;
+  template <typename T>
+  T get() {
+    T v{};
+    raw(&v, sizeof v);
+    return v;
+  }
+  void raw(void* p, size_t n) {
+    if (at + n > bytes.size()) {
+      ok = false;
+      return;
+    }
+    std::memcpy(p, bytes.data() + at, n);
+    at += n;
+  }
+};
+
+std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o) {
+  cache::Sha256 h;
+  h.update(kMagic, sizeof kMagic);
+  h.update(c.rest.V.data(), c.rest.V.size() * sizeof(double));
+  h.update(c.rest.F.data(), c.rest.F.size() * sizeof(int32_t));
+  for (const Joint& j : c.joints) h.update(j.bind_global.data(), 16 * sizeof(double)).updateValue(j.parent);
+  h.updateValue(o.signals).updateValue(o.train).updateValue(o.validation).updateValue(o.test).updateValue(o.seed);
+  for (Remeshing r : o.train_remeshing) h.updateValue(int(r));
+  h.updateValue(-1);
+  for (Remeshing r : o.test_remeshing) h.updateValue(int(r));
+  h.updateValue(o.pose.max_angle_radians).updateValue(o.pose.rotate_root);
+  h.updateValue(o.shape.bone_length).updateValue(o.shape.thickness).updateValue(o.shape.anisotropic);
+  h.updateValue(o.vary_shape);
+  return cache::toHex(h.finish());
+}
+
+std::string serialize(const SignalsDataset& d) {
+  Writer w;
+  w.raw(kMagic, sizeof kMagic);
+  w.put(int64_t(d.template_signals.rows()));
+  w.put(int64_t(d.template_signals.cols()));
+  w.raw(d.template_signals.data(), size_t(d.template_signals.size()) * sizeof(double));
+  w.put(int64_t(d.samples.size()));
+  for (const SignalSample& s : d.samples) {
+    w.put(int32_t(s.index));
+    w.put(int32_t(s.split));
+    w.put(int32_t(s.remeshing));
+    w.put(int64_t(s.mesh.numVertices()));
+    w.put(int64_t(s.mesh.numFaces()));
+    w.raw(s.mesh.V.data(), size_t(s.mesh.V.size()) * sizeof(double));
+    w.raw(s.mesh.F.data(), size_t(s.mesh.F.size()) * sizeof(int32_t));
+    w.put(int64_t(s.signals.cols()));
+    w.raw(s.signals.data(), size_t(s.signals.size()) * sizeof(float));
+    w.put(int64_t(s.pose.rows()));
+    w.raw(s.pose.data(), size_t(s.pose.size()) * sizeof(double));
+  }
+  const cache::Digest digest = cache::sha256(w.bytes);
+  w.raw(digest.data(), digest.size());
+  return w.bytes;
+}
+
+std::optional<SignalsDataset> deserialize(std::string_view bytes) {
+  if (bytes.size() < sizeof kMagic + 32 || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0) return std::nullopt;
+  const cache::Digest digest = cache::sha256(bytes.substr(0, bytes.size() - 32));
+  if (std::memcmp(digest.data(), bytes.data() + bytes.size() - 32, 32) != 0) return std::nullopt;
+  Reader r{bytes.substr(0, bytes.size() - 32), sizeof kMagic};
+  SignalsDataset d;
+  const int64_t rows = r.get<int64_t>(), cols = r.get<int64_t>();
+  if (!r.ok || rows < 0 || cols < 0 || rows * cols > int64_t(bytes.size())) return std::nullopt;
+  d.template_signals.resize(rows, cols);
+  r.raw(d.template_signals.data(), size_t(rows * cols) * sizeof(double));
+  const int64_t n = r.get<int64_t>();
+  for (int64_t k = 0; r.ok && k < n; ++k) {
+    SignalSample s;
+    s.index = r.get<int32_t>();
+    s.split = Split(r.get<int32_t>());
+    s.remeshing = Remeshing(r.get<int32_t>());
+    const int64_t nv = r.get<int64_t>(), nf = r.get<int64_t>();
+    if (!r.ok || nv < 0 || nf < 0 || nv * 24 + nf * 12 > int64_t(bytes.size())) return std::nullopt;
+    s.mesh.V.resize(nv, 3);
+    s.mesh.F.resize(nf, 3);
+    r.raw(s.mesh.V.data(), size_t(nv) * 24);
+    r.raw(s.mesh.F.data(), size_t(nf) * 12);
+    const int64_t k_signals = r.get<int64_t>();
+    if (!r.ok || k_signals < 0 || nv * k_signals * 4 > int64_t(bytes.size())) return std::nullopt;
+    s.signals.resize(nv, k_signals);
+    r.raw(s.signals.data(), size_t(nv * k_signals) * sizeof(float));
+    const int64_t joints = r.get<int64_t>();
+    if (!r.ok || joints < 0 || joints * 24 > int64_t(bytes.size())) return std::nullopt;
+    s.pose.resize(joints, 3);
+    r.raw(s.pose.data(), size_t(joints) * 24);
+    d.samples.push_back(std::move(s));
+  }
+  if (!r.ok || r.at != r.bytes.size()) return std::nullopt;
+  return d;
+}
+
+absl::StatusOr<Retriangulation> remesh(const geometry::SurfaceMesh& posed, Remeshing kind, uint64_t seed) {
+  switch (kind) {
+    case Remeshing::kOriginal:
+      return identity(posed);
+    case Remeshing::kCoarsened:
+      return coarsened(posed, 0.5);
+    case Remeshing::kSubdivided:
+      return subdivided(posed);
+    case Remeshing::kVariableDensity:
+      return variableDensity(posed);
+    case Remeshing::kRandomRemesh:
+      return randomRemesh(posed, seed);
+  }
+  return absl::InvalidArgumentError("unknown re-triangulation kind");
+}
+
+}  // namespace
+
+const char* toString(Split s) {
+  switch (s) {
+    case Split::kTrain:
+      return "train";
+    case Split::kValidation:
+      return "validation";
+    case Split::kTest:
+      return "test";
+  }
+  return "?";
+}
+
+const char* toString(Remeshing k) {
+  switch (k) {
+    case Remeshing::kOriginal:
+      return "original";
+    case Remeshing::kCoarsened:
+      return "coarsened";
+    case Remeshing::kSubdivided:
+      return "subdivided";
+    case Remeshing::kVariableDensity:
+      return "variable_density";
+    case Remeshing::kRandomRemesh:
+      return "random_remesh";
+  }
+  return "?";
+}
+
+std::vector<const SignalSample*> SignalsDataset::split(Split s) const {
+  std::vector<const SignalSample*> out;
+  for (const SignalSample& x : samples)
+    if (x.split == s) out.push_back(&x);
+  return out;
+}
+
+absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, const SignalsDatasetOptions& o,
+                                                   const std::string& cache_directory,
+                                                   const geometry::Progress& progress) {
+  if (o.signals < 1 || o.signals >= c.rest.numVertices()) {
+    return absl::InvalidArgumentError(absl::StrCat("signals must be in [1, ", c.rest.numVertices() - 1, ")"));
+  }
+  if (o.train < 0 || o.validation < 0 || o.test < 0 || o.train_remeshing.empty() || o.test_remeshing.empty()) {
+    return absl::InvalidArgumentError("split sizes must be non-negative and the re-triangulation lists non-empty");
+  }
+  std::string path;
+  if (!cache_directory.empty()) {
+    std::filesystem::create_directories(cache_directory);
+    path = (std::filesystem::path(cache_directory) / ("signals-" + cacheKey(c, o) + ".bin")).string();
+    std::ifstream in(path, std::ios::binary);
+    if (in) {
+      std::stringstream s;
+      s << in.rdbuf();
+      if (std::optional<SignalsDataset> cached = deserialize(s.str())) return *std::move(cached);
+      // A corrupt or truncated cache file is rebuilt below.
+    }
+  }
+  SignalsDataset d;
+  geometry::OperatorOptions ops;
+  ops.vertex_operators = false;
+  ops.eigen.k = o.signals;
+  d.template_signals = geometry::computeOperators(c.rest, ops).eigenbasis.vectors;
+  const int total = o.train + o.validation + o.test;
+  for (int i = 0; i < total; ++i) {
+    progress.check("instances", double(i) / double(std::max(1, total)));
+    std::seed_seq seq{uint32_t(o.seed), uint32_t(o.seed >> 32), uint32_t(i), 0x5157u};
+    std::mt19937_64 rng(seq);
+    SignalSample s;
+    s.index = i;
+    s.split = i < o.train ? Split::kTrain : i < o.train + o.validation ? Split::kValidation : Split::kTest;
+    const std::vector<Remeshing>& kinds = s.split == Split::kTrain ? o.train_remeshing : o.test_remeshing;
+    s.remeshing = kinds[size_t(i) % kinds.size()];
+    const SkinnedCharacter shaped = o.vary_shape ? applyShape(c, randomShape(c, rng, o.shape)) : c;
+    s.pose = randomPose(shaped, rng, o.pose);
+    absl::StatusOr<geometry::Vertices> V = poseVertices(shaped, s.pose);
+    if (!V.ok()) return V.status();
+    geometry::SurfaceMesh posed{*V, c.rest.F};
+    absl::StatusOr<Retriangulation> r = remesh(posed, s.remeshing, rng());
+    if (!r.ok()) return absl::Status(r.status().code(), absl::StrCat("instance ", i, ": ", r.status().message()));
+    s.mesh = r->mesh;
+    s.signals = transfer(posed, *r, d.template_signals).cast<float>();
+    d.samples.push_back(std::move(s));
+  }
+  progress.check("instances", 1.0);
+  if (!path.empty()) {
+    const std::string tmp = path + ".tmp";
+    {
+      std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+      const std::string bytes = serialize(d);
+      out.write(bytes.data(), std::streamsize(bytes.size()));
+    }
+    std::filesystem::rename(tmp, path);
+  }
+  return d;
+}
+
+}  // namespace meshattn::train
