@@ -133,7 +133,9 @@ add_library(meshattn_data
   train/iqm_loader.cpp
   train/retriangulation.cpp
   train/shape_variation.cpp
+  train/dataset_file.cpp
   train/signals_dataset.cpp
+  train/deform_dataset.cpp
 )
 target_link_libraries(meshattn_data PUBLIC meshattn_geometry meshattn_cache nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)

@@ -74,3 +74,5 @@ meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data mesha
 target_compile_definitions(shape_variation_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_data)
 target_compile_definitions(signals_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_data)
+target_compile_definitions(deform_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")

@@ -1,13 +1,11 @@
 #include "train/signals_dataset.h"
 
-#include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <optional>
 #include <random>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "train/dataset_file.h"
 #include "train/retriangulation.h"
 #include "worker/cache/content_hash.h"
 #include "worker/geometry/operator_set.h"
@@ -17,35 +15,6 @@ namespace meshattn::train {
 namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'S', 'I', 'G', 'D', 'S', '1'};
-
-struct Writer {
-  std::string bytes;
-  template <typename T>
-  void put(const T& v) {
-    bytes.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  void raw(const void* p, size_t n) { bytes.append(static_cast<const char*>(p), n); }
-};
-
-struct Reader {
-  std::string_view bytes;
-  size_t at = 0;
-  bool ok = true;
-  template <typename T>
-  T get() {
-    T v{};
-    raw(&v, sizeof v);
-    return v;
-  }
-  void raw(void* p, size_t n) {
-    if (at + n > bytes.size()) {
-      ok = false;
-      return;
-    }
-    std::memcpy(p, bytes.data() + at, n);
-    at += n;
-  }
-};
 
 std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o) {
   cache::Sha256 h;
@@ -64,63 +33,38 @@ std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o) 
 }
 
 std::string serialize(const SignalsDataset& d) {
-  Writer w;
-  w.raw(kMagic, sizeof kMagic);
-  w.put(int64_t(d.template_signals.rows()));
-  w.put(int64_t(d.template_signals.cols()));
-  w.raw(d.template_signals.data(), size_t(d.template_signals.size()) * sizeof(double));
+  DatasetWriter w;
+  w.putMatrix(d.template_signals);
   w.put(int64_t(d.samples.size()));
   for (const SignalSample& s : d.samples) {
     w.put(int32_t(s.index));
     w.put(int32_t(s.split));
     w.put(int32_t(s.remeshing));
-    w.put(int64_t(s.mesh.numVertices()));
-    w.put(int64_t(s.mesh.numFaces()));
-    w.raw(s.mesh.V.data(), size_t(s.mesh.V.size()) * sizeof(double));
-    w.raw(s.mesh.F.data(), size_t(s.mesh.F.size()) * sizeof(int32_t));
-    w.put(int64_t(s.signals.cols()));
-    w.raw(s.signals.data(), size_t(s.signals.size()) * sizeof(float));
-    w.put(int64_t(s.pose.rows()));
-    w.raw(s.pose.data(), size_t(s.pose.size()) * sizeof(double));
+    w.putMatrix(s.mesh.V);
+    w.putMatrix(s.mesh.F);
+    w.putMatrix(s.signals);
+    w.putMatrix(s.pose);
   }
-  const cache::Digest digest = cache::sha256(w.bytes);
-  w.raw(digest.data(), digest.size());
-  return w.bytes;
+  return w.bytes();
 }
 
 std::optional<SignalsDataset> deserialize(std::string_view bytes) {
-  if (bytes.size() < sizeof kMagic + 32 || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0) return std::nullopt;
-  const cache::Digest digest = cache::sha256(bytes.substr(0, bytes.size() - 32));
-  if (std::memcmp(digest.data(), bytes.data() + bytes.size() - 32, 32) != 0) return std::nullopt;
-  Reader r{bytes.substr(0, bytes.size() - 32), sizeof kMagic};
+  DatasetReader r(bytes);
   SignalsDataset d;
-  const int64_t rows = r.get<int64_t>(), cols = r.get<int64_t>();
-  if (!r.ok || rows < 0 || cols < 0 || rows * cols > int64_t(bytes.size())) return std::nullopt;
-  d.template_signals.resize(rows, cols);
-  r.raw(d.template_signals.data(), size_t(rows * cols) * sizeof(double));
+  r.getMatrix(&d.template_signals);
   const int64_t n = r.get<int64_t>();
-  for (int64_t k = 0; r.ok && k < n; ++k) {
+  for (int64_t k = 0; r.ok() && k < n; ++k) {
     SignalSample s;
     s.index = r.get<int32_t>();
     s.split = Split(r.get<int32_t>());
     s.remeshing = Remeshing(r.get<int32_t>());
-    const int64_t nv = r.get<int64_t>(), nf = r.get<int64_t>();
-    if (!r.ok || nv < 0 || nf < 0 || nv * 24 + nf * 12 > int64_t(bytes.size())) return std::nullopt;
-    s.mesh.V.resize(nv, 3);
-    s.mesh.F.resize(nf, 3);
-    r.raw(s.mesh.V.data(), size_t(nv) * 24);
-    r.raw(s.mesh.F.data(), size_t(nf) * 12);
-    const int64_t k_signals = r.get<int64_t>();
-    if (!r.ok || k_signals < 0 || nv * k_signals * 4 > int64_t(bytes.size())) return std::nullopt;
-    s.signals.resize(nv, k_signals);
-    r.raw(s.signals.data(), size_t(nv * k_signals) * sizeof(float));
-    const int64_t joints = r.get<int64_t>();
-    if (!r.ok || joints < 0 || joints * 24 > int64_t(bytes.size())) return std::nullopt;
-    s.pose.resize(joints, 3);
-    r.raw(s.pose.data(), size_t(joints) * 24);
+    r.getMatrix(&s.mesh.V);
+    r.getMatrix(&s.mesh.F);
+    r.getMatrix(&s.signals);
+    r.getMatrix(&s.pose);
     d.samples.push_back(std::move(s));
   }
-  if (!r.ok || r.at != r.bytes.size()) return std::nullopt;
+  if (!r.ok() || !r.done()) return std::nullopt;
   return d;
 }
 
@@ -188,15 +132,10 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
   }
   std::string path;
   if (!cache_directory.empty()) {
-    std::filesystem::create_directories(cache_directory);
     path = (std::filesystem::path(cache_directory) / ("signals-" + cacheKey(c, o) + ".bin")).string();
-    std::ifstream in(path, std::ios::binary);
-    if (in) {
-      std::stringstream s;
-      s << in.rdbuf();
-      if (std::optional<SignalsDataset> cached = deserialize(s.str())) return *std::move(cached);
-      // A corrupt or truncated cache file is rebuilt below.
-    }
+    if (std::optional<std::string> payload = readDatasetFile(path, std::string_view(kMagic, sizeof kMagic))) {
+      if (std::optional<SignalsDataset> cached = deserialize(*payload)) return *std::move(cached);
+    }  // missing, truncated or corrupt: rebuilt below
   }
   SignalsDataset d;
   geometry::OperatorOptions ops;
@@ -225,14 +164,8 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
     d.samples.push_back(std::move(s));
   }
   progress.check("instances", 1.0);
-  if (!path.empty()) {
-    const std::string tmp = path + ".tmp";
-    {
-      std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-      const std::string bytes = serialize(d);
-      out.write(bytes.data(), std::streamsize(bytes.size()));
-    }
-    std::filesystem::rename(tmp, path);
+  if (!path.empty() && !writeDatasetFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d))) {
+    return absl::InternalError(absl::StrCat("cannot write the dataset cache ", path));
   }
   return d;
 }
