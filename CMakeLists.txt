@@ -133,6 +133,7 @@ add_library(meshattn_data
   train/iqm_loader.cpp
   train/retriangulation.cpp
   train/shape_variation.cpp
+  train/instance_sampling.cpp
   train/dataset_file.cpp
   train/signals_dataset.cpp
   train/deform_dataset.cpp

@@ -19,17 +19,8 @@ constexpr char kMagic[] = "MADEFDS1";
 std::string cacheKey(const SkinnedCharacter& c, const DeformDatasetOptions& o) {
   cache::Sha256 h;
   h.update(kMagic, sizeof kMagic);
-  h.update(c.rest.V.data(), c.rest.V.size() * sizeof(double));
-  h.update(c.rest.F.data(), c.rest.F.size() * sizeof(int32_t));
-  for (const Joint& j : c.joints) h.update(j.bind_global.data(), 16 * sizeof(double)).updateValue(j.parent);
-  h.updateValue(o.train)
-      .updateValue(o.validation)
-      .updateValue(o.test)
-      .updateValue(o.seed)
-      .updateValue(o.arbitrary_source);
-  h.updateValue(o.pose.max_angle_radians).updateValue(o.pose.rotate_root);
-  h.updateValue(o.shape.bone_length).updateValue(o.shape.thickness).updateValue(o.shape.anisotropic);
-  h.updateValue(o.vary_shape);
+  hashInstanceInputs(h, c, o.sampling);
+  h.updateValue(o.arbitrary_source);
   return cache::toHex(h.finish());
 }
 
@@ -98,8 +89,10 @@ std::vector<char> fingerVertices(const SkinnedCharacter& c) {
 absl::StatusOr<DeformDataset> buildDeformDataset(const SkinnedCharacter& c, const DeformDatasetOptions& o,
                                                  const std::string& cache_directory,
                                                  const geometry::Progress& progress) {
-  if (o.train < 0 || o.validation < 0 || o.test < 0)
+  const InstanceSampling& sampling = o.sampling;
+  if (sampling.train < 0 || sampling.validation < 0 || sampling.test < 0) {
     return absl::InvalidArgumentError("split sizes must be non-negative");
+  }
   DeformDataset d;
   d.finger_vertices = fingerVertices(c);
   std::string path;
@@ -112,17 +105,17 @@ absl::StatusOr<DeformDataset> buildDeformDataset(const SkinnedCharacter& c, cons
       }
     }
   }
-  const int total = o.train + o.validation + o.test;
+  const int total = sampling.total();
   for (int i = 0; i < total; ++i) {
     progress.check("pairs", double(i) / double(std::max(1, total)));
-    std::seed_seq seq{uint32_t(o.seed), uint32_t(o.seed >> 32), uint32_t(i), 0xDEF0u};
-    std::mt19937_64 rng(seq);
+    std::mt19937_64 rng = sampling.rng(i, 0xDEF0u);
     DeformSample s;
     s.index = i;
-    s.split = i < o.train ? Split::kTrain : i < o.train + o.validation ? Split::kValidation : Split::kTest;
-    const SkinnedCharacter shaped = o.vary_shape ? applyShape(c, randomShape(c, rng, o.shape)) : c;
-    s.source_pose = o.arbitrary_source ? randomPose(shaped, rng, o.pose) : Pose::Zero(c.numJoints(), 3);
-    s.target_pose = randomPose(shaped, rng, o.pose);
+    s.split = sampling.splitOf(i);
+    const Instance instance = drawInstance(c, sampling, rng);
+    const SkinnedCharacter& shaped = instance.shaped;
+    s.target_pose = instance.pose;
+    s.source_pose = o.arbitrary_source ? randomPose(shaped, rng, sampling.pose) : Pose::Zero(c.numJoints(), 3);
     absl::StatusOr<geometry::Vertices> source = poseVertices(shaped, s.source_pose);
     absl::StatusOr<geometry::Vertices> target = poseVertices(shaped, s.target_pose);
     if (!source.ok()) return source.status();

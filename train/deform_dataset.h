@@ -2,8 +2,8 @@
 // skinned character, for pose-conditioned deformation (the NJF head with cross-attention).
 //
 // Single source: every pair starts from the rest pose of its shape variation. Arbitrary source:
-// the source is itself a random pose. Pairs are split by index like the signals dataset, so the
-// splits never share a pose or a shape; deterministic, cached on disk. `finger_vertices` marks
+// the source is itself a random pose. Pairs are drawn as instance_sampling.h says, so the splits
+// never share a pose or a shape; deterministic, cached on disk. `finger_vertices` marks
 // the vertices the loss weights extra (those whose dominant joint is a finger or thumb joint).
 #pragma once
 
@@ -11,19 +11,14 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "train/shape_variation.h"
-#include "train/signals_dataset.h"
+#include "train/instance_sampling.h"
 #include "worker/geometry/progress.h"
 
 namespace meshattn::train {
 
 struct DeformDatasetOptions {
-  int train = 64, validation = 8, test = 16;  // pairs per split
-  uint64_t seed = 1;
+  InstanceSampling sampling;  // one instance per pair: its shape and target pose
   bool arbitrary_source = false;
-  PoseSamplerOptions pose;
-  ShapeSamplerOptions shape;
-  bool vary_shape = true;
 };
 
 struct DeformSample {

@@ -19,16 +19,11 @@ constexpr char kMagic[8] = {'M', 'A', 'S', 'I', 'G', 'D', 'S', '1'};
 std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o) {
   cache::Sha256 h;
   h.update(kMagic, sizeof kMagic);
-  h.update(c.rest.V.data(), c.rest.V.size() * sizeof(double));
-  h.update(c.rest.F.data(), c.rest.F.size() * sizeof(int32_t));
-  for (const Joint& j : c.joints) h.update(j.bind_global.data(), 16 * sizeof(double)).updateValue(j.parent);
-  h.updateValue(o.signals).updateValue(o.train).updateValue(o.validation).updateValue(o.test).updateValue(o.seed);
+  hashInstanceInputs(h, c, o.sampling);
+  h.updateValue(o.signals);
   for (Remeshing r : o.train_remeshing) h.updateValue(int(r));
   h.updateValue(-1);
   for (Remeshing r : o.test_remeshing) h.updateValue(int(r));
-  h.updateValue(o.pose.max_angle_radians).updateValue(o.pose.rotate_root);
-  h.updateValue(o.shape.bone_length).updateValue(o.shape.thickness).updateValue(o.shape.anisotropic);
-  h.updateValue(o.vary_shape);
   return cache::toHex(h.finish());
 }
 
@@ -86,18 +81,6 @@ absl::StatusOr<Retriangulation> remesh(const geometry::SurfaceMesh& posed, Remes
 
 }  // namespace
 
-const char* toString(Split s) {
-  switch (s) {
-    case Split::kTrain:
-      return "train";
-    case Split::kValidation:
-      return "validation";
-    case Split::kTest:
-      return "test";
-  }
-  return "?";
-}
-
 const char* toString(Remeshing k) {
   switch (k) {
     case Remeshing::kOriginal:
@@ -127,7 +110,9 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
   if (o.signals < 1 || o.signals >= c.rest.numVertices()) {
     return absl::InvalidArgumentError(absl::StrCat("signals must be in [1, ", c.rest.numVertices() - 1, ")"));
   }
-  if (o.train < 0 || o.validation < 0 || o.test < 0 || o.train_remeshing.empty() || o.test_remeshing.empty()) {
+  const InstanceSampling& sampling = o.sampling;
+  if (sampling.train < 0 || sampling.validation < 0 || sampling.test < 0 || o.train_remeshing.empty() ||
+      o.test_remeshing.empty()) {
     return absl::InvalidArgumentError("split sizes must be non-negative and the re-triangulation lists non-empty");
   }
   std::string path;
@@ -142,19 +127,18 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
   ops.vertex_operators = false;
   ops.eigen.k = o.signals;
   d.template_signals = geometry::computeOperators(c.rest, ops).eigenbasis.vectors;
-  const int total = o.train + o.validation + o.test;
+  const int total = sampling.total();
   for (int i = 0; i < total; ++i) {
     progress.check("instances", double(i) / double(std::max(1, total)));
-    std::seed_seq seq{uint32_t(o.seed), uint32_t(o.seed >> 32), uint32_t(i), 0x5157u};
-    std::mt19937_64 rng(seq);
+    std::mt19937_64 rng = sampling.rng(i, 0x5157u);
     SignalSample s;
     s.index = i;
-    s.split = i < o.train ? Split::kTrain : i < o.train + o.validation ? Split::kValidation : Split::kTest;
+    s.split = sampling.splitOf(i);
     const std::vector<Remeshing>& kinds = s.split == Split::kTrain ? o.train_remeshing : o.test_remeshing;
     s.remeshing = kinds[size_t(i) % kinds.size()];
-    const SkinnedCharacter shaped = o.vary_shape ? applyShape(c, randomShape(c, rng, o.shape)) : c;
-    s.pose = randomPose(shaped, rng, o.pose);
-    absl::StatusOr<geometry::Vertices> V = poseVertices(shaped, s.pose);
+    const Instance instance = drawInstance(c, sampling, rng);
+    s.pose = instance.pose;
+    absl::StatusOr<geometry::Vertices> V = poseVertices(instance.shaped, s.pose);
     if (!V.ok()) return V.status();
     geometry::SurfaceMesh posed{*V, c.rest.F};
     absl::StatusOr<Retriangulation> r = remesh(posed, s.remeshing, rng());

@@ -2,12 +2,9 @@
 // character's rest-pose template, carried by correspondence to posed, shape-varied and
 // re-triangulated instances (the seed's high-frequency intrinsic-signal task).
 //
-// Instance i (0 <= i < train + validation + test) draws its own pose and shape from a seed derived
-// from (options.seed, i), and the first `train` instances are the training split, then validation,
-// then test, so the splits never share a pose or a shape variation. Posed instances keep the
-// template's connectivity and so its signals exactly; re-triangulated instances interpolate them
-// at their vertices' ground-truth source points. Deterministic, and cached on disk under a key
-// that hashes the template and the options.
+// Instances are drawn as instance_sampling.h says, so the splits never share a pose or a shape. Posed instances keep
+// the template's connectivity and so its signals exactly; re-triangulated instances interpolate them at their vertices'
+// ground-truth source points. Deterministic, and cached on disk under a key that hashes the template and the options.
 #pragma once
 
 #include <cstdint>
@@ -15,29 +12,22 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "train/shape_variation.h"
+#include "train/instance_sampling.h"
 #include "worker/geometry/progress.h"
 
 namespace meshattn::train {
-
-enum class Split { kTrain, kValidation, kTest };
-const char* toString(Split split);
 
 enum class Remeshing { kOriginal, kCoarsened, kSubdivided, kVariableDensity, kRandomRemesh };
 const char* toString(Remeshing kind);
 
 struct SignalsDatasetOptions {
-  int signals = 64;                           // eigenfunctions of the template
-  int train = 48, validation = 8, test = 16;  // instances per split
-  uint64_t seed = 1;
+  int signals = 64;  // eigenfunctions of the template
+  InstanceSampling sampling;
   // Re-triangulations: training instances cycle through `train_remeshing`, test instances through
   // `test_remeshing` (the robustness table needs every kind on held-out poses).
   std::vector<Remeshing> train_remeshing = {Remeshing::kOriginal, Remeshing::kRandomRemesh};
   std::vector<Remeshing> test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided,
                                            Remeshing::kVariableDensity};
-  PoseSamplerOptions pose;
-  ShapeSamplerOptions shape;
-  bool vary_shape = true;
 };
 
 struct SignalSample {

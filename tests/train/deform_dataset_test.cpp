@@ -16,9 +16,9 @@ const SkinnedCharacter& hand() {
 
 DeformDatasetOptions small(bool arbitrary) {
   DeformDatasetOptions o;
-  o.train = 6;
-  o.validation = 2;
-  o.test = 3;
+  o.sampling.train = 6;
+  o.sampling.validation = 2;
+  o.sampling.test = 3;
   o.arbitrary_source = arbitrary;
   return o;
 }

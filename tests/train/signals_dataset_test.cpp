@@ -21,9 +21,9 @@ const SkinnedCharacter& hand() {
 SignalsDatasetOptions small() {
   SignalsDatasetOptions o;
   o.signals = 16;
-  o.train = 4;
-  o.validation = 2;
-  o.test = 4;
+  o.sampling.train = 4;
+  o.sampling.validation = 2;
+  o.sampling.test = 4;
   return o;
 }
 
@@ -87,7 +87,7 @@ TEST(SignalsDataset, IsDeterministicAndCachedOnDisk) {
   const SignalsDataset rebuilt = *buildSignalsDataset(hand(), small(), dir);
   EXPECT_EQ(rebuilt.samples[0].signals, a.samples[0].signals);
   SignalsDatasetOptions other = small();
-  other.seed = 2;
+  other.sampling.seed = 2;
   EXPECT_NE(buildSignalsDataset(hand(), other)->samples[0].pose, a.samples[0].pose);
 }
 
