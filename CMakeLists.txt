@@ -137,6 +137,7 @@ add_library(meshattn_data
   train/dataset_file.cpp
   train/signals_dataset.cpp
   train/deform_dataset.cpp
+  train/hks_dataset.cpp
 )
 target_link_libraries(meshattn_data PUBLIC meshattn_geometry meshattn_cache nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)

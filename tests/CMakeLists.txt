@@ -76,3 +76,4 @@ meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data mesha
 target_compile_definitions(signals_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_data)
 target_compile_definitions(deform_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(hks_dataset_test train/hks_dataset_test.cpp data meshattn_data)

@@ -1,0 +1,64 @@
+#include "train/hks_dataset.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "tests/test_meshes.h"
+#include "worker/geometry/mesh_validation.h"
+
+namespace meshattn::train {
+namespace {
+
+std::vector<std::string> meshes() {
+  return {testing::externalDataPath("cgal/cow.off"), testing::externalDataPath("cgal/elephant.off"),
+          testing::externalDataPath("cgal/elephant-with-holes.off"), testing::externalDataPath("cgal/camel.off"),
+          testing::testDataPath("torus.obj")};
+}
+
+HksDatasetOptions small() {
+  HksDatasetOptions o;
+  o.eigenpairs = 32;
+  o.times = 8;
+  o.min_vertices = 1000;
+  o.max_vertices = 2000;
+  return o;
+}
+
+TEST(HksDataset, ClosedMeshesAreNormalisedReducedAndLabelled) {
+  const HksDataset d = *buildHksDataset(meshes(), small());
+  ASSERT_EQ(d.samples.size(), 3u);  // cow, elephant, camel
+  ASSERT_EQ(d.skipped.size(), 2u);  // the elephant with holes (open), the torus (288 vertices)
+  EXPECT_NE(d.skipped[0].find("not closed"), std::string::npos) << d.skipped[0];
+  for (const HksSample& s : d.samples) {
+    const geometry::ValidationReport r = geometry::validateMesh(s.mesh);
+    EXPECT_NEAR(r.total_area, 1.0, 1e-9) << s.name;
+    EXPECT_LE(s.mesh.numVertices(), 2000 + 5) << s.name;
+    EXPECT_TRUE(r.isClosed()) << s.name;
+    ASSERT_EQ(s.hks.rows(), s.mesh.numVertices());
+    ASSERT_EQ(s.hks.cols(), 8);
+    EXPECT_GT(s.hks.minCoeff(), 0.0f) << s.name;
+    EXPECT_EQ(s.split, hksSplitOf(s.name, small()));
+  }
+}
+
+TEST(HksDataset, SplitsAreByNameAndTheCacheReproducesTheSamples) {
+  HksDatasetOptions o = small();
+  int counts[3] = {0, 0, 0};
+  for (int k = 0; k < 1000; ++k) ++counts[int(hksSplitOf("mesh" + std::to_string(k), o))];
+  EXPECT_NEAR(counts[int(Split::kTest)], 200, 50);
+  EXPECT_NEAR(counts[int(Split::kValidation)], 100, 40);
+  const auto dir = (std::filesystem::temp_directory_path() / ("meshattn-hks-" + std::to_string(::getpid()))).string();
+  std::filesystem::remove_all(dir);
+  const HksDataset a = *buildHksDataset(meshes(), o, dir);
+  const HksDataset b = *buildHksDataset(meshes(), o, dir);
+  ASSERT_EQ(a.samples.size(), b.samples.size());
+  for (size_t i = 0; i < a.samples.size(); ++i) {
+    EXPECT_EQ(a.samples[i].name, b.samples[i].name);
+    EXPECT_EQ(a.samples[i].hks, b.samples[i].hks);
+    EXPECT_EQ(a.samples[i].mesh.F, b.samples[i].mesh.F);
+  }
+}
+
+}  // namespace
+}  // namespace meshattn::train

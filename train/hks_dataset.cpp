@@ -1,0 +1,149 @@
+#include "train/hks_dataset.h"
+
+#include <cmath>
+#include <filesystem>
+#include <optional>
+
+#include "absl/strings/str_cat.h"
+#include "train/dataset_file.h"
+#include "train/retriangulation.h"
+#include "worker/cache/content_hash.h"
+#include "worker/geometry/heat_kernel_signature.h"
+#include "worker/geometry/mesh_io.h"
+#include "worker/geometry/mesh_validation.h"
+#include "worker/geometry/operator_set.h"
+
+namespace meshattn::train {
+
+namespace {
+
+constexpr char kMagic[] = "MAHKSDS1";
+
+// One mesh's entry, cached under a key of its file bytes and the options.
+std::optional<HksSample> readCached(const std::string& path) {
+  std::optional<std::string> payload = readDatasetFile(path, kMagic);
+  if (!payload) return std::nullopt;
+  DatasetReader r(*payload);
+  HksSample s;
+  s.split = Split(r.get<int32_t>());
+  r.getMatrix(&s.mesh.V);
+  r.getMatrix(&s.mesh.F);
+  r.getMatrix(&s.hks);
+  if (!r.ok() || !r.done()) return std::nullopt;
+  return s;
+}
+
+bool writeCached(const std::string& path, const HksSample& s) {
+  DatasetWriter w;
+  w.put(int32_t(s.split));
+  w.putMatrix(s.mesh.V);
+  w.putMatrix(s.mesh.F);
+  w.putMatrix(s.hks);
+  return writeDatasetFile(path, kMagic, w.bytes());
+}
+
+}  // namespace
+
+std::vector<const HksSample*> HksDataset::split(Split s) const {
+  std::vector<const HksSample*> out;
+  for (const HksSample& x : samples)
+    if (x.split == s) out.push_back(&x);
+  return out;
+}
+
+Split hksSplitOf(const std::string& name, const HksDatasetOptions& o) {
+  const cache::Digest d = cache::sha256(name);
+  const double u = double((uint32_t(d[0]) << 16) | (uint32_t(d[1]) << 8) | d[2]) / double(1 << 24);
+  return u < o.test_fraction                           ? Split::kTest
+         : u < o.test_fraction + o.validation_fraction ? Split::kValidation
+                                                       : Split::kTrain;
+}
+
+absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths, const HksDatasetOptions& o,
+                                           const std::string& cache_directory, const geometry::Progress& progress) {
+  if (o.eigenpairs < 2 || o.times < 1 || o.min_vertices < 4 || o.max_vertices < o.min_vertices) {
+    return absl::InvalidArgumentError(
+        "HKS dataset: need eigenpairs >= 2, times >= 1, 4 <= min_vertices <= max_vertices");
+  }
+  HksDataset d;
+  for (size_t k = 0; k < paths.size(); ++k) {
+    progress.check("meshes", double(k) / double(std::max<size_t>(1, paths.size())));
+    const std::string name = std::filesystem::path(paths[k]).stem().string();
+    absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(paths[k]);
+    if (!loaded.ok()) {
+      d.skipped.push_back(absl::StrCat(name, ": ", loaded.status().message()));
+      continue;
+    }
+    std::string key_path;
+    if (!cache_directory.empty()) {
+      cache::Sha256 h;
+      h.update(kMagic, sizeof kMagic);
+      h.update(loaded->mesh.V.data(), loaded->mesh.V.size() * sizeof(double));
+      h.update(loaded->mesh.F.data(), loaded->mesh.F.size() * sizeof(int32_t));
+      h.updateValue(o.eigenpairs).updateValue(o.times).updateValue(o.max_vertices).updateValue(o.min_vertices);
+      key_path = (std::filesystem::path(cache_directory) / ("hks-" + cache::toHex(h.finish()) + ".bin")).string();
+      if (std::optional<HksSample> cached = readCached(key_path)) {
+        cached->name = name;
+        cached->split = hksSplitOf(name, o);
+        d.samples.push_back(*std::move(cached));
+        continue;
+      }
+    }
+    const geometry::ValidationReport report = geometry::validateMesh(loaded->mesh);
+    std::string why;
+    if (!report.isClosed())
+      why = "not closed";
+    else if (!report.isManifold())
+      why = "not manifold";
+    else if (!report.isOriented())
+      why = "not consistently oriented";
+    else if (report.connected_components != 1)
+      why = absl::StrCat(report.connected_components, " components");
+    else if (report.zero_area_faces > 0)
+      why = "zero-area faces";
+    else if (report.num_vertices < o.min_vertices)
+      why = absl::StrCat(report.num_vertices, " vertices, fewer than ", o.min_vertices);
+    if (!why.empty()) {
+      d.skipped.push_back(absl::StrCat(name, ": ", why));
+      continue;
+    }
+    HksSample s;
+    s.name = name;
+    s.split = hksSplitOf(name, o);
+    // Unit area, centred at the area-weighted centroid.
+    geometry::SurfaceMesh m = loaded->mesh;
+    const Eigen::RowVector3d centre = m.V.colwise().mean();
+    m.V = (m.V.rowwise() - centre) / std::sqrt(report.total_area);
+    if (m.numVertices() > o.max_vertices) {
+      absl::StatusOr<Retriangulation> small = coarsened(m, double(o.max_vertices) / double(m.numVertices()));
+      if (!small.ok()) {
+        d.skipped.push_back(absl::StrCat(name, ": ", small.status().message()));
+        continue;
+      }
+      m = small->mesh;
+      m.V /= std::sqrt(geometry::validateMesh(m).total_area);  // decimation changes the area a little
+    }
+    geometry::OperatorOptions ops;
+    ops.vertex_operators = false;
+    ops.eigen.k = o.eigenpairs;
+    try {
+      const geometry::OperatorSet set = geometry::computeOperators(m, ops);
+      const Eigen::VectorXd t = geometry::hksTimes(set.eigenbasis.values, o.times);
+      geometry::HksOptions h;
+      h.scaled = true;
+      s.hks = geometry::heatKernelSignature(set.eigenbasis, t, h).cast<float>();
+    } catch (const std::exception& e) {
+      d.skipped.push_back(absl::StrCat(name, ": ", e.what()));
+      continue;
+    }
+    s.mesh = m;
+    if (!key_path.empty() && !writeCached(key_path, s)) {
+      return absl::InternalError(absl::StrCat("cannot write the dataset cache ", key_path));
+    }
+    d.samples.push_back(std::move(s));
+  }
+  progress.check("meshes", 1.0);
+  return d;
+}
+
+}  // namespace meshattn::train
