@@ -55,6 +55,9 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
     metrics->setMeshesStored(s->meshes_->size());
     s->queue_.on_depth = [metrics](int64_t depth) { metrics->setQueueDepth(depth); };
     s->queue_.on_taken = [metrics](const pool::Job&, double wait) { metrics->observeQueueWait(wait); };
+    s->queue_.on_dropped = [metrics](const pool::Job& job) {
+      metrics->recordJob(tasks::taskKindName(job.spec()), pool::toString(job.snapshot().state));
+    };
   }
   pool::WorkerPoolOptions po;
   po.workers = s->options_.workers;
@@ -207,7 +210,10 @@ absl::StatusOr<pool::JobPtr> InferenceService::cancel(const std::string& id) {
   if (!j.ok()) return j;
   (*j)->cancel();
   // A queued job ends now; a running one at its next check point.
-  if (queue_.remove(**j)) (*j)->finish(absl::CancelledError("cancelled while queued"));
+  if (queue_.remove(**j)) {
+    (*j)->finish(absl::CancelledError("cancelled while queued"));
+    if (metrics_) metrics_->recordJob(tasks::taskKindName((*j)->spec()), pool::toString((*j)->snapshot().state));
+  }
   return j;
 }
 

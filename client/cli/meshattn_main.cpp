@@ -17,6 +17,7 @@
 // (its faces are read locally with the server's own parser, so vertex order matches).
 #include <google/protobuf/util/json_util.h>
 
+#include <cctype>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -106,6 +107,30 @@ std::string toJson(const google::protobuf::Message& m) {
   return out;
 }
 
+// "hks_time_2" before "hks_time_10": digit runs compare by value.
+struct NaturalLess {
+  bool operator()(const std::string& a, const std::string& b) const {
+    size_t i = 0, j = 0;
+    while (i < a.size() && j < b.size()) {
+      if (std::isdigit(static_cast<unsigned char>(a[i])) && std::isdigit(static_cast<unsigned char>(b[j]))) {
+        size_t ie = i, je = j;
+        while (ie < a.size() && std::isdigit(static_cast<unsigned char>(a[ie]))) ++ie;
+        while (je < b.size() && std::isdigit(static_cast<unsigned char>(b[je]))) ++je;
+        const std::string x = a.substr(i, ie - i), y = b.substr(j, je - j);
+        if (x.size() != y.size()) return x.size() < y.size();
+        if (x != y) return x < y;
+        i = ie;
+        j = je;
+      } else {
+        if (a[i] != b[j]) return a[i] < b[j];
+        ++i;
+        ++j;
+      }
+    }
+    return a.size() - i < b.size() - j;
+  }
+};
+
 bool isMeshId(const std::string& s) {
   return s.size() == 64 && s.find_first_not_of("0123456789abcdef") == std::string::npos;
 }
@@ -169,7 +194,7 @@ class Cli {
           s.model().empty() ? "-" : s.model().c_str(), s.model_seconds(), s.compute_seconds(), s.queue_seconds());
       for (const auto& [name, a] : out->arrays)
         std::printf("  %s: %lld x %d\n", name.c_str(), (long long)a.rows, a.columns);
-      const std::map<std::string, double> scalars(s.scalars().begin(), s.scalars().end());  // sorted
+      const std::map<std::string, double, NaturalLess> scalars(s.scalars().begin(), s.scalars().end());
       for (const auto& [k, v] : scalars) std::printf("  %s = %g\n", k.c_str(), v);
       if (s.eigenvalues_size() > 0) {
         std::printf("  eigenvalues:");

@@ -42,10 +42,12 @@ JobPtr JobQueue::next() {
     // Dropped before compute: cancelled while queued, or its deadline passed.
     if (job->cancelRequested()) {
       job->finish(absl::CancelledError("cancelled while queued"));
+      if (on_dropped) on_dropped(*job);
       continue;
     }
     if (job->deadlinePassed()) {
       job->finish(absl::DeadlineExceededError("the deadline passed while the job was queued"));
+      if (on_dropped) on_dropped(*job);
       continue;
     }
     if (on_taken) on_taken(*job, std::chrono::duration<double>(Clock::now() - job->submittedAt()).count());
@@ -64,7 +66,10 @@ void JobQueue::close(bool cancel_queued) {
     }
   }
   ready_.notify_all();
-  for (const JobPtr& j : dropped) j->finish(absl::CancelledError("the server shut down before the job ran"));
+  for (const JobPtr& j : dropped) {
+    j->finish(absl::CancelledError("the server shut down before the job ran"));
+    if (on_dropped) on_dropped(*j);
+  }
   if (cancel_queued && on_depth) on_depth(0);
 }
 

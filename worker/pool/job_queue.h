@@ -51,6 +51,8 @@ class JobQueue : public JobSource {
   // Called with (queue depth) after every push and pop; and with the wait of each job taken.
   std::function<void(int64_t depth)> on_depth;
   std::function<void(const Job& job, double wait_seconds)> on_taken;
+  // Called for each job the queue ends without running it (cancelled, expired, shut down).
+  std::function<void(const Job& job)> on_dropped;
 
  private:
   struct Entry {

@@ -46,7 +46,10 @@ TEST(JobQueue, CancelledAndExpiredJobsAreDroppedBeforeCompute) {
   for (const JobPtr& j : {cancelled, expired, live}) ASSERT_TRUE(q.push(j).ok());
   EXPECT_EQ(q.position(*live), 2);
   cancelled->cancel();
+  std::vector<std::string> dropped;
+  q.on_dropped = [&](const Job& j) { dropped.push_back(j.id()); };
   EXPECT_EQ(q.next()->id(), "live");
+  EXPECT_EQ(dropped, (std::vector<std::string>{"cancelled", "expired"}));
   EXPECT_EQ(cancelled->snapshot().state, JobState::kCancelled);
   EXPECT_EQ(expired->snapshot().state, JobState::kExpired);
   EXPECT_EQ(expired->snapshot().status.code(), absl::StatusCode::kDeadlineExceeded);
