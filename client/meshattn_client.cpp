@@ -122,6 +122,11 @@ absl::StatusOr<v1::UploadMeshResponse> Client::uploadBytes(const std::string& by
   m.set_name(name);
   m.set_weld(weld);
   m.set_total_bytes(int64_t(bytes.size()));
+  return upload(m, bytes, progress);
+}
+
+absl::StatusOr<v1::UploadMeshResponse> Client::upload(const v1::UploadMetadata& m, const std::string& bytes,
+                                                      const BytesCallback& progress) {
   auto ctx = context();
   v1::UploadMeshResponse response;
   auto writer = stub_->UploadMesh(ctx.get(), &response);
@@ -156,21 +161,7 @@ absl::StatusOr<v1::UploadMeshResponse> Client::uploadArrays(const std::vector<do
   m.set_total_bytes(int64_t(bytes.size()));
   m.set_raw_vertex_count(int64_t(positions.size() / 3));
   m.set_raw_face_count(int64_t(triangles.size() / 3));
-  auto ctx = context();
-  v1::UploadMeshResponse response;
-  auto writer = stub_->UploadMesh(ctx.get(), &response);
-  v1::UploadMeshRequest first;
-  *first.mutable_metadata() = m;
-  bool ok = writer->Write(first);
-  for (size_t off = 0; ok && off < bytes.size(); off += size_t(options_.chunk_bytes)) {
-    v1::UploadMeshRequest chunk;
-    chunk.set_chunk(bytes.substr(off, size_t(options_.chunk_bytes)));
-    ok = writer->Write(chunk);
-  }
-  writer->WritesDone();
-  grpc::Status status = writer->Finish();
-  if (!status.ok()) return toStatus(status);
-  return response;
+  return upload(m, bytes, {});
 }
 
 absl::StatusOr<v1::MeshInfo> Client::getMesh(const std::string& id) {

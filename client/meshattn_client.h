@@ -100,6 +100,9 @@ class Client {
   std::unique_ptr<grpc::ClientContext> context() const;
 
  private:
+  // The upload stream: `metadata`, then `bytes` in chunks of options_.chunk_bytes.
+  absl::StatusOr<v1::UploadMeshResponse> upload(const v1::UploadMetadata& metadata, const std::string& bytes,
+                                                const BytesCallback& progress);
   template <typename Request, typename Call>
   absl::StatusOr<TaskOutput> follow(const Request& request, Call call, const ProgressCallback& progress);
 

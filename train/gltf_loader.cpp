@@ -264,13 +264,7 @@ absl::StatusOr<SkinnedCharacter> glbCharacterFromBytes(std::string_view bytes, c
         raw[size_t(i)].push_back({position[size_t(q)], w});
       }
     }
-    geometry::MeshReadOptions weld;
-    weld.weld = true;
-    const geometry::LoadedMesh welded = geometry::cleanMesh(soup, weld);
-    c.rest = welded.mesh;
-    std::vector<std::vector<std::pair<int, double>>> per_vertex;
-    for (int64_t src : welded.source_vertex) per_vertex.push_back(raw[size_t(src)]);
-    c.weights = normalizedWeights(c.rest.V, per_vertex, c.joints);
+    setWeldedRest(c, soup, raw);
     if (absl::Status s = validateCharacter(c); !s.ok()) return s;
     return c;
   } catch (const json::exception& e) {

@@ -229,13 +229,7 @@ absl::StatusOr<IqmCharacter> iqmCharacterFromBytes(std::string_view bytes, const
     volume += soup.V.row(soup.F(t, 0)).dot(soup.V.row(soup.F(t, 1)).cross(soup.V.row(soup.F(t, 2))));
   }
   if (volume < 0) soup.F.col(1).swap(soup.F.col(2));
-  geometry::MeshReadOptions weld;
-  weld.weld = true;
-  const geometry::LoadedMesh welded = geometry::cleanMesh(soup, weld);
-  c.rest = welded.mesh;
-  std::vector<std::vector<std::pair<int, double>>> per_vertex;
-  for (int64_t src : welded.source_vertex) per_vertex.push_back(raw[size_t(src)]);
-  c.weights = normalizedWeights(c.rest.V, per_vertex, c.joints);
+  setWeldedRest(c, soup, raw);
   if (absl::Status s = validateCharacter(c); !s.ok()) return s;
 
   // Animations: each frame holds, per pose (joint), the channels its mask marks as animated.

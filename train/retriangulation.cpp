@@ -71,6 +71,16 @@ std::optional<SurfacePoint> combine(const SurfaceMesh& s, const std::vector<std:
 
 using OmMesh = OpenMesh::TriMesh_ArrayKernelT<>;
 
+SurfaceMesh assemble(const std::vector<Eigen::RowVector3d>& V, const std::vector<std::array<int32_t, 3>>& F) {
+  SurfaceMesh m;
+  m.V.resize(Eigen::Index(V.size()), 3);
+  for (size_t i = 0; i < V.size(); ++i) m.V.row(Eigen::Index(i)) = V[i];
+  m.F.resize(Eigen::Index(F.size()), 3);
+  for (size_t f = 0; f < F.size(); ++f)
+    for (int c = 0; c < 3; ++c) m.F(Eigen::Index(f), c) = F[f][size_t(c)];
+  return m;
+}
+
 }  // namespace
 
 Eigen::RowVector3d evaluate(const SurfaceMesh& s, const SurfacePoint& p) {
@@ -133,11 +143,7 @@ Retriangulation subdivide(const SurfaceMesh& s, const Retriangulation& cur) {
     F.push_back({ca, bc, c});
     F.push_back({ab, bc, ca});
   }
-  out.mesh.V.resize(Eigen::Index(V.size()), 3);
-  for (size_t i = 0; i < V.size(); ++i) out.mesh.V.row(Eigen::Index(i)) = V[i];
-  out.mesh.F.resize(Eigen::Index(F.size()), 3);
-  for (size_t f = 0; f < F.size(); ++f)
-    for (int c = 0; c < 3; ++c) out.mesh.F(Eigen::Index(f), c) = F[f][size_t(c)];
+  out.mesh = assemble(V, F);
   return out;
 }
 
@@ -166,11 +172,7 @@ Retriangulation splitFaces(const SurfaceMesh& s, const Retriangulation& cur, con
     F.push_back({b, c, m});
     F.push_back({c, a, m});
   }
-  out.mesh.V.resize(Eigen::Index(V.size()), 3);
-  for (size_t i = 0; i < V.size(); ++i) out.mesh.V.row(Eigen::Index(i)) = V[i];
-  out.mesh.F.resize(Eigen::Index(F.size()), 3);
-  for (size_t f = 0; f < F.size(); ++f)
-    for (int c = 0; c < 3; ++c) out.mesh.F(Eigen::Index(f), c) = F[f][size_t(c)];
+  out.mesh = assemble(V, F);
   return out;
 }
 

@@ -2,6 +2,8 @@
 
 #include <limits>
 
+#include "worker/geometry/mesh_io.h"
+
 namespace meshattn::train {
 
 Eigen::SparseMatrix<double, Eigen::RowMajor> normalizedWeights(
@@ -26,6 +28,17 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> normalizedWeights(
   Eigen::SparseMatrix<double, Eigen::RowMajor> W(Eigen::Index(influences.size()), Eigen::Index(joints.size()));
   W.setFromTriplets(t.begin(), t.end());  // duplicates (same joint twice) are summed
   return W;
+}
+
+void setWeldedRest(SkinnedCharacter& c, const geometry::SurfaceMesh& soup,
+                   const std::vector<std::vector<std::pair<int, double>>>& influences) {
+  geometry::MeshReadOptions weld;
+  weld.weld = true;
+  const geometry::LoadedMesh welded = geometry::cleanMesh(soup, weld);
+  c.rest = welded.mesh;
+  std::vector<std::vector<std::pair<int, double>>> per_vertex;
+  for (int64_t src : welded.source_vertex) per_vertex.push_back(influences[size_t(src)]);
+  c.weights = normalizedWeights(c.rest.V, per_vertex, c.joints);
 }
 
 }  // namespace meshattn::train

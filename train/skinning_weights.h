@@ -16,4 +16,10 @@ Eigen::SparseMatrix<double, Eigen::RowMajor> normalizedWeights(
     const geometry::Vertices& V, const std::vector<std::vector<std::pair<int, double>>>& influences,
     const std::vector<Joint>& joints);
 
+// Welds the loaded triangle soup by position (vertices split only by UV seams or per-corner
+// storage), sets it as the character's rest mesh, and gives each welded vertex the normalised
+// weights of its first copy. `influences`: one list per soup vertex.
+void setWeldedRest(SkinnedCharacter& c, const geometry::SurfaceMesh& soup,
+                   const std::vector<std::vector<std::pair<int, double>>>& influences);
+
 }  // namespace meshattn::train

@@ -693,8 +693,9 @@ TEST(GrpcServiceLifecycle, NotServingUntilTheModelsAreLoadedThenReflectionListsT
   EXPECT_TRUE(stream->Finish().ok());
 }
 
-// Level 6: 40,962 vertices; its operators take about a second.
-std::string mediumSphereObj() { return objBytes(geometry::icosphere(6)); }
+// Level 5: 10,242 vertices; its operators take a fraction of a second, long enough to be in flight
+// when the drain starts, short enough to finish inside the grace period on a loaded CI machine.
+std::string mediumSphereObj() { return objBytes(geometry::icosphere(5)); }
 
 TEST(GrpcServiceLifecycle, DrainFinishesInFlightWorkWithinTheGraceAndCancelsTheRest) {
   for (double grace : {30.0, 0.0}) {
@@ -702,7 +703,7 @@ TEST(GrpcServiceLifecycle, DrainFinishesInFlightWorkWithinTheGraceAndCancelsTheR
     server::ServerConfig c = testing::testConfig(dir);
     c.grace_seconds = grace;
     RunningServer s = testing::startServer(c);
-    const std::string id = s.client->uploadBytes(mediumSphereObj(), v1::MESH_FORMAT_OBJ, "sphere6")->mesh().mesh_id();
+    const std::string id = s.client->uploadBytes(mediumSphereObj(), v1::MESH_FORMAT_OBJ, "sphere5")->mesh().mesh_id();
     v1::SubmitJobRequest job;
     job.mutable_compute_operators()->set_mesh_id(id);
     const std::string running = s.client->submitJob(job)->job_id();

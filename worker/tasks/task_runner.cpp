@@ -50,6 +50,13 @@ ResultArray indexArray(std::string name, const torch::Tensor& t) {
   return a;
 }
 
+// The mesh a result reports on.
+void setMesh(TaskResult* r, const std::string& id, const geometry::OperatorSet& ops) {
+  r->mesh_id = id;
+  r->num_vertices = ops.num_vertices;
+  r->num_faces = ops.faces.rows();
+}
+
 void requireEigenpairs(const geometry::OperatorSet& ops, const char* what) {
   if (ops.eigenbasis.values.size() < 2) {
     fail(absl::InvalidArgumentError(absl::StrCat(what, " needs eigenpairs: set operators.eigenpairs >= 2")));
@@ -247,9 +254,7 @@ torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh,
 TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress) {
   TaskResult r;
   const Prepared p = operators(task.mesh, task.operators, progress, &r);
-  r.mesh_id = task.mesh.id;
-  r.num_vertices = p.ops->num_vertices;
-  r.num_faces = p.ops->faces.rows();
+  setMesh(&r, task.mesh.id, *p.ops);
   if (task.return_eigenvalues) {
     r.eigenvalues.assign(p.ops->eigenbasis.values.data(),
                          p.ops->eigenbasis.values.data() + p.ops->eigenbasis.values.size());
@@ -266,9 +271,7 @@ TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const 
 TaskResult TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
   TaskResult r;
   const Prepared p = operators(task.mesh, task.operators, progress, &r);
-  r.mesh_id = task.mesh.id;
-  r.num_vertices = p.ops->num_vertices;
-  r.num_faces = p.ops->faces.rows();
+  setMesh(&r, task.mesh.id, *p.ops);
   progress.check("describe", 0.0);
   switch (task.kind) {
     case DescriptorKind::kExactHks: {
@@ -303,9 +306,7 @@ TaskResult TaskRunner::describe(const DescribeTask& task, const geometry::Progre
 TaskResult TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
   TaskResult r;
   const Prepared p = operators(task.mesh, task.operators, progress, &r);
-  r.mesh_id = task.mesh.id;
-  r.num_vertices = p.ops->num_vertices;
-  r.num_faces = p.ops->faces.rows();
+  setMesh(&r, task.mesh.id, *p.ops);
   const auto model = *models_.resolve(task.model, ModelTask::kDeform);
   const torch::Tensor pose =
       torch::from_blob(const_cast<float*>(task.pose.data()), {int64_t(task.pose.size())}, torch::kFloat32).clone();
@@ -325,9 +326,7 @@ TaskResult TaskRunner::correspond(const CorrespondTask& task, const geometry::Pr
   TaskResult r;
   const Prepared src = operators(task.source, task.operators, progress, &r);
   const Prepared tgt = operators(task.target, task.operators, progress, &r);
-  r.mesh_id = task.target.id;
-  r.num_vertices = tgt.ops->num_vertices;
-  r.num_faces = tgt.ops->faces.rows();
+  setMesh(&r, task.target.id, *tgt.ops);
   torch::Tensor fs, ft;
   if (task.use_hks) {
     requireEigenpairs(*src.ops, "HKS correspondence");
