@@ -138,6 +138,8 @@ add_library(meshattn_data
   train/signals_dataset.cpp
   train/deform_dataset.cpp
   train/hks_dataset.cpp
+  train/correspondence_dataset.cpp
+  train/evaluation_metrics.cpp
 )
 target_link_libraries(meshattn_data PUBLIC meshattn_geometry meshattn_cache nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)
@@ -171,6 +173,26 @@ target_link_libraries(meshattn_server
   PUBLIC meshattn_service meshattn_proto gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::core
   PRIVATE OpenSSL::Crypto)
 meshattn_target_warnings(meshattn_server)
+
+# --- training: examples, losses, the trainer and evaluation (LibTorch) ------------------------
+add_library(meshattn_training
+  train/training_config.cpp
+  train/training_example.cpp
+  train/training_loss.cpp
+  train/trainer.cpp
+  train/model_evaluation.cpp
+  train/results_table.cpp
+)
+target_link_libraries(meshattn_training PUBLIC meshattn_data meshattn_worker)
+meshattn_target_warnings(meshattn_training)
+
+add_executable(meshattn-train tools/meshattn_train_main.cpp)
+target_link_libraries(meshattn-train PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar)
+meshattn_target_warnings(meshattn-train)
+
+add_executable(meshattn-eval tools/meshattn_eval_main.cpp)
+target_link_libraries(meshattn-eval PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar)
+meshattn_target_warnings(meshattn-eval)
 
 add_executable(meshattn-model tools/meshattn_model_main.cpp)
 target_link_libraries(meshattn-model PRIVATE meshattn_worker)

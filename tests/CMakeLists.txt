@@ -77,3 +77,12 @@ target_compile_definitions(signals_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR=
 meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_data)
 target_compile_definitions(deform_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(hks_dataset_test train/hks_dataset_test.cpp data meshattn_data)
+meshattn_add_test(correspondence_dataset_test train/correspondence_dataset_test.cpp data meshattn_data)
+target_compile_definitions(correspondence_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(evaluation_metrics_test train/evaluation_metrics_test.cpp data meshattn_data)
+meshattn_add_test(training_config_test train/training_config_test.cpp data meshattn_training)
+meshattn_add_test(trainer_test train/trainer_test.cpp data meshattn_training)
+target_compile_definitions(trainer_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
+meshattn_add_test(bundled_models_test train/bundled_models_test.cpp data meshattn_training)
+target_compile_definitions(bundled_models_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data"
+  MESHATTN_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")

@@ -5,8 +5,8 @@
 namespace meshattn::nn {
 namespace {
 
-std::shared_ptr<const SparseF> toFloat(const geometry::SparseMatrix& A) {
-  auto out = std::make_shared<SparseF>(A.cast<float>());
+std::shared_ptr<const SparseF> toFloat(const geometry::SparseMatrix& A, double scale = 1.0) {
+  auto out = std::make_shared<SparseF>((A * scale).cast<float>());
   out->makeCompressed();
   return out;
 }
@@ -19,25 +19,28 @@ torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m, torch::Dtype 
   return torch::from_blob(const_cast<double*>(r.data()), {r.rows(), r.cols()}, torch::kFloat64).to(dtype, false, true);
 }
 
-MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops) {
+MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops, double s,
+                            const Eigen::RowVector3d& centre) {
+  const double inv = 1.0 / s;
   MeshTensors t;
   t.num_vertices = ops.num_vertices;
   t.num_faces = ops.faces.rows();
-  t.positions = toTensor(mesh.V);
-  t.faces = torch::from_blob(const_cast<int32_t*>(ops.faces.data()), {ops.faces.rows(), 3}, torch::kInt32).to(torch::kLong);
-  t.mass = toTensor(ops.M).squeeze(1);
-  t.face_areas = toTensor(ops.face_areas).squeeze(1);
-  t.gradient = toFloat(ops.G);
-  t.gradient_t = toFloat(geometry::SparseMatrix(ops.G.transpose()));
+  t.positions = toTensor((mesh.V.rowwise() - centre) * s);
+  t.faces =
+      torch::from_blob(const_cast<int32_t*>(ops.faces.data()), {ops.faces.rows(), 3}, torch::kInt32).to(torch::kLong);
+  t.mass = toTensor(ops.M * (s * s)).squeeze(1);
+  t.face_areas = toTensor(ops.face_areas * (s * s)).squeeze(1);
+  t.gradient = toFloat(ops.G, inv);
+  t.gradient_t = toFloat(geometry::SparseMatrix(ops.G.transpose()), inv);
   if (ops.vertex_gradient.grad_x.size() > 0) {
-    t.grad_x = toFloat(ops.vertex_gradient.grad_x);
-    t.grad_x_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_x.transpose()));
-    t.grad_y = toFloat(ops.vertex_gradient.grad_y);
-    t.grad_y_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_y.transpose()));
+    t.grad_x = toFloat(ops.vertex_gradient.grad_x, inv);
+    t.grad_x_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_x.transpose()), inv);
+    t.grad_y = toFloat(ops.vertex_gradient.grad_y, inv);
+    t.grad_y_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_y.transpose()), inv);
   }
   if (ops.eigenbasis.values.size() > 0) {
-    t.eigenvalues = toTensor(ops.eigenbasis.values).squeeze(1);
-    t.eigenvectors = toTensor(ops.eigenbasis.vectors);
+    t.eigenvalues = toTensor(ops.eigenbasis.values * (inv * inv)).squeeze(1);
+    t.eigenvectors = toTensor(ops.eigenbasis.vectors * inv);
   }
   t.poisson = std::make_shared<const geometry::PoissonSolver>(ops.L, ops.M);
   return t;

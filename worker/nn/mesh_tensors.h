@@ -2,9 +2,10 @@
 // matrices, the shared double-precision Poisson factor), built once from a cached OperatorSet.
 #pragma once
 
+#include <torch/types.h>
+
 #include <Eigen/SparseCore>
 #include <memory>
-#include <torch/types.h>
 
 #include "worker/geometry/operator_set.h"
 #include "worker/geometry/poisson_solver.h"
@@ -34,6 +35,11 @@ struct MeshTensors {
 torch::Tensor toTensor(const Eigen::Ref<const Eigen::MatrixXd>& m, torch::Dtype dtype = torch::kFloat32);
 
 // Needs ops.L, M, G, face areas; vertex gradients and eigenpairs when present. V: #V x 3.
-MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops);
+// The tensors describe the mesh moved by -centre and scaled by `length_scale` (positions
+// (V - centre) s, mass and areas s^2, gradients 1/s, eigenvalues 1/s^2, eigenvectors 1/s, so they stay
+// M-orthonormal); the Poisson factor is shared as is (L and the mass-mean constraint do not change
+// under scaling).
+MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::OperatorSet& ops,
+                            double length_scale = 1.0, const Eigen::RowVector3d& centre = Eigen::RowVector3d::Zero());
 
 }  // namespace meshattn::nn

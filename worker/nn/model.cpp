@@ -48,6 +48,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
                                                   "attention_heads",
                                                   "naive_attention",
                                                   "pose_joints",
+                                                  "concat_pose",
                                                   "token_channels",
                                                   "cross_attention_width",
                                                   "head",
@@ -66,7 +67,8 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
         readField(j, "self_attention_blocks", &c.self_attention_blocks),
         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
-        readField(j, "pose_joints", &c.pose_joints), readField(j, "token_channels", &c.token_channels),
+        readField(j, "pose_joints", &c.pose_joints), readField(j, "concat_pose", &c.concat_pose),
+        readField(j, "token_channels", &c.token_channels),
         readField(j, "cross_attention_width", &c.cross_attention_width), readField(j, "out_channels", &c.out_channels),
         readField(j, "complex_layers", &c.complex_layers)}) {
     if (!s.ok()) return s;
@@ -112,6 +114,8 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
   if (!c.cross_attention_blocks.empty() && c.pose_joints < 1) {
     return absl::InvalidArgumentError("model config: cross-attention needs pose_joints >= 1");
   }
+  if (c.concat_pose && c.pose_joints < 1)
+    return absl::InvalidArgumentError("model config: concat_pose needs pose_joints >= 1");
   if (c.head == HeadType::kLinear && c.out_channels < 1)
     return absl::InvalidArgumentError("model config: out_channels must be at least 1");
   if (c.complex_layers < 1) return absl::InvalidArgumentError("model config: complex_layers must be at least 1");
@@ -130,6 +134,7 @@ std::string modelConfigToJson(const ModelConfig& c) {
   j["attention_heads"] = c.attention_heads;
   j["naive_attention"] = c.naive_attention;
   j["pose_joints"] = c.pose_joints;
+  j["concat_pose"] = c.concat_pose;
   j["token_channels"] = c.token_channels;
   j["cross_attention_width"] = c.cross_attention_width;
   j["head"] = c.head == HeadType::kLinear ? "linear" : "njf";
@@ -140,7 +145,8 @@ std::string modelConfigToJson(const ModelConfig& c) {
 
 MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
   const int64_t w = config.width;
-  input_layer = register_module("input", torch::nn::Linear(config.in_channels, w));
+  const int64_t pose_inputs = config.concat_pose ? 3 * config.pose_joints : 0;
+  input_layer = register_module("input", torch::nn::Linear(config.in_channels + pose_inputs, w));
   blocks = register_module("blocks", torch::nn::ModuleList());
   self_attention = register_module("self_attention", torch::nn::ModuleList());
   cross_attention = register_module("cross_attention", torch::nn::ModuleList());
@@ -187,13 +193,19 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
                     in.features.size(1) == config.in_channels,
                 "MeshModel: batch item ", i, " features must be [", in.mesh->num_vertices, ", ", config.in_channels,
                 "], got ", in.features.sizes());
+    if (takesPose()) {
+      TORCH_CHECK(in.pose.defined() && in.pose.numel() == config.pose_joints * 3, "MeshModel: batch item ", i,
+                  " needs a pose of ", config.pose_joints * 3, " values");
+    }
     if (!config.cross_attention_blocks.empty()) {
-      TORCH_CHECK(in.pose.defined(), "MeshModel: batch item ", i, " needs a pose of ", config.pose_joints * 3,
-                  " values");
       tokens[i] = pose_tokens[0]->as<PoseTokens>()->forward(in.pose.to(torch::kFloat32));
     }
     sizes.push_back(in.mesh->num_vertices);
-    features.push_back(in.features.to(torch::kFloat32));
+    torch::Tensor f = in.features.to(torch::kFloat32);
+    if (config.concat_pose) {
+      f = torch::cat({f, in.pose.to(torch::kFloat32).reshape({1, -1}).expand({f.size(0), -1})}, 1);
+    }
+    features.push_back(f);
   }
   // Per-vertex layers on the concatenation; per-mesh operators on the pieces.
   torch::Tensor x = input_layer(torch::cat(features, 0));

@@ -39,7 +39,8 @@ struct ModelConfig {
   std::vector<int64_t> cross_attention_blocks;  // 0-based blocks followed by CA
   int64_t attention_heads = 1;
   bool naive_attention = false;  // SA without the mass (the ablation)
-  int64_t pose_joints = 0;       // CA tokens: joints x 3 axis-angle parameters
+  int64_t pose_joints = 0;       // pose parameters: joints x 3 axis-angle values
+  bool concat_pose = false;      // the pose appended to every vertex's input (the baseline to CA)
   int64_t token_channels = 128;
   int64_t cross_attention_width = 128;
   HeadType head = HeadType::kLinear;
@@ -54,7 +55,7 @@ std::string modelConfigToJson(const ModelConfig& config);
 struct ModelInput {
   const MeshTensors* mesh = nullptr;  // not owned
   torch::Tensor features;             // [V, in_channels]
-  torch::Tensor pose;                 // [pose_joints * 3] when the model has CA
+  torch::Tensor pose;                 // [pose_joints * 3] when the model has CA or concat_pose
 };
 
 struct ModelOutput {
@@ -69,6 +70,8 @@ class MeshModelImpl : public torch::nn::Module {
   // checked after every block (stage "model"): a cancelled caller stops there with
   // GeometryError(kCancelled).
   std::vector<ModelOutput> forward(const std::vector<ModelInput>& batch, const geometry::Progress& progress = {});
+  // Whether forward needs ModelInput::pose.
+  bool takesPose() const { return !config.cross_attention_blocks.empty() || config.concat_pose; }
 
   ModelConfig config;
   torch::nn::Linear input_layer{nullptr};

@@ -73,6 +73,10 @@ absl::StatusOr<ModelCard> parseModelCard(const std::string& text) {
       card.metrics[k] = v.get<double>();
     }
   }
+  if (j.contains("training")) {
+    if (!j["training"].is_object()) return absl::InvalidArgumentError("model card: \"training\" must be an object");
+    card.training_json = j["training"].dump();
+  }
   return card;
 }
 
@@ -80,6 +84,7 @@ std::string modelCardToJson(const ModelCard& card) {
   json j = {{"name", card.name},       {"version", card.version},    {"task", toString(card.task)},
             {"package", card.package}, {"default", card.is_default}, {"description", card.description},
             {"metrics", card.metrics}};
+  if (!card.training_json.empty()) j["training"] = json::parse(card.training_json);
   return j.dump(2);
 }
 
@@ -102,13 +107,12 @@ std::string ServedModel::architecture() const {
   std::string a = c.backbone == nn::Backbone::kPoissonNet ? "poissonnet" : "diffusionnet";
   if (!c.self_attention_blocks.empty()) a += c.naive_attention ? "+sa(naive)" : "+sa";
   if (!c.cross_attention_blocks.empty()) a += "+ca";
+  if (c.concat_pose) a += "+pose";
   if (c.head == nn::HeadType::kNjf) a += "+njf";
   return a;
 }
 
-int64_t ServedModel::poseLength() const {
-  return model->config.cross_attention_blocks.empty() ? 0 : model->config.pose_joints * 3;
-}
+int64_t ServedModel::poseLength() const { return model->takesPose() ? model->config.pose_joints * 3 : 0; }
 
 absl::StatusOr<std::unique_ptr<ModelRegistry>> ModelRegistry::load(const std::string& folder) {
   std::error_code ec;

@@ -31,6 +31,9 @@ struct ModelCard {
   bool is_default = false;
   std::string description;
   std::map<std::string, double> metrics;
+  // How the model was made (data, split, command, seed, steps, wall time): a JSON object kept
+  // verbatim; "" when the card has none.
+  std::string training_json;
 };
 
 // Parses a card; INVALID_ARGUMENT names the bad field.

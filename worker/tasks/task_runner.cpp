@@ -229,7 +229,10 @@ std::shared_ptr<const nn::MeshTensors> TaskRunner::tensorsFor(const MeshRef& mes
       }
     }
   }
-  auto tensors = std::make_shared<const nn::MeshTensors>(nn::makeMeshTensors(*mesh.mesh, *prepared.ops));
+  // The networks see every mesh at unit area (model_inputs.h), so their outputs do not depend on its units.
+  const Normalization n = unitAreaNormalization(*mesh.mesh, prepared.ops->M);
+  auto tensors =
+      std::make_shared<const nn::MeshTensors>(nn::makeMeshTensors(*mesh.mesh, *prepared.ops, n.scale, n.centre));
   std::lock_guard<std::mutex> lock(tensors_mutex_);
   tensors_.emplace_front(key, tensors);
   while (int(tensors_.size()) > std::max(0, options_.mesh_tensor_entries)) tensors_.pop_back();

@@ -1,0 +1,49 @@
+#include "train/evaluation_metrics.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace meshattn::train {
+namespace {
+
+TEST(EvaluationMetrics, PsnrOfAKnownError) {
+  Eigen::MatrixXd truth = Eigen::MatrixXd::Random(50, 4);
+  truth(0, 0) = -1.0;
+  truth(1, 1) = 1.0;  // range exactly 2
+  const Eigen::MatrixXd prediction = truth.array() + 0.1;
+  EXPECT_NEAR(meanSquaredError(prediction, truth), 0.01, 1e-12);
+  EXPECT_NEAR(psnr(prediction, truth), 10.0 * std::log10(4.0 / 0.01), 1e-9);  // 26.02 dB
+  EXPECT_TRUE(std::isinf(psnr(truth, truth)));
+  EXPECT_THROW(psnr(prediction.topRows(3), truth), std::invalid_argument);
+}
+
+TEST(EvaluationMetrics, ChamferAndHausdorffOfShiftedCopies) {
+  // A 10 x 10 grid of spacing 1 and its copy shifted by 0.1: each point's nearest is its own copy.
+  Eigen::MatrixXd A(100, 3);
+  for (int i = 0; i < 100; ++i) A.row(i) << i % 10, i / 10, 0.0;
+  Eigen::MatrixXd B = A;
+  B.col(2).array() += 0.1;
+  PointSetDistances d = pointSetDistances(A, B);
+  EXPECT_NEAR(d.chamfer, 0.1, 1e-12);
+  EXPECT_NEAR(d.hausdorff, 0.1, 1e-12);
+  // One outlier moved by 5 sets the Hausdorff distance to its distance to the grid.
+  B.row(0) << -5.0, 0.0, 0.1;
+  d = pointSetDistances(A, B);
+  EXPECT_NEAR(d.hausdorff, std::sqrt(25.0 + 0.01), 1e-9);
+  EXPECT_THROW(pointSetDistances(A, Eigen::MatrixXd(0, 3)), std::invalid_argument);
+}
+
+TEST(EvaluationMetrics, VertexMseOverAllVerticesAndASubset) {
+  const Eigen::MatrixXd T = Eigen::MatrixXd::Zero(4, 3);
+  Eigen::MatrixXd P = T;
+  P(0, 0) = 2.0;  // squared distance 4 on vertex 0 only
+  EXPECT_DOUBLE_EQ(vertexMse(P, T), 1.0);
+  EXPECT_DOUBLE_EQ(vertexMse(P, T, {1, 1, 0, 0}), 2.0);
+  EXPECT_DOUBLE_EQ(vertexMse(P, T, {0, 1, 1, 0}), 0.0);
+  EXPECT_TRUE(std::isnan(vertexMse(P, T, {0, 0, 0, 0})));
+  EXPECT_THROW(vertexMse(P, T, {1}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace meshattn::train

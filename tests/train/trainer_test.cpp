@@ -1,0 +1,126 @@
+#include "train/trainer.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <set>
+
+#include "train/model_evaluation.h"
+
+namespace meshattn::train {
+namespace {
+
+// Tiny models on the hand: signals (8 eigenfunctions, 6 training meshes, batches of 3) and
+// deformation (2 training meshes in every batch: deformation learns slowly, so the smoke test
+// fits a fixed batch).
+TrainingConfig tiny(tasks::ModelTask task = tasks::ModelTask::kSignals) {
+  const bool signals = task == tasks::ModelTask::kSignals;
+  std::string model = task == tasks::ModelTask::kSignals
+                          ? R"({"backbone": "poissonnet", "width": 16, "blocks": 2, "self_attention_blocks": [1],
+                                "head": "linear", "out_channels": 8})"
+                          : R"({"backbone": "poissonnet", "width": 16, "blocks": 2, "cross_attention_blocks": [1],
+                                "pose_joints": 25, "token_channels": 16, "cross_attention_width": 16, "head": "njf"})";
+  const std::string text = std::string(R"({"task": ")") + tasks::toString(task) + R"(", "name": "tiny", "model": )" +
+                           model + R"(, "data": {"character": "characters/hand/left.glb", "train": )" +
+                           (signals ? "6" : "2") + R"(, "validation": 2, "test": 2, "seed": 3},
+                              "training": {"steps": 40, "batch_meshes": )" +
+                           (signals ? "3" : "2") + R"(, "learning_rate": )" + (signals ? "0.01" : "0.05") +
+                           R"(, "warmup_steps": 5, "threads": 1, "validate_every": 10}})";
+  return *parseTrainingConfig(text);
+}
+
+const TrainingSets& sets(tasks::ModelTask task) {
+  static std::map<tasks::ModelTask, TrainingSets> cache;
+  auto it = cache.find(task);
+  if (it == cache.end()) it = cache.emplace(task, *buildTrainingSets(tiny(task), MESHATTN_DATA_DIR, "")).first;
+  return it->second;
+}
+
+double meanLoss(Trainer& t, int steps) {
+  double sum = 0;
+  for (int i = 0; i < steps; ++i) sum += t.step().loss;
+  return sum / steps;
+}
+
+TEST(Trainer, LossFallsOverAFewDozenStepsForSignalsAndDeformation) {
+  for (tasks::ModelTask task : {tasks::ModelTask::kSignals, tasks::ModelTask::kDeform}) {
+    torch::manual_seed(1);
+    const TrainingConfig c = tiny(task);
+    Trainer t(c, nn::MeshModel(c.model), sets(task));
+    const double first = meanLoss(t, 5);
+    meanLoss(t, 30);
+    const double last = meanLoss(t, 5);
+    EXPECT_TRUE(t.done());
+    // Measured: signals 1.10 -> 0.54; deformation 0.787 -> 0.753 (its Jacobian term dominates).
+    const double ratio = task == tasks::ModelTask::kSignals ? 0.8 : 0.975;
+    RecordProperty(std::string(tasks::toString(task)) + "_loss", std::to_string(first) + " -> " + std::to_string(last));
+    EXPECT_LT(last, ratio * first) << tasks::toString(task) << ": " << first << " -> " << last;
+    const ValidationReport v = t.validate();
+    EXPECT_TRUE(v.best);
+    EXPECT_EQ(t.bestStep(), 40);
+  }
+}
+
+TEST(Trainer, EveryEpochVisitsEveryTrainingExampleOnce) {
+  const TrainingConfig c = tiny();
+  Trainer t(c, nn::MeshModel(c.model), sets(tasks::ModelTask::kSignals));
+  std::multiset<size_t> seen;
+  for (int s = 0; s < 4; ++s)  // 4 steps x 3 = 2 epochs of 6
+    for (size_t i : t.batchIndices(s)) seen.insert(i);
+  for (size_t i = 0; i < 6; ++i) EXPECT_EQ(seen.count(i), 2u) << i;
+}
+
+TEST(Trainer, ResumingFromACheckpointGivesTheSameWeightsAsOneRun) {
+  const TrainingConfig c = tiny();
+  const TrainingSets& s = sets(tasks::ModelTask::kSignals);
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("meshattn-trainer-" + std::to_string(::getpid()) + ".ckpt")).string();
+  torch::manual_seed(7);
+  Trainer straight(c, nn::MeshModel(c.model), s);
+  torch::manual_seed(7);
+  Trainer first(c, nn::MeshModel(c.model), s);
+  for (int i = 0; i < 12; ++i) straight.step();
+  for (int i = 0; i < 6; ++i) first.step();
+  first.validate();
+  ASSERT_TRUE(first.saveCheckpoint(path).ok());
+  torch::manual_seed(99);  // other initial weights: the checkpoint must replace them all
+  Trainer resumed(c, nn::MeshModel(c.model), s);
+  ASSERT_TRUE(resumed.loadCheckpoint(path).ok());
+  EXPECT_EQ(resumed.stepsTaken(), 6);
+  EXPECT_EQ(resumed.bestStep(), 6);
+  for (int i = 0; i < 6; ++i) resumed.step();
+  const auto a = straight.model()->parameters(), b = resumed.model()->parameters();
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(torch::equal(a[i], b[i])) << i;
+  // A checkpoint of another architecture is refused by name.
+  TrainingConfig other = c;
+  other.model.width = 8;
+  Trainer wrong(other, nn::MeshModel(other.model), s);
+  EXPECT_EQ(wrong.loadCheckpoint(path).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(wrong.loadCheckpoint(path + ".missing").code(), absl::StatusCode::kNotFound);
+  std::filesystem::remove(path);
+}
+
+TEST(Trainer, BestModelHasTheBestValidationWeights) {
+  const TrainingConfig c = tiny();
+  const TrainingSets& s = sets(tasks::ModelTask::kSignals);
+  torch::manual_seed(3);
+  Trainer t(c, nn::MeshModel(c.model), s);
+  for (int i = 0; i < 20; ++i) t.step();
+  const double best = t.validate().loss;
+  // Wreck the weights with a huge step; validation gets worse and the best stays.
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& p : t.model()->parameters()) p.add_(torch::randn_like(p));
+  }
+  EXPECT_FALSE(t.validate().best);
+  nn::MeshModel m = t.bestModel();
+  double loss = 0;
+  for (const ExampleEvaluation& e : evaluateModel(m, tasks::ModelTask::kSignals, s.validation))
+    loss += e.metrics.at("mse") / double(s.validation.size());
+  EXPECT_NEAR(loss, best, 1e-5 * best);
+}
+
+}  // namespace
+}  // namespace meshattn::train

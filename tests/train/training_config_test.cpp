@@ -1,0 +1,63 @@
+#include "train/training_config.h"
+
+#include <gtest/gtest.h>
+
+namespace meshattn::train {
+namespace {
+
+const char* kModel = R"({"backbone": "poissonnet", "width": 16, "blocks": 2, "head": "linear", "out_channels": 8})";
+
+std::string config(const std::string& training, const std::string& extra = "") {
+  return std::string(R"({"task": "signals", "name": "tiny", "model": )") + kModel +
+         R"(, "data": {"character": "characters/hand/left.glb"}, "training": )" + training + extra + "}";
+}
+
+TEST(TrainingConfig, ParsesFieldsAndKeepsDefaults) {
+  const TrainingConfig c = *parseTrainingConfig(config(R"({"steps": 40, "schedule": "step", "step_every": 10})"));
+  EXPECT_EQ(c.task, tasks::ModelTask::kSignals);
+  EXPECT_EQ(c.training.steps, 40);
+  EXPECT_EQ(c.training.schedule, LearningRateSchedule::kStep);
+  EXPECT_EQ(c.training.batch_meshes, 4);  // default
+  EXPECT_EQ(c.model.width, 16);
+  EXPECT_EQ(c.data.train, 48);
+}
+
+TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {
+  absl::StatusOr<TrainingConfig> c = parseTrainingConfig(config(R"({"stesp": 40})"));
+  ASSERT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(c.status().message().find("'stesp'"), std::string_view::npos) << c.status().message();
+  c = parseTrainingConfig(config(R"({"steps": 0})"));
+  EXPECT_NE(c.status().message().find("training.steps"), std::string_view::npos) << c.status().message();
+  c = parseTrainingConfig(config(R"({"schedule": "linear"})"));
+  EXPECT_NE(c.status().message().find("training.schedule"), std::string_view::npos) << c.status().message();
+  c = parseTrainingConfig(config(R"({"steps": "many"})"));
+  EXPECT_NE(c.status().message().find("training.steps"), std::string_view::npos) << c.status().message();
+  // A deform task with a linear head does not fit.
+  std::string deform = config("{}");
+  deform.replace(deform.find("signals"), 7, "deform");
+  c = parseTrainingConfig(deform);
+  EXPECT_NE(c.status().message().find("njf"), std::string_view::npos) << c.status().message();
+  EXPECT_EQ(parseTrainingConfig("{").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(TrainingConfig, LearningRateSchedules) {
+  TrainingOptions o;
+  o.steps = 101;
+  o.learning_rate = 1e-2;
+  o.final_learning_rate = 1e-4;
+  o.warmup_steps = 10;
+  EXPECT_NEAR(learningRateAt(o, 0), 1e-2 * 0.1 * (0.5 * (1 + 1)) + 0.0, 1e-4);  // warm-up: a tenth
+  EXPECT_NEAR(learningRateAt(o, 50), 1e-4 + 0.5 * (1e-2 - 1e-4), 1e-12);        // cosine midpoint
+  EXPECT_NEAR(learningRateAt(o, 100), 1e-4, 1e-12);                             // cosine end
+  o.schedule = LearningRateSchedule::kStep;
+  o.step_every = 30;
+  o.warmup_steps = 0;
+  EXPECT_DOUBLE_EQ(learningRateAt(o, 29), 1e-2);
+  EXPECT_DOUBLE_EQ(learningRateAt(o, 30), 5e-3);
+  EXPECT_DOUBLE_EQ(learningRateAt(o, 95), 1.25e-3);
+  o.schedule = LearningRateSchedule::kConstant;
+  EXPECT_DOUBLE_EQ(learningRateAt(o, 77), 1e-2);
+}
+
+}  // namespace
+}  // namespace meshattn::train

@@ -1,0 +1,384 @@
+// meshattn-eval: the seed's tables measured on meshattn's held-out test data, for bundled models.
+//
+//   meshattn-eval robustness|signals|deform|hks|correspondence --model NAME [--model NAME ...]
+//                 [--models models/] [--data data/] [--cache data/cache/] [--json]
+//                 [--markdown FILE] [--dump DIR] [--threads N]
+//
+// Each model is evaluated on the test split of the data its card's training config names.
+// Without --json the table is printed as Markdown; with it, one JSON object holding the table and
+// its Markdown. --dump writes the meshes and per-vertex values the pictures of docs/results.md
+// are rendered from (docs/render-results).
+#include <torch/torch.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "tools/progress_bar.h"
+#include "train/correspondence_dataset.h"
+#include "train/evaluation_metrics.h"
+#include "train/model_evaluation.h"
+#include "train/results_table.h"
+#include "train/training_config.h"
+#include "train/training_example.h"
+#include "worker/runtime/process_setup.h"
+#include "worker/tasks/model_registry.h"
+#include "worker/tasks/nearest_neighbors.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace meshattn;
+
+struct Options {
+  std::string task, models = "models", data = "data", cache = "data/cache", markdown, dump;
+  std::vector<std::string> names;
+  bool json_output = false;
+  int threads = 0;
+};
+
+int usage() {
+  std::cerr << "usage: meshattn-eval robustness|signals|deform|hks|correspondence --model NAME [--model NAME ...]\n"
+               "                     [--models DIR] [--data DIR] [--cache DIR] [--json] [--markdown FILE]\n"
+               "                     [--dump DIR] [--threads N]\n";
+  return 2;
+}
+
+struct Failure {
+  std::string message;
+};
+
+json matrixJson(const Eigen::MatrixXd& m) {
+  json rows = json::array();
+  for (Eigen::Index i = 0; i < m.rows(); ++i) {
+    json r = json::array();
+    for (Eigen::Index j = 0; j < m.cols(); ++j) r.push_back(m(i, j));
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+void writeDump(const Options& o, const std::string& name, const json& j) {
+  if (o.dump.empty()) return;
+  fs::create_directories(o.dump);
+  std::ofstream(fs::path(o.dump) / (name + ".json")) << j.dump();
+}
+
+class Evaluator {
+ public:
+  explicit Evaluator(const Options& o) : o_(o) {
+    absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> r = tasks::ModelRegistry::load(o.models);
+    if (!r.ok()) throw Failure{std::string(r.status().message())};
+    registry_ = std::move(*r);
+  }
+
+  std::shared_ptr<const tasks::ServedModel> model(const std::string& name) const {
+    auto m = registry_->find(name);
+    if (!m.ok()) throw Failure{std::string(m.status().message())};
+    if ((*m)->card.training_json.empty()) throw Failure{"model " + name + " has no training record in its card"};
+    return *m;
+  }
+
+  train::TrainingConfig config(const tasks::ServedModel& m) const {
+    const json t = json::parse(m.card.training_json);
+    absl::StatusOr<train::TrainingConfig> c = train::parseTrainingConfig(t["config"].dump());
+    if (!c.ok()) throw Failure{m.card.name + ": " + std::string(c.status().message())};
+    return *c;
+  }
+
+  // The test examples of a model's data (shared by models of the same data and operators).
+  const train::TrainingSets& testSets(const train::TrainingConfig& c) {
+    const std::string key = json(c.data.character + "|" + c.data.meshes).dump() + std::to_string(c.data.seed) +
+                            std::to_string(c.data.test) + std::to_string(int(c.model.backbone)) +
+                            std::to_string(int(c.model.input)) + std::to_string(c.model.out_channels) +
+                            std::to_string(c.data.arbitrary_source) + std::to_string(c.data.train) +
+                            std::to_string(c.data.validation);
+    auto it = sets_.find(key);
+    if (it != sets_.end()) return it->second;
+    geometry::Progress p;
+    p.report = [this](std::string_view stage, double f) { bar_.update(stage, f); };
+    absl::StatusOr<train::TrainingSets> s = train::buildTrainingSets(c, o_.data, o_.cache, p, true);
+    if (!s.ok()) throw Failure{std::string(s.status().message())};
+    return sets_.emplace(key, std::move(*s)).first->second;
+  }
+
+  struct ModelResult {
+    std::shared_ptr<const tasks::ServedModel> model;
+    std::vector<train::ExampleEvaluation> examples;
+    std::map<std::string, double> means;
+    const train::TrainingSets* sets = nullptr;
+  };
+
+  ModelResult evaluate(const std::string& name) {
+    ModelResult r;
+    r.model = model(name);
+    const train::TrainingConfig c = config(*r.model);
+    r.sets = &testSets(c);
+    nn::MeshModel m = r.model->model;
+    r.examples = train::evaluateModel(m, r.model->card.task, r.sets->test);
+    r.means = train::meanMetrics(r.examples, true);
+    return r;
+  }
+
+  tools::ProgressBar& bar() { return bar_; }
+
+ private:
+  const Options& o_;
+  std::unique_ptr<tasks::ModelRegistry> registry_;
+  std::map<std::string, train::TrainingSets> sets_;
+  tools::ProgressBar bar_;
+};
+
+double at(const std::map<std::string, double>& m, const std::string& key) {
+  auto it = m.find(key);
+  return it == m.end() ? NAN : it->second;
+}
+
+// Channels the pictures show: a low, a middle and a high eigenfunction (or HKS time).
+std::vector<Eigen::Index> shownChannels(Eigen::Index channels) {
+  std::vector<Eigen::Index> out;
+  for (Eigen::Index c : {Eigen::Index(1), channels / 4, channels / 2, channels - 1})
+    if (c < channels && (out.empty() || out.back() != c)) out.push_back(c);
+  return out;
+}
+
+void dumpSignalExamples(const Options& o, const Evaluator::ModelResult& r) {
+  std::set<std::string> seen;
+  for (size_t i = 0; i < r.examples.size(); ++i) {
+    const train::TrainingExample& e = r.sets->test[i];
+    if (!seen.insert(e.variant).second && r.model->card.task != tasks::ModelTask::kHks) continue;
+    if (r.model->card.task == tasks::ModelTask::kHks && i >= 3) break;
+    const Eigen::MatrixXd T = train::toMatrix(e.target), P = train::toMatrix(r.examples[i].prediction);
+    json j = {{"model", r.model->card.name},
+              {"label", e.label},
+              {"variant", e.variant},
+              {"V", matrixJson(e.input.mesh.V)},
+              {"F", matrixJson(e.input.mesh.F.cast<double>())},
+              {"metrics", r.examples[i].metrics}};
+    json channels = json::array();
+    for (Eigen::Index c : shownChannels(T.cols())) {
+      channels.push_back({{"channel", c}, {"truth", matrixJson(T.col(c))}, {"prediction", matrixJson(P.col(c))}});
+    }
+    j["channels"] = channels;
+    std::string file = absl::StrCat(r.model->card.name, "-", e.label);
+    std::replace(file.begin(), file.end(), ' ', '-');
+    writeDump(o, file, j);
+  }
+}
+
+train::ResultsTable robustness(Evaluator& ev, const Options& o) {
+  train::ResultsTable t;
+  t.title = "Robustness to re-triangulation: PSNR (dB) on held-out poses and shapes";
+  const std::vector<std::string> variants = {"original", "coarsened", "subdivided", "variable_density"};
+  t.columns = {"original", "coarsened", "subdivided", "variable density", "largest drop"};
+  for (const std::string& name : o.names) {
+    const auto r = ev.evaluate(name);
+    train::ResultsTable::Row row{name + " (" + r.model->architecture() + ")", {}};
+    double drop = 0;
+    for (const std::string& v : variants) {
+      row.values.push_back(at(r.means, "psnr_db/" + v));
+      drop = std::max(drop, at(r.means, "psnr_db/original") - row.values.back());
+    }
+    row.values.push_back(drop);
+    t.rows.push_back(row);
+    dumpSignalExamples(o, r);
+  }
+  t.notes.push_back(
+      "PSNR = 10 log10(range^2 / MSE) per test mesh over all 64 eigenfunctions (unit-area scale), averaged per "
+      "re-triangulation kind; largest drop = original minus the worst variant.");
+  return t;
+}
+
+train::ResultsTable perModel(Evaluator& ev, const Options& o) {
+  train::ResultsTable t;
+  const bool deform = o.task == "deform";
+  t.title = deform            ? "Pose-conditioned deformation on held-out poses and shapes (unit-area units)"
+            : o.task == "hks" ? "Heat kernel signatures on held-out meshes"
+                              : "Canonical signals (64 eigenfunctions) on held-out poses and shapes";
+  t.columns = deform ? std::vector<std::string>{"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"}
+                     : std::vector<std::string>{"MSE", "PSNR (dB)", "parameters"};
+  for (const std::string& name : o.names) {
+    const auto r = ev.evaluate(name);
+    const train::TrainingConfig c = ev.config(*r.model);
+    std::string label = name + " (" + r.model->architecture() + ")";
+    if (deform) label += c.data.arbitrary_source ? ", arbitrary source" : ", single source";
+    train::ResultsTable::Row row{label, {}};
+    if (deform) {
+      row.values = {at(r.means, "chamfer"), at(r.means, "hausdorff"), at(r.means, "vertex_mse"),
+                    at(r.means, "finger_mse"), double(r.model->parameters)};
+      for (size_t i = 0; i < std::min<size_t>(2, r.examples.size()); ++i) {
+        const train::TrainingExample& e = r.sets->test[i];
+        json j = {{"model", name},
+                  {"label", e.label},
+                  {"source", matrixJson(train::toMatrix(e.input.tensors->positions))},
+                  {"F", matrixJson(e.input.mesh.F.cast<double>())},
+                  {"target", matrixJson(train::toMatrix(e.target))},
+                  {"prediction", matrixJson(train::toMatrix(r.examples[i].prediction))},
+                  {"finger", matrixJson(train::toMatrix(e.finger.reshape({-1, 1})))},
+                  {"metrics", r.examples[i].metrics}};
+        std::string file = absl::StrCat(name, "-", e.label);
+        std::replace(file.begin(), file.end(), ' ', '-');
+        writeDump(o, file, j);
+      }
+    } else {
+      row.values = {at(r.means, "mse"), at(r.means, "psnr_db"), double(r.model->parameters)};
+      dumpSignalExamples(o, r);
+    }
+    t.rows.push_back(row);
+  }
+  if (deform) {
+    t.notes.push_back(
+        "Positions in the source's unit-area normalisation; chamfer and Hausdorff over vertices (not squared), vertex "
+        "MSE = mean squared distance to the target vertex, finger = vertices whose dominant joint is a finger or "
+        "thumb joint.");
+  } else {
+    t.notes.push_back("MSE over every vertex and channel, PSNR = 10 log10(range^2 / MSE) per test mesh, averaged.");
+  }
+  return t;
+}
+
+train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
+  train::ResultsTable t;
+  t.title = "Dense correspondence by nearest neighbours on normalised predicted features";
+  t.columns = {"mean geodesic error", "median", "removed faces (%)", "ms per pair"};
+  for (const std::string& name : o.names) {
+    const auto m = ev.model(name);
+    const train::TrainingConfig c = ev.config(*m);
+    absl::StatusOr<train::SkinnedCharacter> character =
+        train::loadCharacter((fs::path(o.data) / c.data.character).string());
+    if (!character.ok()) throw Failure{std::string(character.status().message())};
+    double full_mean = NAN;
+    for (bool partial : {false, true}) {
+      train::CorrespondenceDatasetOptions d;
+      d.sampling.train = 0;
+      d.sampling.validation = 0;
+      d.sampling.test = c.data.test;
+      d.sampling.seed = c.data.seed + 1000;  // pairs of their own: not the training instances
+      d.sampling.pose.max_angle_radians = c.data.max_angle_degrees * M_PI / 180.0;
+      d.sampling.vary_shape = c.data.vary_shape;
+      d.partial = partial;
+      d.max_removed = 0.3;
+      absl::StatusOr<train::CorrespondenceDataset> data = train::buildCorrespondenceDataset(*character, d, o.cache);
+      if (!data.ok()) throw Failure{std::string(data.status().message())};
+      std::vector<double> all;
+      double seconds = 0, removed = 0;
+      nn::MeshModel model = m->model;
+      torch::NoGradGuard no_grad;
+      model->eval();
+      for (size_t k = 0; k < data->pairs.size(); ++k) {
+        const train::CorrespondencePair& p = data->pairs[k];
+        ev.bar().update(partial ? "partial pairs" : "full pairs", double(k) / double(data->pairs.size()));
+        const train::PreparedMesh a = train::prepareMesh(p.a, c.model, c.training.operator_eigenpairs);
+        const train::PreparedMesh b = train::prepareMesh(p.b, c.model, c.training.operator_eigenpairs);
+        const auto start = std::chrono::steady_clock::now();
+        const auto out = model->forward({{a.tensors.get(), a.features, {}}, {b.tensors.get(), b.features, {}}});
+        const tasks::NearestNeighbors nn =
+            tasks::nearestNeighbors(tasks::normalizeRows(out[1].values), tasks::normalizeRows(out[0].values));
+        seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const torch::Tensor index = nn.index.contiguous();
+        const std::vector<int64_t> match(index.data_ptr<int64_t>(), index.data_ptr<int64_t>() + index.numel());
+        const Eigen::VectorXd e = train::geodesicErrors(*data, p, match);
+        all.insert(all.end(), e.data(), e.data() + e.size());
+        removed += p.removed_fraction;
+        if (k == 0 && !o.dump.empty()) {
+          // Colours for the pictures: each vertex's true point on the rest template.
+          const geometry::SurfaceMesh rest = character->rest;
+          Eigen::MatrixXd ca(p.a.numVertices(), 3), cb(p.b.numVertices(), 3);
+          for (int64_t v = 0; v < p.a.numVertices(); ++v) ca.row(v) = train::evaluate(rest, p.a_points[size_t(v)]);
+          for (int64_t v = 0; v < p.b.numVertices(); ++v) cb.row(v) = train::evaluate(rest, p.b_points[size_t(v)]);
+          json j = {
+              {"model", name},
+              {"partial", partial},
+              {"A", {{"V", matrixJson(p.a.V)}, {"F", matrixJson(p.a.F.cast<double>())}, {"rest", matrixJson(ca)}}},
+              {"B", {{"V", matrixJson(p.b.V)}, {"F", matrixJson(p.b.F.cast<double>())}, {"rest", matrixJson(cb)}}},
+              {"match", match},
+              {"error", matrixJson(e)}};
+          writeDump(o, absl::StrCat(name, "-correspondence-", partial ? "partial" : "full"), j);
+        }
+      }
+      std::sort(all.begin(), all.end());
+      const double mean = std::accumulate(all.begin(), all.end(), 0.0) / double(all.size());
+      if (!partial) full_mean = mean;
+      t.rows.push_back({absl::StrCat(name, partial ? ", partial" : ", full"),
+                        {mean, all[all.size() / 2], 100.0 * removed / double(data->pairs.size()),
+                         1000.0 * seconds / double(data->pairs.size())}});
+      if (partial) {
+        t.notes.push_back(absl::StrFormat("%s: partial / full mean error = %.2f.", name, mean / full_mean));
+      }
+    }
+  }
+  t.notes.push_back(
+      "Pairs of held-out posed, shape-varied, randomly re-triangulated instances; the query B is partial in the second "
+      "row (random patches, 0 to 30% of the faces, one component kept). Error: geodesic distance on A's full surface "
+      "from the true point, divided by sqrt(area). Time: both forward passes and the search.");
+  return t;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  if (argc < 2) return usage();
+  o.task = argv[1];
+  for (int i = 2; i < argc; ++i) {
+    const std::string k = argv[i];
+    auto value = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
+    if (k == "--json") {
+      o.json_output = true;
+    } else if (k == "--model") {
+      o.names.push_back(value());
+    } else if (k == "--models") {
+      o.models = value();
+    } else if (k == "--data") {
+      o.data = value();
+    } else if (k == "--cache") {
+      o.cache = value();
+    } else if (k == "--markdown") {
+      o.markdown = value();
+    } else if (k == "--dump") {
+      o.dump = value();
+    } else if (k == "--threads") {
+      if (!absl::SimpleAtoi(value(), &o.threads) || o.threads < 0) return usage();
+    } else {
+      return usage();
+    }
+  }
+  static const std::vector<std::string> kTasks = {"robustness", "signals", "deform", "hks", "correspondence"};
+  if (std::find(kTasks.begin(), kTasks.end(), o.task) == kTasks.end() || o.names.empty()) return usage();
+  for (const std::string& n : o.names)
+    if (n.empty()) return usage();
+  at::set_num_threads(runtime::configureProcess({o.threads}));
+  std::string command = "build/bin/meshattn-eval " + o.task;
+  for (const std::string& n : o.names) command += " --model " + n;
+  try {
+    Evaluator ev(o);
+    train::ResultsTable t = o.task == "robustness"       ? robustness(ev, o)
+                            : o.task == "correspondence" ? correspondence(ev, o)
+                                                         : perModel(ev, o);
+    ev.bar().finish();
+    t.command = command;
+    const std::string md = t.toMarkdown();
+    if (!o.markdown.empty()) std::ofstream(o.markdown) << md;
+    if (o.json_output) {
+      json j = json::parse(t.toJson());
+      j["markdown"] = md;
+      std::cout << j.dump(2) << "\n";
+    } else {
+      std::cout << md;
+    }
+  } catch (const Failure& f) {
+    std::cerr << "meshattn-eval: " << f.message << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "meshattn-eval: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

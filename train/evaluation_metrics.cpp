@@ -1,0 +1,74 @@
+#include "train/evaluation_metrics.h"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace meshattn::train {
+namespace {
+
+void requireSameShape(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, const char* what) {
+  if (a.rows() != b.rows() || a.cols() != b.cols() || a.size() == 0) {
+    throw std::invalid_argument(std::string(what) + ": prediction is " + std::to_string(a.rows()) + " x " +
+                                std::to_string(a.cols()) + " but truth is " + std::to_string(b.rows()) + " x " +
+                                std::to_string(b.cols()) + " (both must be equal and non-empty)");
+  }
+}
+
+// For each row of A, the distance to the nearest row of B (by blocks of squared-distance GEMMs).
+Eigen::VectorXd nearestDistances(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
+  Eigen::VectorXd out(A.rows());
+  const Eigen::VectorXd b2 = B.rowwise().squaredNorm();
+  constexpr Eigen::Index kBlock = 512;
+  for (Eigen::Index s = 0; s < A.rows(); s += kBlock) {
+    const Eigen::Index n = std::min(kBlock, A.rows() - s);
+    const Eigen::MatrixXd block = A.middleRows(s, n);
+    Eigen::MatrixXd d2 = (-2.0 * block * B.transpose()).rowwise() + b2.transpose();
+    d2.colwise() += block.rowwise().squaredNorm();
+    for (Eigen::Index i = 0; i < n; ++i) out(s + i) = std::sqrt(std::max(0.0, d2.row(i).minCoeff()));
+  }
+  return out;
+}
+
+}  // namespace
+
+double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth) {
+  requireSameShape(prediction, truth, "meanSquaredError");
+  return (prediction - truth).squaredNorm() / double(truth.size());
+}
+
+double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth) {
+  const double mse = meanSquaredError(prediction, truth);
+  const double peak = truth.maxCoeff() - truth.minCoeff();
+  if (mse == 0.0) return std::numeric_limits<double>::infinity();
+  return 10.0 * std::log10(peak * peak / mse);
+}
+
+PointSetDistances pointSetDistances(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {
+  if (A.rows() == 0 || B.rows() == 0 || A.cols() != B.cols()) {
+    throw std::invalid_argument("pointSetDistances: point sets are " + std::to_string(A.rows()) + " x " +
+                                std::to_string(A.cols()) + " and " + std::to_string(B.rows()) + " x " +
+                                std::to_string(B.cols()) + " (both non-empty, same dimension)");
+  }
+  const Eigen::VectorXd ab = nearestDistances(A, B), ba = nearestDistances(B, A);
+  return {0.5 * (ab.mean() + ba.mean()), std::max(ab.maxCoeff(), ba.maxCoeff())};
+}
+
+double vertexMse(const Eigen::MatrixXd& P, const Eigen::MatrixXd& T, const std::vector<char>& subset) {
+  requireSameShape(P, T, "vertexMse");
+  if (!subset.empty() && subset.size() != size_t(P.rows())) {
+    throw std::invalid_argument("vertexMse: subset has " + std::to_string(subset.size()) + " entries for " +
+                                std::to_string(P.rows()) + " vertices");
+  }
+  double sum = 0;
+  int64_t n = 0;
+  for (Eigen::Index i = 0; i < P.rows(); ++i) {
+    if (!subset.empty() && !subset[size_t(i)]) continue;
+    sum += (P.row(i) - T.row(i)).squaredNorm();
+    ++n;
+  }
+  return n ? sum / double(n) : std::numeric_limits<double>::quiet_NaN();
+}
+
+}  // namespace meshattn::train

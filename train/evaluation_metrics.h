@@ -1,0 +1,31 @@
+// The evaluation metrics of the seed's tables, on plain arrays.
+//
+// - meanSquaredError: mean over all entries of (prediction - truth)^2;
+// - psnr: 10 log10(peak^2 / MSE), peak the truth's range (max - min over all entries), so a
+//   signal and its prediction scaled together keep their PSNR; +inf for an exact prediction;
+// - chamfer / hausdorff between point sets (the vertices of two meshes): symmetric mean and max of
+//   the nearest-neighbour distances, in the points' units (not squared);
+// - vertexMse: mean over vertices of the squared distance between matching rows, optionally over a
+//   subset (the finger vertices).
+// Mismatched shapes throw std::invalid_argument naming both.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+namespace meshattn::train {
+
+double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
+double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
+
+struct PointSetDistances {
+  double chamfer = 0;    // (mean_a min_b |a - b| + mean_b min_a |a - b|) / 2
+  double hausdorff = 0;  // max(max_a min_b |a - b|, max_b min_a |a - b|)
+};
+// A: #A x 3, B: #B x 3, neither empty.
+PointSetDistances pointSetDistances(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B);
+
+// P, T: #V x 3. `subset` (0/1 per vertex) empty: every vertex. NaN for an empty subset.
+double vertexMse(const Eigen::MatrixXd& P, const Eigen::MatrixXd& T, const std::vector<char>& subset = {});
+
+}  // namespace meshattn::train

@@ -1,0 +1,235 @@
+#include "train/training_config.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+
+namespace meshattn::train {
+namespace {
+
+using nlohmann::json;
+
+// Reads the fields of one JSON object section, refusing unknown ones.
+class Section {
+ public:
+  Section(const json& j, std::string name) : j_(j), name_(std::move(name)) {}
+
+  template <typename T>
+  Section& field(const char* key, T* out) {
+    known_.push_back(key);
+    if (!status_.ok() || !j_.contains(key)) return *this;
+    try {
+      *out = j_.at(key).get<T>();
+    } catch (const json::exception& e) {
+      status_ = absl::InvalidArgumentError(absl::StrCat(name_, ".", key, ": ", e.what()));
+    }
+    return *this;
+  }
+
+  absl::Status finish() const {
+    if (!status_.ok()) return status_;
+    for (const auto& [key, value] : j_.items()) {
+      if (std::find(known_.begin(), known_.end(), key) == known_.end()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(name_, " has an unknown field '", key, "' (known: ", absl::StrJoin(known_, ", "), ")"));
+      }
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  const json& j_;
+  std::string name_;
+  std::vector<std::string> known_;
+  absl::Status status_;
+};
+
+absl::StatusOr<Remeshing> parseRemeshing(const std::string& s) {
+  for (Remeshing r : {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided, Remeshing::kVariableDensity,
+                      Remeshing::kRandomRemesh}) {
+    if (s == toString(r)) return r;
+  }
+  return absl::InvalidArgumentError(absl::StrCat(
+      "data.train_remeshing: '", s, "' is not original, coarsened, subdivided, variable_density or random_remesh"));
+}
+
+absl::Status check(bool ok, const std::string& message) {
+  return ok ? absl::OkStatus() : absl::InvalidArgumentError(message);
+}
+
+}  // namespace
+
+absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, const std::string& config_folder) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("training config is not valid JSON: ", e.what()));
+  }
+  if (!j.is_object()) return absl::InvalidArgumentError("training config must be a JSON object");
+  TrainingConfig c;
+  std::string task;
+  json model, data = json::object(), training = json::object();
+  Section top(j, "training config");
+  top.field("task", &task)
+      .field("name", &c.name)
+      .field("description", &c.description)
+      .field("version", &c.version)
+      .field("default", &c.is_default)
+      .field("model", &model)
+      .field("data", &data)
+      .field("training", &training);
+  if (absl::Status s = top.finish(); !s.ok()) return s;
+  absl::StatusOr<tasks::ModelTask> t = tasks::parseModelTask(task);
+  if (!t.ok()) return absl::InvalidArgumentError(absl::StrCat("task: ", t.status().message()));
+  c.task = *t;
+  if (c.name.empty()) return absl::InvalidArgumentError("name: a model name is required");
+
+  // The model: inline, or a file next to the config.
+  std::string model_text;
+  if (model.is_string()) {
+    const std::filesystem::path p = std::filesystem::path(config_folder) / model.get<std::string>();
+    std::ifstream in(p);
+    if (!in) return absl::NotFoundError(absl::StrCat("model: cannot read ", p.string()));
+    std::stringstream ss;
+    ss << in.rdbuf();
+    model_text = ss.str();
+  } else if (model.is_object()) {
+    model_text = model.dump();
+  } else {
+    return absl::InvalidArgumentError("model: a model config object or the path of one is required");
+  }
+  absl::StatusOr<nn::ModelConfig> mc = nn::parseModelConfig(model_text);
+  if (!mc.ok()) return mc.status();
+  c.model = *mc;
+
+  DataConfig& d = c.data;
+  std::vector<std::string> remeshing;
+  Section ds(data, "data");
+  ds.field("character", &d.character)
+      .field("meshes", &d.meshes)
+      .field("train", &d.train)
+      .field("validation", &d.validation)
+      .field("test", &d.test)
+      .field("seed", &d.seed)
+      .field("max_angle_degrees", &d.max_angle_degrees)
+      .field("vary_shape", &d.vary_shape)
+      .field("arbitrary_source", &d.arbitrary_source)
+      .field("train_remeshing", &remeshing)
+      .field("partial_fraction", &d.partial_fraction)
+      .field("max_removed", &d.max_removed)
+      .field("hks_eigenpairs", &d.hks_eigenpairs)
+      .field("hks_min_vertices", &d.hks_min_vertices)
+      .field("hks_max_vertices", &d.hks_max_vertices);
+  if (absl::Status s = ds.finish(); !s.ok()) return s;
+  if (!remeshing.empty()) {
+    d.train_remeshing.clear();
+    for (const std::string& r : remeshing) {
+      absl::StatusOr<Remeshing> k = parseRemeshing(r);
+      if (!k.ok()) return k.status();
+      d.train_remeshing.push_back(*k);
+    }
+  }
+
+  TrainingOptions& o = c.training;
+  std::string schedule = "cosine";
+  Section ts(training, "training");
+  ts.field("steps", &o.steps)
+      .field("batch_meshes", &o.batch_meshes)
+      .field("learning_rate", &o.learning_rate)
+      .field("schedule", &schedule)
+      .field("warmup_steps", &o.warmup_steps)
+      .field("final_learning_rate", &o.final_learning_rate)
+      .field("step_every", &o.step_every)
+      .field("step_factor", &o.step_factor)
+      .field("clip_grad_norm", &o.clip_grad_norm)
+      .field("skip_loss_factor", &o.skip_loss_factor)
+      .field("weight_decay", &o.weight_decay)
+      .field("validate_every", &o.validate_every)
+      .field("checkpoint_every", &o.checkpoint_every)
+      .field("log_every", &o.log_every)
+      .field("seed", &o.seed)
+      .field("threads", &o.threads)
+      .field("jacobian_weight", &o.jacobian_weight)
+      .field("finger_weight", &o.finger_weight)
+      .field("rotation_degrees", &o.rotation_degrees)
+      .field("operator_eigenpairs", &o.operator_eigenpairs);
+  if (absl::Status s = ts.finish(); !s.ok()) return s;
+  if (schedule == "constant") {
+    o.schedule = LearningRateSchedule::kConstant;
+  } else if (schedule == "cosine") {
+    o.schedule = LearningRateSchedule::kCosine;
+  } else if (schedule == "step") {
+    o.schedule = LearningRateSchedule::kStep;
+  } else {
+    return absl::InvalidArgumentError(
+        absl::StrCat("training.schedule: '", schedule, "' is not constant, cosine or step"));
+  }
+
+  const bool skinned = c.task != tasks::ModelTask::kHks;
+  for (absl::Status s : {
+           check(!skinned || !d.character.empty(), "data.character: signals and deform need a skinned character"),
+           check(skinned || !d.meshes.empty(), "data.meshes: hks needs a folder of meshes"),
+           check(d.train >= 1 && d.validation >= 1 && d.test >= 1, "data: train, validation and test must be >= 1"),
+           check(d.max_angle_degrees >= 0 && d.max_angle_degrees <= 180, "data.max_angle_degrees: outside [0, 180]"),
+           check(d.partial_fraction >= 0 && d.partial_fraction <= 1, "data.partial_fraction: outside [0, 1]"),
+           check(d.max_removed >= 0 && d.max_removed < 0.9, "data.max_removed: outside [0, 0.9)"),
+           check(d.hks_eigenpairs >= 2, "data.hks_eigenpairs: at least 2"),
+           check(d.hks_min_vertices >= 4 && d.hks_max_vertices >= d.hks_min_vertices,
+                 "data.hks_min_vertices / hks_max_vertices: need 4 <= min <= max"),
+           check(o.steps >= 1, "training.steps: at least 1"),
+           check(o.batch_meshes >= 1, "training.batch_meshes: at least 1"),
+           check(o.learning_rate > 0 && std::isfinite(o.learning_rate), "training.learning_rate: must be positive"),
+           check(o.final_learning_rate >= 0, "training.final_learning_rate: must be >= 0"),
+           check(o.warmup_steps >= 0, "training.warmup_steps: must be >= 0"),
+           check(o.schedule != LearningRateSchedule::kStep || o.step_every >= 1,
+                 "training.step_every: the step schedule needs step_every >= 1"),
+           check(o.clip_grad_norm >= 0, "training.clip_grad_norm: must be >= 0 (0: off)"),
+           check(o.skip_loss_factor == 0 || o.skip_loss_factor > 1, "training.skip_loss_factor: 0 (off) or > 1"),
+           check(o.validate_every >= 1 && o.checkpoint_every >= 1 && o.log_every >= 1,
+                 "training.validate_every, checkpoint_every and log_every: at least 1"),
+           check(o.threads >= 0, "training.threads: must be >= 0 (0: every core)"),
+           check(o.jacobian_weight >= 0 && o.finger_weight >= 0, "training: loss weights must be >= 0"),
+           check(o.rotation_degrees >= 0 && o.rotation_degrees <= 180, "training.rotation_degrees: outside [0, 180]"),
+           check(o.operator_eigenpairs >= 2, "training.operator_eigenpairs: at least 2"),
+       }) {
+    if (!s.ok()) return s;
+  }
+  // The model must fit the task.
+  const bool njf = c.model.head == nn::HeadType::kNjf;
+  if ((c.task == tasks::ModelTask::kDeform) != njf) {
+    return absl::InvalidArgumentError("model.head: deform models have the njf head, signals and hks the linear one");
+  }
+  if (c.task == tasks::ModelTask::kDeform && c.model.cross_attention_blocks.empty() && !c.model.concat_pose) {
+    return absl::InvalidArgumentError("model: a deform model takes the pose (cross_attention_blocks or concat_pose)");
+  }
+  if (c.model.input == nn::InputFeatures::kCustom) {
+    return absl::InvalidArgumentError("model.input: the trainer makes xyz or hks inputs, not custom ones");
+  }
+  return c;
+}
+
+double learningRateAt(const TrainingOptions& o, int step) {
+  const double warm = o.warmup_steps > 0 ? std::min(1.0, double(step + 1) / double(o.warmup_steps)) : 1.0;
+  double rate = o.learning_rate;
+  switch (o.schedule) {
+    case LearningRateSchedule::kConstant:
+      break;
+    case LearningRateSchedule::kCosine: {
+      const double t = o.steps > 1 ? double(step) / double(o.steps - 1) : 1.0;
+      rate = o.final_learning_rate + 0.5 * (o.learning_rate - o.final_learning_rate) * (1.0 + std::cos(M_PI * t));
+      break;
+    }
+    case LearningRateSchedule::kStep:
+      rate = o.learning_rate * std::pow(o.step_factor, double(step / o.step_every));
+      break;
+  }
+  return warm * rate;
+}
+
+}  // namespace meshattn::train

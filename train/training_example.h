@@ -1,0 +1,63 @@
+// TrainingExample: one mesh of a dataset made ready for a network: its operators as tensors, the
+// input features, the conditioning pose and the targets, in the model_inputs.h conventions.
+//
+// buildTrainingSets turns a TrainingConfig's dataset (signals, deform or hks) into examples of the
+// three splits; prepareMesh does the mesh half for any mesh (evaluation, correspondence pairs).
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "train/instance_sampling.h"
+#include "train/training_config.h"
+#include "worker/geometry/progress.h"
+#include "worker/nn/mesh_tensors.h"
+#include "worker/tasks/model_inputs.h"
+
+namespace meshattn::train {
+
+struct PreparedMesh {
+  geometry::SurfaceMesh mesh;                      // V: #V x 3, F: #F x 3
+  std::shared_ptr<const nn::MeshTensors> tensors;  // at unit area (normalised positions and metric)
+  torch::Tensor features;                          // [V, in_channels] float32
+  tasks::Normalization normalization;              // of the positions (xyz input, NJF output)
+};
+
+// Operators for `config` (vertex operators and `eigenpairs` eigenpairs for DiffusionNet, eigenpairs
+// for hks input), tensors and features. Throws GeometryError for a mesh the operators refuse.
+PreparedMesh prepareMesh(const geometry::SurfaceMesh& mesh, const nn::ModelConfig& config, int eigenpairs);
+
+struct TrainingExample {
+  std::string label;  // "test 61 coarsened", "test bunny"
+  Split split = Split::kTrain;
+  std::string variant;  // the re-triangulation kind (signals), "" otherwise
+  PreparedMesh input;
+  torch::Tensor pose;         // [3 J] float32 (deform)
+  torch::Tensor target;       // [V, C]: signals or HKS; deform: normalised target positions [V, 3]
+  torch::Tensor jacobian_re;  // deform: the target's face gradients [F, 3] each
+  torch::Tensor jacobian_im;
+  torch::Tensor finger;  // deform: [V] float32, 1 on finger vertices
+};
+
+struct TrainingSets {
+  std::vector<TrainingExample> train, validation, test;
+  int64_t pose_joints = 0;           // the character's joints (deform)
+  std::vector<std::string> skipped;  // hks: meshes left out, with the reason
+  bool test_only = false;            // only `test` was prepared
+};
+
+// Builds the dataset the config names (cached under `cache_folder` when not empty), then the
+// examples. Deform targets are normalised with the source's normalisation and centred like the
+// NJF output (zero mass-weighted mean). INVALID_ARGUMENT when the model does not fit the data
+// (out_channels against the signal or HKS count, pose_joints against the character).
+// `test_only`: only the test examples are prepared (and, for hks, only test meshes are read).
+absl::StatusOr<TrainingSets> buildTrainingSets(const TrainingConfig& config, const std::string& data_folder,
+                                               const std::string& cache_folder, const geometry::Progress& progress = {},
+                                               bool test_only = false);
+
+// The character a config names: GLB or IQM by extension.
+absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path);
+
+}  // namespace meshattn::train
