@@ -16,10 +16,12 @@
 #include <iostream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <numeric>
+#include <set>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_join.h"
+#include "absl/strings/str_format.h"
 #include "tools/progress_bar.h"
 #include "train/correspondence_dataset.h"
 #include "train/evaluation_metrics.h"
