@@ -66,19 +66,20 @@ add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE
 add_test(NAME deploy_prometheus_config_test COMMAND promtool check config ${CMAKE_SOURCE_DIR}/deploy/prometheus/prometheus.yml)
 set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PROPERTIES LABELS service)
 
-# Data: real skinned characters fetched by scripts/fetch-data.
+# Data: real skinned characters fetched by scripts/fetch-data (tests/train/test_characters).
+add_library(meshattn_test_characters STATIC train/test_characters.cpp)
+target_include_directories(meshattn_test_characters PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(meshattn_test_characters PUBLIC meshattn_data)
+target_compile_definitions(meshattn_test_characters PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_target_warnings(meshattn_test_characters)
 meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
 target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)
-meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_data)
-target_compile_definitions(shape_variation_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
-meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_data)
-target_compile_definitions(signals_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
-meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_data)
-target_compile_definitions(deform_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_test_characters)
+meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_test_characters)
+meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_test_characters)
 meshattn_add_test(hks_dataset_test train/hks_dataset_test.cpp data meshattn_data)
-meshattn_add_test(correspondence_dataset_test train/correspondence_dataset_test.cpp data meshattn_data)
-target_compile_definitions(correspondence_dataset_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+meshattn_add_test(correspondence_dataset_test train/correspondence_dataset_test.cpp data meshattn_test_characters)
 meshattn_add_test(evaluation_metrics_test train/evaluation_metrics_test.cpp data meshattn_data)
 meshattn_add_test(training_config_test train/training_config_test.cpp data meshattn_training)
 meshattn_add_test(trainer_test train/trainer_test.cpp data meshattn_training)
@@ -86,3 +87,10 @@ target_compile_definitions(trainer_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURC
 meshattn_add_test(bundled_models_test train/bundled_models_test.cpp data meshattn_training)
 target_compile_definitions(bundled_models_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data"
   MESHATTN_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")
+# The training and evaluation tools name what is wrong with their input.
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/typo-config.json
+  "{\"task\": \"signals\", \"name\": \"x\", \"model\": {\"head\": \"linear\"}, \"data\": {\"character\": \"c.glb\"}, \"training\": {\"stesp\": 3}}")
+add_test(NAME train_cli_config_error_test COMMAND meshattn-train --task signals --config ${CMAKE_CURRENT_BINARY_DIR}/typo-config.json)
+set_tests_properties(train_cli_config_error_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "unknown field 'stesp'")
+add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model no-such-model --models ${CMAKE_SOURCE_DIR}/models)
+set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "no-such-model")

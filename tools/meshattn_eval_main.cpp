@@ -206,9 +206,15 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
                               : "Canonical signals (64 eigenfunctions) on held-out poses and shapes";
   t.columns = deform ? std::vector<std::string>{"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"}
                      : std::vector<std::string>{"MSE", "PSNR (dB)", "parameters"};
+  std::vector<std::pair<std::string, const train::TrainingSets*>> identity;  // deform: the "no deformation" rows
   for (const std::string& name : o.names) {
     const auto r = ev.evaluate(name);
     const train::TrainingConfig c = ev.config(*r.model);
+    const std::string kind = absl::StrCat(fs::path(c.data.character).parent_path().filename().string(), ", ",
+                                          c.data.arbitrary_source ? "arbitrary source" : "single source");
+    if (deform && std::none_of(identity.begin(), identity.end(), [&](const auto& x) { return x.first == kind; })) {
+      identity.push_back({kind, r.sets});
+    }
     std::string label = name + " (" + r.model->architecture() + ")";
     if (deform) label += c.data.arbitrary_source ? ", arbitrary source" : ", single source";
     train::ResultsTable::Row row{label, {}};
@@ -234,6 +240,25 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
       dumpSignalExamples(o, r);
     }
     t.rows.push_back(row);
+  }
+  for (const auto& [kind, sets] : identity) {
+    // The source itself as the prediction: what a model must beat.
+    std::vector<train::ExampleEvaluation> unchanged;
+    for (const train::TrainingExample& e : sets->test) {
+      train::ExampleEvaluation u;
+      const Eigen::MatrixXd P = train::toMatrix(e.input.tensors->positions), T = train::toMatrix(e.target);
+      std::vector<char> finger;
+      for (int64_t v = 0; v < e.finger.numel(); ++v) finger.push_back(e.finger[v].item<float>() > 0.5f);
+      const train::PointSetDistances d = train::pointSetDistances(P, T);
+      u.metrics = {{"chamfer", d.chamfer},
+                   {"hausdorff", d.hausdorff},
+                   {"vertex_mse", train::vertexMse(P, T)},
+                   {"finger_mse", train::vertexMse(P, T, finger)}};
+      unchanged.push_back(u);
+    }
+    const auto m = train::meanMetrics(unchanged);
+    t.rows.push_back({"source unchanged (no model), " + kind,
+                      {at(m, "chamfer"), at(m, "hausdorff"), at(m, "vertex_mse"), at(m, "finger_mse"), NAN}});
   }
   if (deform) {
     t.notes.push_back(

@@ -4,15 +4,12 @@
 
 #include <filesystem>
 
-#include "train/gltf_loader.h"
+#include "tests/train/test_characters.h"
 
 namespace meshattn::train {
 namespace {
 
-const SkinnedCharacter& hand() {
-  static const SkinnedCharacter c = *loadGlbCharacter(std::string(MESHATTN_CHARACTERS_DIR) + "/hand/left.glb");
-  return c;
-}
+using testing::hand;
 
 DeformDatasetOptions small(bool arbitrary) {
   DeformDatasetOptions o;

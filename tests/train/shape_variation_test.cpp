@@ -2,15 +2,12 @@
 
 #include <gtest/gtest.h>
 
-#include "train/gltf_loader.h"
+#include "tests/train/test_characters.h"
 
 namespace meshattn::train {
 namespace {
 
-const SkinnedCharacter& hand() {
-  static const SkinnedCharacter c = *loadGlbCharacter(std::string(MESHATTN_CHARACTERS_DIR) + "/hand/left.glb");
-  return c;
-}
+using testing::hand;
 
 TEST(ShapeVariation, TheIdentityShapeChangesNothing) {
   const SkinnedCharacter v = applyShape(hand(), identityShape(hand()));

@@ -7,16 +7,13 @@
 #include <set>
 
 #include "tests/test_meshes.h"
-#include "train/gltf_loader.h"
+#include "tests/train/test_characters.h"
 #include "worker/geometry/operator_set.h"
 
 namespace meshattn::train {
 namespace {
 
-const SkinnedCharacter& hand() {
-  static const SkinnedCharacter c = *loadGlbCharacter(std::string(MESHATTN_CHARACTERS_DIR) + "/hand/left.glb");
-  return c;
-}
+using testing::hand;
 
 SignalsDatasetOptions small() {
   SignalsDatasetOptions o;
