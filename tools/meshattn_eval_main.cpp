@@ -19,12 +19,15 @@
 #include <numeric>
 #include <set>
 
+#include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "tools/progress_bar.h"
 #include "train/correspondence_dataset.h"
+#include "train/deform_dataset.h"
 #include "train/evaluation_metrics.h"
+#include "train/iqm_loader.h"
 #include "train/model_evaluation.h"
 #include "train/results_table.h"
 #include "train/training_config.h"
@@ -207,6 +210,8 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
   t.columns = deform ? std::vector<std::string>{"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"}
                      : std::vector<std::string>{"MSE", "PSNR (dB)", "parameters"};
   std::vector<std::pair<std::string, const train::TrainingSets*>> identity;  // deform: the "no deformation" rows
+  std::vector<train::ResultsTable::Row> recorded;                            // deform: recorded animations
+  std::vector<std::vector<train::TrainingExample>> recorded_sets;
   for (const std::string& name : o.names) {
     const auto r = ev.evaluate(name);
     const train::TrainingConfig c = ev.config(*r.model);
@@ -221,6 +226,29 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     if (deform) {
       row.values = {at(r.means, "chamfer"), at(r.means, "hausdorff"), at(r.means, "vertex_mse"),
                     at(r.means, "finger_mse"), double(r.model->parameters)};
+      if (absl::EndsWith(c.data.character, ".iqm") && !c.data.arbitrary_source) {
+        // mrfixit's recorded animation as real test poses: every 10th frame from the rest pose.
+        absl::StatusOr<train::IqmCharacter> iqm =
+            train::loadIqmCharacter((fs::path(o.data) / c.data.character).string());
+        if (!iqm.ok()) throw Failure{std::string(iqm.status().message())};
+        const train::SkinnedCharacter& ch = iqm->character;
+        std::vector<train::TrainingExample> frames;
+        for (const train::IqmAnimation& a : iqm->animations) {
+          for (int f = 0; f < int(a.local.size()); f += 10) {
+            const train::Pose pose = train::framePose(ch, a, f);
+            absl::StatusOr<geometry::Vertices> V = train::poseVertices(ch, pose);
+            if (!V.ok()) throw Failure{std::string(V.status().message())};
+            frames.push_back(train::deformExample(c, ch.rest, pose, *V, train::fingerVertices(ch)));
+            frames.back().label = absl::StrCat("frame ", f);
+          }
+        }
+        nn::MeshModel net = r.model->model;
+        const auto m = train::meanMetrics(train::evaluateModel(net, tasks::ModelTask::kDeform, frames));
+        recorded.push_back({absl::StrCat(name, " on the recorded animation (", frames.size(), " frames)"),
+                            {at(m, "chamfer"), at(m, "hausdorff"), at(m, "vertex_mse"), at(m, "finger_mse"),
+                             double(r.model->parameters)}});
+        recorded_sets.push_back(std::move(frames));
+      }
       for (size_t i = 0; i < std::min<size_t>(2, r.examples.size()); ++i) {
         const train::TrainingExample& e = r.sets->test[i];
         json j = {{"model", name},
@@ -241,10 +269,10 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     }
     t.rows.push_back(row);
   }
-  for (const auto& [kind, sets] : identity) {
+  auto unchangedRow = [&](const std::string& label, const std::vector<train::TrainingExample>& examples) {
     // The source itself as the prediction: what a model must beat.
     std::vector<train::ExampleEvaluation> unchanged;
-    for (const train::TrainingExample& e : sets->test) {
+    for (const train::TrainingExample& e : examples) {
       train::ExampleEvaluation u;
       const Eigen::MatrixXd P = train::toMatrix(e.input.tensors->positions), T = train::toMatrix(e.target);
       std::vector<char> finger;
@@ -257,8 +285,12 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
       unchanged.push_back(u);
     }
     const auto m = train::meanMetrics(unchanged);
-    t.rows.push_back({"source unchanged (no model), " + kind,
-                      {at(m, "chamfer"), at(m, "hausdorff"), at(m, "vertex_mse"), at(m, "finger_mse"), NAN}});
+    t.rows.push_back({label, {at(m, "chamfer"), at(m, "hausdorff"), at(m, "vertex_mse"), at(m, "finger_mse"), NAN}});
+  };
+  for (const auto& [kind, sets] : identity) unchangedRow("source unchanged (no model), " + kind, sets->test);
+  for (size_t i = 0; i < recorded.size(); ++i) {
+    t.rows.push_back(recorded[i]);
+    unchangedRow("source unchanged (no model), the same frames", recorded_sets[i]);
   }
   if (deform) {
     t.notes.push_back(

@@ -95,29 +95,13 @@ absl::Status addDeform(const TrainingConfig& c, const SkinnedCharacter& characte
   o.arbitrary_source = c.data.arbitrary_source;
   absl::StatusOr<DeformDataset> d = buildDeformDataset(character, o, cache, progress);
   if (!d.ok()) return d.status();
-  Eigen::VectorXd finger(Eigen::Index(d->finger_vertices.size()));
-  for (size_t v = 0; v < d->finger_vertices.size(); ++v) finger(Eigen::Index(v)) = d->finger_vertices[v] ? 1.0 : 0.0;
-  const torch::Tensor finger_tensor = nn::toTensor(finger).reshape({-1});
   for (size_t i = 0; i < d->samples.size(); ++i) {
     const DeformSample& s = d->samples[i];
     progress.check("examples", double(i) / double(d->samples.size()));
     if (sets->test_only && s.split != Split::kTest) continue;
-    TrainingExample e;
+    TrainingExample e = deformExample(c, s.source, s.target_pose, s.target, d->finger_vertices);
     e.label = absl::StrCat(toString(s.split), " ", s.index);
     e.split = s.split;
-    e.input = prepareMesh(s.source, c.model, c.training.operator_eigenpairs);
-    e.pose = poseTensor(s.target_pose);
-    // The target in the source's normalisation, centred like the NJF output.
-    const tasks::Normalization& n = e.input.normalization;
-    torch::Tensor target = tasks::normalizedPositions({s.target, s.source.F}, n);
-    const torch::Tensor mass = e.input.tensors->mass.reshape({-1, 1});
-    target = target - (mass * target).sum(0, true) / mass.sum();
-    e.target = target;
-    {
-      torch::NoGradGuard no_grad;
-      std::tie(e.jacobian_re, e.jacobian_im) = nn::faceGradients(*e.input.tensors, target);
-    }
-    e.finger = finger_tensor;
     splitOf(*sets, s.split).push_back(std::move(e));
   }
   return absl::OkStatus();
@@ -162,6 +146,25 @@ absl::Status addHks(const TrainingConfig& c, const std::string& folder, const st
 }
 
 }  // namespace
+
+TrainingExample deformExample(const TrainingConfig& c, const geometry::SurfaceMesh& source, const Pose& target_pose,
+                              const geometry::Vertices& target_positions, const std::vector<char>& finger_vertices) {
+  TrainingExample e;
+  e.input = prepareMesh(source, c.model, c.training.operator_eigenpairs);
+  e.pose = poseTensor(target_pose);
+  // The target in the source's normalisation, centred like the NJF output.
+  torch::Tensor target = tasks::normalizedPositions({target_positions, source.F}, e.input.normalization);
+  const torch::Tensor mass = e.input.tensors->mass.reshape({-1, 1});
+  e.target = target - (mass * target).sum(0, true) / mass.sum();
+  {
+    torch::NoGradGuard no_grad;
+    std::tie(e.jacobian_re, e.jacobian_im) = nn::faceGradients(*e.input.tensors, e.target);
+  }
+  Eigen::VectorXd finger(Eigen::Index(finger_vertices.size()));
+  for (size_t v = 0; v < finger_vertices.size(); ++v) finger(Eigen::Index(v)) = finger_vertices[v] ? 1.0 : 0.0;
+  e.finger = nn::toTensor(finger).reshape({-1});
+  return e;
+}
 
 PreparedMesh prepareMesh(const geometry::SurfaceMesh& mesh, const nn::ModelConfig& config, int eigenpairs) {
   const bool diffusion = config.backbone == nn::Backbone::kDiffusionNet;

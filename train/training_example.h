@@ -41,6 +41,12 @@ struct TrainingExample {
   torch::Tensor finger;  // deform: [V] float32, 1 on finger vertices
 };
 
+// A deformation example: `source` posed to `target_positions` (V: #V x 3) by `target_pose`;
+// `finger_vertices` (#V, 0/1) marks the vertices the loss weights extra.
+TrainingExample deformExample(const TrainingConfig& config, const geometry::SurfaceMesh& source,
+                              const Pose& target_pose, const geometry::Vertices& target_positions,
+                              const std::vector<char>& finger_vertices);
+
 struct TrainingSets {
   std::vector<TrainingExample> train, validation, test;
   int64_t pose_joints = 0;           // the character's joints (deform)
