@@ -70,8 +70,10 @@ json matrixJson(const Eigen::MatrixXd& m) {
   return rows;
 }
 
-void writeDump(const Options& o, const std::string& name, const json& j) {
+// DIR/<name>.json, spaces in the name ("test 56 original") made dashes.
+void writeDump(const Options& o, std::string name, const json& j) {
   if (o.dump.empty()) return;
+  std::replace(name.begin(), name.end(), ' ', '-');
   fs::create_directories(o.dump);
   std::ofstream(fs::path(o.dump) / (name + ".json")) << j.dump();
 }
@@ -172,9 +174,7 @@ void dumpSignalExamples(const Options& o, const Evaluator::ModelResult& r) {
       channels.push_back({{"channel", c}, {"truth", matrixJson(T.col(c))}, {"prediction", matrixJson(P.col(c))}});
     }
     j["channels"] = channels;
-    std::string file = absl::StrCat(r.model->card.name, "-", e.label);
-    std::replace(file.begin(), file.end(), ' ', '-');
-    writeDump(o, file, j);
+    writeDump(o, absl::StrCat(r.model->card.name, "-", e.label), j);
   }
 }
 
@@ -259,9 +259,7 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
                   {"prediction", matrixJson(train::toMatrix(r.examples[i].prediction))},
                   {"finger", matrixJson(train::toMatrix(e.finger.reshape({-1, 1})))},
                   {"metrics", r.examples[i].metrics}};
-        std::string file = absl::StrCat(name, "-", e.label);
-        std::replace(file.begin(), file.end(), ' ', '-');
-        writeDump(o, file, j);
+        writeDump(o, absl::StrCat(name, "-", e.label), j);
       }
     } else {
       row.values = {at(r.means, "mse"), at(r.means, "psnr_db"), double(r.model->parameters)};
@@ -274,14 +272,7 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     std::vector<train::ExampleEvaluation> unchanged;
     for (const train::TrainingExample& e : examples) {
       train::ExampleEvaluation u;
-      const Eigen::MatrixXd P = train::toMatrix(e.input.tensors->positions), T = train::toMatrix(e.target);
-      std::vector<char> finger;
-      for (int64_t v = 0; v < e.finger.numel(); ++v) finger.push_back(e.finger[v].item<float>() > 0.5f);
-      const train::PointSetDistances d = train::pointSetDistances(P, T);
-      u.metrics = {{"chamfer", d.chamfer},
-                   {"hausdorff", d.hausdorff},
-                   {"vertex_mse", train::vertexMse(P, T)},
-                   {"finger_mse", train::vertexMse(P, T, finger)}};
+      u.metrics = train::exampleMetrics(tasks::ModelTask::kDeform, e, e.input.tensors->positions);
       unchanged.push_back(u);
     }
     const auto m = train::meanMetrics(unchanged);

@@ -93,12 +93,8 @@ std::optional<CorrespondenceDataset> deserialize(std::string_view bytes) {
 std::vector<SurfacePoint> composePartial(const Retriangulation& remeshed, const Retriangulation& partial) {
   std::vector<SurfacePoint> out;
   out.reserve(partial.source.size());
-  for (const SurfacePoint& p : partial.source) {
-    Eigen::Index corner = 0;
-    p.barycentric.maxCoeff(&corner);
-    const int32_t v = remeshed.mesh.F(p.face, corner);
-    out.push_back(remeshed.source[size_t(v)]);
-  }
+  for (const SurfacePoint& p : partial.source)
+    out.push_back(remeshed.source[size_t(nearestSourceVertex(remeshed.mesh, p))]);
   return out;
 }
 

@@ -14,37 +14,34 @@ Eigen::MatrixXd toMatrix(const torch::Tensor& t) {
                                                                                                   d.size(0), d.size(1));
 }
 
+std::map<std::string, double> exampleMetrics(tasks::ModelTask task, const TrainingExample& e,
+                                             const torch::Tensor& prediction) {
+  const Eigen::MatrixXd P = toMatrix(prediction), T = toMatrix(e.target);
+  if (task != tasks::ModelTask::kDeform) return {{"mse", meanSquaredError(P, T)}, {"psnr_db", psnr(P, T)}};
+  const Eigen::MatrixXd finger = toMatrix(e.finger.reshape({-1, 1}));
+  std::vector<char> subset(size_t(finger.rows()));
+  for (Eigen::Index v = 0; v < finger.rows(); ++v) subset[size_t(v)] = finger(v, 0) > 0.5;
+  const PointSetDistances d = pointSetDistances(P, T);
+  return {{"vertex_mse", vertexMse(P, T)},
+          {"finger_mse", vertexMse(P, T, subset)},
+          {"chamfer", d.chamfer},
+          {"hausdorff", d.hausdorff}};
+}
+
 std::vector<ExampleEvaluation> evaluateModel(nn::MeshModel& model, tasks::ModelTask task,
                                              const std::vector<TrainingExample>& examples) {
   torch::NoGradGuard no_grad;
   model->eval();
   std::vector<ExampleEvaluation> out;
   for (const TrainingExample& e : examples) {
-    nn::ModelInput in;
-    in.mesh = e.input.tensors.get();
-    in.features = e.input.features;
-    in.pose = e.pose;
     const auto start = std::chrono::steady_clock::now();
-    const std::vector<nn::ModelOutput> y = model->forward({in});
+    const std::vector<nn::ModelOutput> y = model->forward({modelInput(e)});
     ExampleEvaluation r;
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     r.label = e.label;
     r.variant = e.variant;
     r.prediction = y[0].values;
-    const Eigen::MatrixXd P = toMatrix(y[0].values), T = toMatrix(e.target);
-    if (task == tasks::ModelTask::kDeform) {
-      const Eigen::MatrixXd finger = toMatrix(e.finger.reshape({-1, 1}));
-      std::vector<char> subset(size_t(finger.rows()));
-      for (Eigen::Index v = 0; v < finger.rows(); ++v) subset[size_t(v)] = finger(v, 0) > 0.5;
-      r.metrics["vertex_mse"] = vertexMse(P, T);
-      r.metrics["finger_mse"] = vertexMse(P, T, subset);
-      const PointSetDistances d = pointSetDistances(P, T);
-      r.metrics["chamfer"] = d.chamfer;
-      r.metrics["hausdorff"] = d.hausdorff;
-    } else {
-      r.metrics["mse"] = meanSquaredError(P, T);
-      r.metrics["psnr_db"] = psnr(P, T);
-    }
+    r.metrics = exampleMetrics(task, e, r.prediction);
     out.push_back(std::move(r));
   }
   return out;

@@ -23,6 +23,10 @@ struct ExampleEvaluation {
   torch::Tensor prediction;               // [V, C] (deform: normalised positions)
 };
 
+// The metrics of one prediction (signals, hks: [V, C]; deform: normalised positions [V, 3]).
+std::map<std::string, double> exampleMetrics(tasks::ModelTask task, const TrainingExample& example,
+                                             const torch::Tensor& prediction);
+
 // One forward pass per example, under NoGradGuard, in eval mode.
 std::vector<ExampleEvaluation> evaluateModel(nn::MeshModel& model, tasks::ModelTask task,
                                              const std::vector<TrainingExample>& examples);

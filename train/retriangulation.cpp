@@ -83,6 +83,12 @@ SurfaceMesh assemble(const std::vector<Eigen::RowVector3d>& V, const std::vector
 
 }  // namespace
 
+int32_t nearestSourceVertex(const SurfaceMesh& s, const SurfacePoint& p) {
+  Eigen::Index corner = 0;
+  p.barycentric.maxCoeff(&corner);
+  return s.F(p.face, corner);
+}
+
 Eigen::RowVector3d evaluate(const SurfaceMesh& s, const SurfacePoint& p) {
   Eigen::RowVector3d x = Eigen::RowVector3d::Zero();
   for (int c = 0; c < 3; ++c) x += p.barycentric[c] * s.V.row(s.F(p.face, c));
@@ -247,9 +253,7 @@ absl::StatusOr<Retriangulation> variableDensity(const SurfaceMesh& s) {
     bool all_fine = true;
     for (int c = 0; c < 3; ++c) {
       const SurfacePoint& p = half->source[size_t(half->mesh.F(f, c))];
-      int corner = 0;
-      p.barycentric.maxCoeff(&corner);
-      all_fine &= bool(fine[size_t(s.F(p.face, corner))]);
+      all_fine &= bool(fine[size_t(nearestSourceVertex(s, p))]);
     }
     split[size_t(f)] = all_fine;
   }

@@ -35,6 +35,9 @@ struct Retriangulation {
 
 // The position of a surface point on `source`.
 Eigen::RowVector3d evaluate(const geometry::SurfaceMesh& source, const SurfacePoint& p);
+// The vertex of `source` nearest to p in its face (the corner of largest barycentric weight): the
+// source vertex itself for the points of vertices that kept their place (coarsen, removePatches).
+int32_t nearestSourceVertex(const geometry::SurfaceMesh& source, const SurfacePoint& p);
 // Interpolates per-vertex values (#V_source x C) at the new vertices (#V_new x C).
 Eigen::MatrixXd transfer(const geometry::SurfaceMesh& source, const Retriangulation& r, const Eigen::MatrixXd& values);
 

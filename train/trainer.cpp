@@ -64,9 +64,7 @@ std::vector<nn::ModelInput> Trainer::inputs(const std::vector<const TrainingExam
   const double max_angle = config_.training.rotation_degrees * M_PI / 180.0;
   for (size_t k = 0; k < examples.size(); ++k) {
     const TrainingExample& e = *examples[k];
-    nn::ModelInput in;
-    in.mesh = e.input.tensors.get();
-    in.features = e.input.features;
+    nn::ModelInput in = modelInput(e);
     if (augment && max_angle > 0 && config_.model.input == nn::InputFeatures::kXyz &&
         config_.model.head != nn::HeadType::kNjf) {
       std::mt19937_64 rng(mix(config_.training.seed, uint64_t(s), k + 1000));
@@ -77,7 +75,6 @@ std::vector<nn::ModelInput> Trainer::inputs(const std::vector<const TrainingExam
       const Eigen::Matrix3d R = axisAngleMatrix(axis * angle);
       in.features = torch::matmul(e.input.features, nn::toTensor(R).t());
     }
-    in.pose = e.pose;
     batch.push_back(in);
   }
   return batch;

@@ -68,10 +68,7 @@ absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& charact
       const Retriangulation cut = removePatches(mesh, fraction, rng());
       Eigen::MatrixXf kept(cut.mesh.numVertices(), signals.cols());
       for (int64_t v = 0; v < cut.mesh.numVertices(); ++v) {
-        const SurfacePoint& p = cut.source[size_t(v)];
-        Eigen::Index corner = 0;
-        p.barycentric.maxCoeff(&corner);
-        kept.row(v) = signals.row(mesh.F(p.face, corner));
+        kept.row(v) = signals.row(nearestSourceVertex(mesh, cut.source[size_t(v)]));
       }
       mesh = cut.mesh;
       signals = kept;
@@ -146,6 +143,14 @@ absl::Status addHks(const TrainingConfig& c, const std::string& folder, const st
 }
 
 }  // namespace
+
+nn::ModelInput modelInput(const TrainingExample& e) {
+  nn::ModelInput in;
+  in.mesh = e.input.tensors.get();
+  in.features = e.input.features;
+  in.pose = e.pose;
+  return in;
+}
 
 TrainingExample deformExample(const TrainingConfig& c, const geometry::SurfaceMesh& source, const Pose& target_pose,
                               const geometry::Vertices& target_positions, const std::vector<char>& finger_vertices) {

@@ -41,6 +41,9 @@ struct TrainingExample {
   torch::Tensor finger;  // deform: [V] float32, 1 on finger vertices
 };
 
+// The network input of an example (mesh tensors, features, pose), without augmentation.
+nn::ModelInput modelInput(const TrainingExample& example);
+
 // A deformation example: `source` posed to `target_positions` (V: #V x 3) by `target_pose`;
 // `finger_vertices` (#V, 0/1) marks the vertices the loss weights extra.
 TrainingExample deformExample(const TrainingConfig& config, const geometry::SurfaceMesh& source,
