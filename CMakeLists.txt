@@ -99,6 +99,7 @@ add_library(meshattn_nn
   worker/nn/complex_linear.cpp
   worker/nn/poisson_block.cpp
   worker/nn/diffusion_block.cpp
+  worker/nn/gradient_features.cpp
   worker/nn/njf_head.cpp
   worker/nn/model.cpp
   worker/nn/model_package.cpp
@@ -221,7 +222,7 @@ target_link_libraries(meshattn-server PRIVATE meshattn_server meshattn_runtime)
 meshattn_target_warnings(meshattn-server)
 
 # --- executables -------------------------------------------------------------------------
-add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp)
+add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp bench/diffusionnet_reference.cpp)
 target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
 meshattn_target_warnings(meshattn-bench)
 

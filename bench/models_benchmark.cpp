@@ -1,4 +1,3 @@
-#include "bench/stopwatch.h"
 #include "bench/models_benchmark.h"
 
 #include <torch/torch.h>
@@ -6,17 +5,19 @@
 #include <chrono>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <sstream>
 
+#include "bench/diffusionnet_reference.h"
 #include "bench/mesh_spec.h"
 #include "bench/peak_memory.h"
+#include "bench/stopwatch.h"
 #include "worker/geometry/operator_set.h"
 #include "worker/nn/mesh_tensors.h"
 #include "worker/nn/model.h"
 
 namespace meshattn::bench {
 namespace {
-
 
 struct Variant {
   const char* name;
@@ -26,7 +27,8 @@ struct Variant {
 // The backbone configuration of the targets: 4 blocks x 128, xyz in, 64 out.
 const Variant kVariants[] = {
     {"poissonnet", R"({"blocks": 4, "width": 128, "out_channels": 64})"},
-    {"poissonnet_ca", R"({"blocks": 4, "width": 128, "out_channels": 64, "cross_attention_blocks": [0, 1, 2, 3], "pose_joints": 25})"},
+    {"poissonnet_ca",
+     R"({"blocks": 4, "width": 128, "out_channels": 64, "cross_attention_blocks": [0, 1, 2, 3], "pose_joints": 25})"},
     {"poissonnet_sa", R"({"blocks": 4, "width": 128, "out_channels": 64, "self_attention_blocks": [3]})"},
     {"diffusionnet", R"({"backbone": "diffusionnet", "blocks": 4, "width": 128, "out_channels": 64})"},
 };
@@ -83,9 +85,23 @@ int runModelsBenchmark(const std::vector<std::string>& args) {
       model->eval();
       const std::vector<nn::ModelInput> batch = {{&tensors, xyz, pose}};
       model->forward(batch);  // warm-up
+      const bool diffusionnet = std::string(v.name) == "diffusionnet";
+      std::unique_ptr<DiffusionNetReference> reference;
+      double reference_best = 1e30, difference = 0;
+      if (diffusionnet) {
+        reference = std::make_unique<DiffusionNetReference>(model, tensors);
+        const torch::Tensor expected = reference->forward(xyz);
+        difference = (model->forward(batch)[0].values - expected).abs().max().item<double>() /
+                     expected.abs().max().item<double>();
+      }
       double best = 1e30, peak = 0;
-      const int repeats = mesh.numVertices() > 50000 ? 1 : 3;
+      const int repeats = mesh.numVertices() > 50000 ? 1 : diffusionnet ? 10 : 3;
       for (int r = 0; r < repeats; ++r) {
+        if (reference) {  // interleaved, so both see the same machine
+          t = Clock::now();
+          reference->forward(xyz);
+          reference_best = std::min(reference_best, since(t));
+        }
         PeakMemory memory;
         t = Clock::now();
         {
@@ -98,6 +114,10 @@ int runModelsBenchmark(const std::vector<std::string>& args) {
       line << (first ? "" : ",") << "\"" << v.name << "\":{\"seconds\":" << best
            << ",\"peak_mb_above_inputs\":" << peak;
       if (backbone > 0) line << ",\"vs_poissonnet\":" << best / backbone;
+      if (reference) {
+        line << ",\"reference_seconds\":" << reference_best << ",\"speedup_vs_reference\":" << reference_best / best
+             << ",\"max_relative_difference\":" << difference;
+      }
       line << "}";
       first = false;
     }

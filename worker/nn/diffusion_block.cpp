@@ -2,7 +2,7 @@
 
 #include <torch/torch.h>
 
-#include "worker/nn/mesh_autograd.h"
+#include "worker/nn/gradient_features.h"
 
 namespace meshattn::nn {
 
@@ -11,23 +11,65 @@ DiffusionBlockImpl::DiffusionBlockImpl(const DiffusionBlockOptions& options_) : 
   TORCH_CHECK(c > 0, "DiffusionBlock: channels must be positive");
   diffusion_time = register_parameter("diffusion_time", torch::zeros({c}));
   gradient_map = register_module("gradient_map", ComplexLinear(c, c));
-  mlp = register_module("mlp", torch::nn::Sequential(torch::nn::Linear(3 * c, hidden), torch::nn::ReLU(),
-                                                     torch::nn::Linear(hidden, hidden), torch::nn::ReLU(),
-                                                     torch::nn::Linear(hidden, c)));
+  mlp = register_module(
+      "mlp", torch::nn::Sequential(torch::nn::Linear(3 * c, hidden), torch::nn::ReLU(),
+                                   torch::nn::Linear(hidden, hidden), torch::nn::ReLU(), torch::nn::Linear(hidden, c)));
+}
+
+void DiffusionBlockImpl::checkMesh(const MeshTensors& mesh) const {
+  TORCH_CHECK(mesh.eigenvectors.defined() && mesh.eigenvectors_mass_t.defined() && mesh.grad_x,
+              "DiffusionBlock: the mesh needs eigenpairs and vertex gradients");
 }
 
 torch::Tensor DiffusionBlockImpl::forward(const torch::Tensor& x, const MeshTensors& mesh) {
-  TORCH_CHECK(x.dim() == 2 && x.size(0) == mesh.num_vertices && x.size(1) == options.channels(),
-              "DiffusionBlock: x must be [", mesh.num_vertices, ", ", options.channels(), "], got ", x.sizes());
-  TORCH_CHECK(mesh.eigenvectors.defined() && mesh.grad_x, "DiffusionBlock: the mesh needs eigenpairs and vertex gradients");
+  const int64_t c = options.channels();
+  TORCH_CHECK(x.dim() == 2 && x.size(0) == mesh.num_vertices && x.size(1) == c, "DiffusionBlock: x must be [",
+              mesh.num_vertices, ", ", c, "], got ", x.sizes());
+  checkMesh(mesh);
+  const auto* first = mlp[0]->as<torch::nn::Linear>();
+  return forwardProjected(x, torch::mm(mesh.eigenvectors_mass_t, x),
+                          torch::addmm(first->bias, x, first->weight.narrow(1, 0, c).t()), mesh);
+}
+
+torch::Tensor DiffusionBlockImpl::forward(const torch::Tensor& input, const torch::nn::Linear& layer,
+                                          const MeshTensors& mesh) {
+  const int64_t c = options.channels();
+  TORCH_CHECK(input.dim() == 2 && input.size(0) == mesh.num_vertices && layer->weight.size(0) == c &&
+                  layer->weight.size(1) == input.size(1) && layer->bias.defined(),
+              "DiffusionBlock: input must be [", mesh.num_vertices, ", F] with a Linear(F, ", c, ") layer, got ",
+              input.sizes(), " and ", layer->weight.sizes());
+  checkMesh(mesh);
+  const torch::Tensor &w = layer->weight, &b = layer->bias;
+  const auto* first = mlp[0]->as<torch::nn::Linear>();
+  const torch::Tensor w1 = first->weight.narrow(1, 0, c);  // [hidden, C]
+  // Phi^T M (input W^T + 1 b^T) = (Phi^T M input) W^T + (Phi^T M 1) b^T
+  const torch::Tensor projected =
+      torch::addmm(torch::outer(mesh.eigenvectors_mass_t.sum(1), b), torch::mm(mesh.eigenvectors_mass_t, input), w.t());
+  // (input W^T + 1 b^T) W1^T + b1 = input (W1 W)^T + (b1 + W1 b)
+  const torch::Tensor hidden = torch::addmm(torch::addmv(first->bias, w1, b), input, torch::mm(w1, w).t());
+  return forwardProjected(torch::addmm(b, input, w.t()), projected, hidden, mesh);
+}
+
+torch::Tensor DiffusionBlockImpl::forwardProjected(const torch::Tensor& x, const torch::Tensor& projected,
+                                                   torch::Tensor h, const MeshTensors& mesh) {
+  const int64_t c = options.channels();
   const torch::Tensor t = torch::clamp_min(diffusion_time, 1e-8);
-  const torch::Tensor spectral = torch::mm(mesh.eigenvectors.t(), x * mesh.mass.unsqueeze(1));  // [k, C]
-  const torch::Tensor decay = torch::exp(-mesh.eigenvalues.unsqueeze(1) * t.unsqueeze(0));
-  const torch::Tensor xd = torch::mm(mesh.eigenvectors, spectral * decay);
-  const torch::Tensor zx = sparseApply(mesh.grad_x, mesh.grad_x_t, xd), zy = sparseApply(mesh.grad_y, mesh.grad_y_t, xd);
-  const auto [wx, wy] = gradient_map->forward(zx, zy);
-  const torch::Tensor features = torch::tanh(zx * wx + zy * wy);
-  return x + mlp->forward(torch::cat({x, xd, features}, 1));
+  const torch::Tensor spectral = projected * torch::exp(-mesh.eigenvalues.unsqueeze(1) * t.unsqueeze(0));  // [k, C]
+  // The gradient map acts on channels and the gradients on vertices, so the map is applied to the
+  // k spectral coefficients instead of the V diffused values: one [V, k] x [k, 3C] product gives
+  // x_d and x_d A_re^T, x_d A_im^T, where the direct form needs four [V, C] x [C, C] products more.
+  const torch::Tensor maps = torch::cat({gradient_map->weight_re.t(), gradient_map->weight_im.t()}, 1);  // [C, 2C]
+  const torch::Tensor q = torch::mm(mesh.eigenvectors, torch::cat({spectral, torch::mm(spectral, maps)}, 1));
+  const torch::Tensor xd = q.narrow(1, 0, c);
+  const torch::Tensor features = gradientFeatures(mesh, q);
+  // The first MLP layer on [x, x_d, f], one product per part (no [V, 3C] concatenation).
+  const auto *first = mlp[0]->as<torch::nn::Linear>(), *second = mlp[2]->as<torch::nn::Linear>(),
+             *third = mlp[4]->as<torch::nn::Linear>();
+  h.addmm_(xd, first->weight.narrow(1, c, c).t());
+  h.addmm_(features, first->weight.narrow(1, 2 * c, c).t());
+  h.relu_();
+  h = torch::addmm(second->bias, h, second->weight.t()).relu_();
+  return torch::add(x, third->bias).addmm_(h, third->weight.t());
 }
 
 }  // namespace meshattn::nn

@@ -9,6 +9,7 @@
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/sequential.h>
+#include <torch/nn/modules/linear.h>
 #include <torch/nn/pimpl.h>
 #include <torch/types.h>
 
@@ -27,11 +28,23 @@ class DiffusionBlockImpl : public torch::nn::Module {
  public:
   explicit DiffusionBlockImpl(const DiffusionBlockOptions& options);
   torch::Tensor forward(const torch::Tensor& x, const MeshTensors& mesh);
+  // The same block on x = input W^T + b, the output of a linear input layer: the products of x that
+  // only pass through linear maps (Phi^T M x, the first MLP layer's x part) are taken with the
+  // narrow input instead. input: [V, F] float32; layer: Linear(F, C). Returns [V, C].
+  torch::Tensor forward(const torch::Tensor& input, const torch::nn::Linear& layer, const MeshTensors& mesh);
 
   DiffusionBlockOptions options;
   torch::Tensor diffusion_time;  // [C]
   ComplexLinear gradient_map{nullptr};
-  torch::nn::Sequential mlp{nullptr};
+  torch::nn::Sequential mlp{nullptr};  // Linear(3C, hidden), ReLU, Linear(hidden, hidden), ReLU, Linear(hidden, C)
+
+ private:
+  // The block given x, its projection Phi^T M x ([k, C]) and its part of the first MLP layer
+  // (x W1[:, :C]^T + b1, [V, hidden]).
+  torch::Tensor forwardProjected(const torch::Tensor& x, const torch::Tensor& projected, torch::Tensor hidden,
+                                 const MeshTensors& mesh);
+  void checkMesh(
+      const MeshTensors& mesh) const;  // Linear(3C, hidden), ReLU, Linear(hidden, hidden), ReLU, Linear(hidden, C)
 };
 TORCH_MODULE(DiffusionBlock);
 

@@ -41,6 +41,7 @@ MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::O
   if (ops.eigenbasis.values.size() > 0) {
     t.eigenvalues = toTensor(ops.eigenbasis.values * (inv * inv)).squeeze(1);
     t.eigenvectors = toTensor(ops.eigenbasis.vectors * inv);
+    t.eigenvectors_mass_t = (t.eigenvectors * t.mass.unsqueeze(1)).t().contiguous();
   }
   t.poisson = std::make_shared<const geometry::PoissonSolver>(ops.L, ops.M);
   return t;

@@ -26,8 +26,9 @@ struct MeshTensors {
   std::shared_ptr<const SparseF> gradient, gradient_t;
   // DiffusionNet vertex gradients (V x V) and transposes.
   std::shared_ptr<const SparseF> grad_x, grad_x_t, grad_y, grad_y_t;
-  torch::Tensor eigenvalues;   // [k] float32
-  torch::Tensor eigenvectors;  // [V, k] float32, M-orthonormal
+  torch::Tensor eigenvalues;          // [k] float32
+  torch::Tensor eigenvectors;         // [V, k] float32, M-orthonormal
+  torch::Tensor eigenvectors_mass_t;  // [k, V] float32, (M Phi)^T: x -> Phi^T M x is one product
   std::shared_ptr<const geometry::PoissonSolver> poisson;
 };
 

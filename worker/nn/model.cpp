@@ -208,8 +208,12 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
     features.push_back(f);
   }
   // Per-vertex layers on the concatenation; per-mesh operators on the pieces.
-  torch::Tensor x = input_layer(torch::cat(features, 0));
+  // DiffusionNet's first block takes the input layer in (it folds the layer into its own linear maps).
+  const bool fold_input = config.backbone == Backbone::kDiffusionNet && config.blocks > 0;
+  const torch::Tensor input = torch::cat(features, 0);
+  torch::Tensor x = fold_input ? input : input_layer(input);
   auto per_mesh = [&](const torch::Tensor& all, const std::function<torch::Tensor(const torch::Tensor&, size_t)>& fn) {
+    if (sizes.size() == 1) return fn(all, 0);  // no split and copy for a single mesh
     std::vector<torch::Tensor> pieces = all.split_with_sizes(sizes, 0);
     for (size_t i = 0; i < pieces.size(); ++i) pieces[i] = fn(pieces[i], i);
     return torch::cat(pieces, 0);
@@ -217,9 +221,10 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   progress.check("model", 0.0);
   for (int64_t b = 0; b < config.blocks; ++b) {
     x = per_mesh(x, [&](const torch::Tensor& xi, size_t i) -> torch::Tensor {
-      torch::Tensor y = config.backbone == Backbone::kPoissonNet
-                            ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
-                            : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
+      torch::Tensor y =
+          config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
+          : (b == 0 && fold_input) ? blocks[b]->as<DiffusionBlock>()->forward(xi, input_layer, *batch[i].mesh)
+                                   : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
       if (sa_index[b] >= 0) y = self_attention[sa_index[b]]->as<MassAttention>()->forward(y, batch[i].mesh->mass);
       if (ca_index[b] >= 0) y = cross_attention[ca_index[b]]->as<CrossAttention>()->forward(y, tokens[i]);
       return y;
