@@ -25,6 +25,7 @@ find_package(Threads REQUIRED)
 find_package(BLAS REQUIRED)
 find_package(LAPACK REQUIRED)
 find_package(Torch REQUIRED)
+find_package(dnnl CONFIG REQUIRED)  # oneDNN, which LibTorch links: its sgemm for the networks' products
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
@@ -100,13 +101,14 @@ add_library(meshattn_nn
   worker/nn/poisson_block.cpp
   worker/nn/diffusion_block.cpp
   worker/nn/gradient_features.cpp
+  worker/nn/gemm.cpp
   worker/nn/njf_head.cpp
   worker/nn/model.cpp
   worker/nn/model_package.cpp
 )
 target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
-target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json)
+target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json PRIVATE DNNL::dnnl)
 meshattn_target_warnings(meshattn_nn)
 
 # --- proto: the gRPC API (proto/meshattn/v1) and the standard error details ------------------

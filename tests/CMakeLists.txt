@@ -36,6 +36,7 @@ meshattn_add_test(attention_kernel_test worker/nn/attention_kernel_test.cpp nn m
 meshattn_add_test(mass_attention_test worker/nn/mass_attention_test.cpp nn meshattn_nn)
 meshattn_add_test(cross_attention_test worker/nn/cross_attention_test.cpp nn meshattn_nn)
 meshattn_add_test(mesh_autograd_test worker/nn/mesh_autograd_test.cpp nn meshattn_nn)
+meshattn_add_test(gemm_test worker/nn/gemm_test.cpp nn meshattn_nn)
 meshattn_add_test(gradient_features_test worker/nn/gradient_features_test.cpp nn meshattn_nn)
 meshattn_add_test(diffusion_block_test worker/nn/diffusion_block_test.cpp nn meshattn_nn)
 meshattn_add_test(poisson_block_test worker/nn/poisson_block_test.cpp nn meshattn_nn)

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include "worker/nn/gemm.h"
 #include "worker/nn/gradient_features.h"
 
 namespace meshattn::nn {
@@ -27,8 +28,8 @@ torch::Tensor DiffusionBlockImpl::forward(const torch::Tensor& x, const MeshTens
               mesh.num_vertices, ", ", c, "], got ", x.sizes());
   checkMesh(mesh);
   const auto* first = mlp[0]->as<torch::nn::Linear>();
-  return forwardProjected(x, torch::mm(mesh.eigenvectors_mass_t, x),
-                          torch::addmm(first->bias, x, first->weight.narrow(1, 0, c).t()), mesh);
+  return forwardProjected(x, gemm(mesh.eigenvectors_mass_t, x), gemm(x, first->weight.narrow(1, 0, c).t(), first->bias),
+                          mesh);
 }
 
 torch::Tensor DiffusionBlockImpl::forward(const torch::Tensor& input, const torch::nn::Linear& layer,
@@ -44,10 +45,10 @@ torch::Tensor DiffusionBlockImpl::forward(const torch::Tensor& input, const torc
   const torch::Tensor w1 = first->weight.narrow(1, 0, c);  // [hidden, C]
   // Phi^T M (input W^T + 1 b^T) = (Phi^T M input) W^T + (Phi^T M 1) b^T
   const torch::Tensor projected =
-      torch::addmm(torch::outer(mesh.eigenvectors_mass_t.sum(1), b), torch::mm(mesh.eigenvectors_mass_t, input), w.t());
+      gemm(gemm(mesh.eigenvectors_mass_t, input), w.t(), torch::outer(mesh.eigenvectors_mass_t.sum(1), b));
   // (input W^T + 1 b^T) W1^T + b1 = input (W1 W)^T + (b1 + W1 b)
-  const torch::Tensor hidden = torch::addmm(torch::addmv(first->bias, w1, b), input, torch::mm(w1, w).t());
-  return forwardProjected(torch::addmm(b, input, w.t()), projected, hidden, mesh);
+  const torch::Tensor hidden = gemm(input, gemm(w1, w).t(), torch::addmv(first->bias, w1, b));
+  return forwardProjected(gemm(input, w.t(), b), projected, hidden, mesh);
 }
 
 torch::Tensor DiffusionBlockImpl::forwardProjected(const torch::Tensor& x, const torch::Tensor& projected,
@@ -59,17 +60,16 @@ torch::Tensor DiffusionBlockImpl::forwardProjected(const torch::Tensor& x, const
   // k spectral coefficients instead of the V diffused values: one [V, k] x [k, 3C] product gives
   // x_d and x_d A_re^T, x_d A_im^T, where the direct form needs four [V, C] x [C, C] products more.
   const torch::Tensor maps = torch::cat({gradient_map->weight_re.t(), gradient_map->weight_im.t()}, 1);  // [C, 2C]
-  const torch::Tensor q = torch::mm(mesh.eigenvectors, torch::cat({spectral, torch::mm(spectral, maps)}, 1));
+  const torch::Tensor q = gemm(mesh.eigenvectors, torch::cat({spectral, gemm(spectral, maps)}, 1));
   const torch::Tensor xd = q.narrow(1, 0, c);
   const torch::Tensor features = gradientFeatures(mesh, q);
   // The first MLP layer on [x, x_d, f], one product per part (no [V, 3C] concatenation).
   const auto *first = mlp[0]->as<torch::nn::Linear>(), *second = mlp[2]->as<torch::nn::Linear>(),
              *third = mlp[4]->as<torch::nn::Linear>();
-  h.addmm_(xd, first->weight.narrow(1, c, c).t());
-  h.addmm_(features, first->weight.narrow(1, 2 * c, c).t());
-  h.relu_();
-  h = torch::addmm(second->bias, h, second->weight.t()).relu_();
-  return torch::add(x, third->bias).addmm_(h, third->weight.t());
+  h = gemm(xd, first->weight.narrow(1, c, c).t(), h);
+  h = gemm(features, first->weight.narrow(1, 2 * c, c).t(), h).relu_();
+  h = gemm(h, second->weight.t(), second->bias).relu_();
+  return gemm(h, third->weight.t(), x + third->bias);
 }
 
 }  // namespace meshattn::nn

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "worker/nn/cross_attention.h"
 #include "worker/nn/diffusion_block.h"
+#include "worker/nn/gemm.h"
 #include "worker/nn/mass_attention.h"
 #include "worker/nn/njf_head.h"
 #include "worker/nn/poisson_block.h"
@@ -233,7 +234,8 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   }
   std::vector<ModelOutput> outputs(batch.size());
   if (config.head == HeadType::kLinear) {
-    const std::vector<torch::Tensor> pieces = linear_head(x).split_with_sizes(sizes, 0);
+    const std::vector<torch::Tensor> pieces =
+        gemm(x, linear_head->weight.t(), linear_head->bias).split_with_sizes(sizes, 0);
     for (size_t i = 0; i < pieces.size(); ++i) outputs[i].values = pieces[i];
   } else {
     const std::vector<torch::Tensor> pieces = x.split_with_sizes(sizes, 0);

@@ -1,0 +1,21 @@
+// Dense float32 matrix products for the networks, through oneDNN's sgemm.
+//
+//   gemm(a, b)     a b        a: [m, k], b: [k, n] float32 -> [m, n]
+//   gemm(a, b, c)  a b + c    c: [m, n], [1, n] or [n] (a bias row), broadcast to [m, n]
+//
+// oneDNN (the libdnnl that LibTorch links) compiles its kernels at run time for the CPU's widest
+// vector unit; LibTorch's own mm goes through OpenBLAS, whose kernel choice this machine pins to an
+// older core type (OPENBLAS_CORETYPE). On the 2-core AVX-512 machine here that is 330-370 GFLOP/s
+// against 115-180 for the shapes of the networks ([V, 128] x [128, 384] and the like).
+// a and b may be transposed or row-strided views (no copy); anything else is made contiguous first.
+// Differentiable in a, b and c; other dtypes and devices fall back to torch::mm / torch::addmm.
+// Threads: OpenMP, the process's one thread budget.
+#pragma once
+
+#include <torch/types.h>
+
+namespace meshattn::nn {
+
+torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& c = {});
+
+}  // namespace meshattn::nn
