@@ -13,8 +13,8 @@ namespace {
 using torch::indexing::Slice;
 
 void checkInputs(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& bias) {
-  TORCH_CHECK(q.dim() == 3 && k.dim() == 3 && v.dim() == 3, "attention: q, k, v must be [H, N, D], got ",
-              q.sizes(), ", ", k.sizes(), ", ", v.sizes());
+  TORCH_CHECK(q.dim() == 3 && k.dim() == 3 && v.dim() == 3, "attention: q, k, v must be [H, N, D], got ", q.sizes(),
+              ", ", k.sizes(), ", ", v.sizes());
   TORCH_CHECK(q.size(0) == k.size(0) && k.size(0) == v.size(0), "attention: head counts differ: ", q.size(0), ", ",
               k.size(0), ", ", v.size(0));
   TORCH_CHECK(q.size(2) == k.size(2), "attention: q has ", q.size(2), " channels per head, k has ", k.size(2));
@@ -85,8 +85,7 @@ class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttenti
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
     const auto saved = ctx->get_saved_variables();
-    const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &bias = saved[3], &out = saved[4],
-                        &lse = saved[5];
+    const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &bias = saved[3], &out = saved[4], &lse = saved[5];
     const double scale = ctx->saved_data["scale"].toDouble();
     const int64_t tq = ctx->saved_data["tile_q"].toInt(), tk = ctx->saved_data["tile_k"].toInt();
     const torch::Tensor dout = grads[0].contiguous();

@@ -4,6 +4,8 @@
 
 #include <cmath>
 
+#include "worker/nn/gemm.h"
+
 namespace meshattn::nn {
 
 ComplexLinearImpl::ComplexLinearImpl(int64_t in, int64_t out) {
@@ -18,7 +20,7 @@ ComplexPair ComplexLinearImpl::forward(const torch::Tensor& re, const torch::Ten
   // faster than four GEMMs of a quarter the size.
   const torch::Tensor real_form =
       torch::cat({torch::cat({weight_re.t(), weight_im.t()}, 1), torch::cat({-weight_im.t(), weight_re.t()}, 1)}, 0);
-  const torch::Tensor out = torch::mm(torch::cat({re, im}, 1), real_form);
+  const torch::Tensor out = gemm(torch::cat({re, im}, 1), real_form);
   const int64_t n = weight_re.size(0);
   return {out.narrow(1, 0, n), out.narrow(1, n, n)};
 }
@@ -49,7 +51,7 @@ ComplexPair ComplexMlpImpl::forward(torch::Tensor re, torch::Tensor im, const to
   if (modulation) {
     TORCH_CHECK(invariant.defined() && invariant.size(0) == re.size(0), "ComplexMlp: modulation needs [", re.size(0),
                 ", ", options.modulation_in(), "] invariant features");
-    const auto chunks = modulation->forward(invariant).chunk(2, 1);
+    const auto chunks = sequential(modulation, invariant).chunk(2, 1);
     const torch::Tensor phase = chunks[0];
     // softplus(0) = ln 2: scale so that zero output means scale 1.
     const torch::Tensor scale = torch::softplus(chunks[1] + std::log(std::exp(1.0) - 1.0)) + 1e-8;

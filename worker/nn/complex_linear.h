@@ -35,8 +35,8 @@ struct ComplexMlpOptions {
   TORCH_ARG(int64_t, in);
   TORCH_ARG(int64_t, out);
   TORCH_ARG(int64_t, hidden) = 128;
-  TORCH_ARG(int64_t, layers) = 2;          // complex-linear layers
-  TORCH_ARG(int64_t, modulation_in) = 0;   // channels of the invariant features driving the modulation; 0: none
+  TORCH_ARG(int64_t, layers) = 2;         // complex-linear layers
+  TORCH_ARG(int64_t, modulation_in) = 0;  // channels of the invariant features driving the modulation; 0: none
 };
 
 class ComplexMlpImpl : public torch::nn::Module {

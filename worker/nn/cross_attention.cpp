@@ -4,6 +4,8 @@
 
 #include <cmath>
 
+#include "worker/nn/gemm.h"
+
 namespace meshattn::nn {
 
 CrossAttentionImpl::CrossAttentionImpl(const CrossAttentionOptions& options_) : options(options_) { reset(); }
@@ -11,8 +13,8 @@ CrossAttentionImpl::CrossAttentionImpl(const CrossAttentionOptions& options_) : 
 void CrossAttentionImpl::reset() {
   TORCH_CHECK(options.channels() > 0 && options.token_channels() > 0 && options.width() > 0,
               "CrossAttention: channel counts must be positive");
-  TORCH_CHECK(options.heads() > 0 && options.width() % options.heads() == 0, "CrossAttention: width ",
-              options.width(), " does not split into ", options.heads(), " heads");
+  TORCH_CHECK(options.heads() > 0 && options.width() % options.heads() == 0, "CrossAttention: width ", options.width(),
+              " does not split into ", options.heads(), " heads");
   const int64_t c = options.channels(), ct = options.token_channels(), w = options.width();
   query = register_module("query", torch::nn::Linear(torch::nn::LinearOptions(c, w).bias(false)));
   key = register_module("key", torch::nn::Linear(torch::nn::LinearOptions(ct, w).bias(false)));
@@ -31,12 +33,12 @@ torch::Tensor CrossAttentionImpl::forward(const torch::Tensor& x, const torch::T
   TORCH_CHECK(tokens.dim() == 2 && tokens.size(1) == options.token_channels() && tokens.size(0) > 0,
               "CrossAttention: tokens must be [T, ", options.token_channels(), "] with T > 0, got ", tokens.sizes());
   const int64_t n = x.size(0), t = tokens.size(0), h = options.heads(), d = options.width() / h;
-  const torch::Tensor q = query(x).view({n, h, d}).permute({1, 0, 2});
+  const torch::Tensor q = linear(query, x).view({n, h, d}).permute({1, 0, 2});
   const torch::Tensor k = key(tokens).view({t, h, d}).permute({1, 0, 2});
   const torch::Tensor v = value(tokens).view({t, h, d}).permute({1, 0, 2});
   // T is small (tens of tokens): the [H, N, T] scores fit in memory and autograd handles them.
   const torch::Tensor attended = denseAttention(q, k, v, torch::zeros({t}, x.options()), 1.0 / std::sqrt(double(d)));
-  torch::Tensor y = output(attended.permute({1, 0, 2}).reshape({n, options.width()}));
+  torch::Tensor y = linear(output, attended.permute({1, 0, 2}).reshape({n, options.width()}));
   return options.residual() ? x + y : y;
 }
 
@@ -46,7 +48,8 @@ void PoseTokensImpl::reset() {
   TORCH_CHECK(options.joints() > 0 && options.token_channels() > 0 && options.parameters_per_joint() > 0,
               "PoseTokens: sizes must be positive");
   project = register_module("project", torch::nn::Linear(options.parameters_per_joint(), options.token_channels()));
-  joint_embedding = register_module("joint_embedding", torch::nn::Embedding(options.joints(), options.token_channels()));
+  joint_embedding =
+      register_module("joint_embedding", torch::nn::Embedding(options.joints(), options.token_channels()));
 }
 
 torch::Tensor PoseTokensImpl::forward(const torch::Tensor& pose) {

@@ -92,4 +92,20 @@ torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::
   return GemmFunction::apply(a, b, c.defined() ? c : torch::empty({0}, a.options()), c.defined());
 }
 
+torch::Tensor linear(const torch::nn::Linear& layer, const torch::Tensor& x) {
+  TORCH_CHECK(x.dim() == 2, "linear: x must be [n, ", layer->weight.size(1), "], got ", x.sizes());
+  return gemm(x, layer->weight.t(), layer->bias);
+}
+
+torch::Tensor sequential(torch::nn::Sequential layers, torch::Tensor x) {
+  for (auto& module : *layers) {
+    if (const auto* l = module.ptr()->as<torch::nn::Linear>(); l != nullptr && x.dim() == 2) {
+      x = gemm(x, l->weight.t(), l->bias);
+    } else {
+      x = module.forward(x);
+    }
+  }
+  return x;
+}
+
 }  // namespace meshattn::nn

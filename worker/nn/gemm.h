@@ -12,10 +12,18 @@
 // Threads: OpenMP, the process's one thread budget.
 #pragma once
 
+#include <torch/nn/modules/container/sequential.h>
+#include <torch/nn/modules/linear.h>
 #include <torch/types.h>
 
 namespace meshattn::nn {
 
 torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& c = {});
+
+// torch::nn::Linear's forward through gemm: x W^T + b. x: [n, in] -> [n, out].
+torch::Tensor linear(const torch::nn::Linear& layer, const torch::Tensor& x);
+
+// A Sequential's forward with its Linear layers through gemm and its other modules as they are.
+torch::Tensor sequential(torch::nn::Sequential layers, torch::Tensor x);
 
 }  // namespace meshattn::nn

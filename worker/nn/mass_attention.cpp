@@ -4,14 +4,16 @@
 
 #include <cmath>
 
+#include "worker/nn/gemm.h"
+
 namespace meshattn::nn {
 
 MassAttentionImpl::MassAttentionImpl(const MassAttentionOptions& options_) : options(options_) { reset(); }
 
 void MassAttentionImpl::reset() {
   TORCH_CHECK(options.channels() > 0, "MassAttention: channels must be positive, got ", options.channels());
-  TORCH_CHECK(options.heads() > 0 && options.channels() % options.heads() == 0, "MassAttention: ",
-              options.channels(), " channels do not split into ", options.heads(), " heads");
+  TORCH_CHECK(options.heads() > 0 && options.channels() % options.heads() == 0, "MassAttention: ", options.channels(),
+              " channels do not split into ", options.heads(), " heads");
   const int64_t c = options.channels();
   query = register_module("query", torch::nn::Linear(torch::nn::LinearOptions(c, c).bias(false)));
   key = register_module("key", torch::nn::Linear(torch::nn::LinearOptions(c, c).bias(false)));
@@ -33,10 +35,11 @@ torch::Tensor MassAttentionImpl::forward(const torch::Tensor& x, const torch::Te
   const int64_t n = x.size(0), h = options.heads(), d = options.channels() / h;
   auto split = [&](const torch::Tensor& t) { return t.view({n, h, d}).permute({1, 0, 2}).contiguous(); };
   const torch::Tensor bias = options.naive() ? torch::zeros({n}, x.options()) : massBias(mass.to(x.scalar_type()));
+  // Q, K and V in one product.
+  const auto qkv = gemm(x, torch::cat({query->weight, key->weight, value->weight}, 0).t()).chunk(3, 1);
   const torch::Tensor attended =
-      chunkedAttention(split(query(x)), split(key(x)), split(value(x)), bias, 1.0 / std::sqrt(double(d)),
-                       options.tiles());
-  torch::Tensor y = output(attended.permute({1, 0, 2}).reshape({n, options.channels()}));
+      chunkedAttention(split(qkv[0]), split(qkv[1]), split(qkv[2]), bias, 1.0 / std::sqrt(double(d)), options.tiles());
+  torch::Tensor y = linear(output, attended.permute({1, 0, 2}).reshape({n, options.channels()}));
   return options.residual() ? x + y : y;
 }
 

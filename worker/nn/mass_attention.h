@@ -20,10 +20,10 @@ namespace meshattn::nn {
 
 struct MassAttentionOptions {
   MassAttentionOptions(int64_t channels) : channels_(channels) {}  // NOLINT: implicit like torch's options
-  TORCH_ARG(int64_t, channels);        // C, in and out (126 in the paper's supplement)
-  TORCH_ARG(int64_t, heads) = 1;       // C must divide evenly
-  TORCH_ARG(bool, naive) = false;      // plain softmax attention, without the mass
-  TORCH_ARG(bool, residual) = true;    // add the input (skip connection)
+  TORCH_ARG(int64_t, channels);                                    // C, in and out (126 in the paper's supplement)
+  TORCH_ARG(int64_t, heads) = 1;                                   // C must divide evenly
+  TORCH_ARG(bool, naive) = false;                                  // plain softmax attention, without the mass
+  TORCH_ARG(bool, residual) = true;                                // add the input (skip connection)
   TORCH_ARG(AttentionTiles, tiles) = AttentionTiles{};
 };
 

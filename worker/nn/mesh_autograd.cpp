@@ -41,8 +41,8 @@ class SparseApplyFunction : public torch::autograd::Function<SparseApplyFunction
 };
 
 torch::Tensor solveRaw(const geometry::PoissonSolver& solver, const torch::Tensor& b, bool adjoint) {
-  TORCH_CHECK(b.dim() == 2 && b.size(0) == solver.size(), "Poisson solve: right-hand side must be [",
-              solver.size(), ", C], got ", b.sizes());
+  TORCH_CHECK(b.dim() == 2 && b.size(0) == solver.size(), "Poisson solve: right-hand side must be [", solver.size(),
+              ", C], got ", b.sizes());
   const torch::Tensor bd = b.to(torch::kFloat64).contiguous();
   const Eigen::MatrixXd B = Eigen::Map<const RowMajorD>(bd.data_ptr<double>(), bd.size(0), bd.size(1));
   const RowMajorD U = adjoint ? solver.solveAdjoint(B) : solver.solve(B);

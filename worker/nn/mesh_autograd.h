@@ -5,8 +5,9 @@
 // Both run in double inside where it matters (the solve) and return float32.
 #pragma once
 
-#include <memory>
 #include <torch/types.h>
+
+#include <memory>
 
 #include "worker/geometry/poisson_solver.h"
 #include "worker/nn/mesh_tensors.h"

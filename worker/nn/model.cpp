@@ -212,7 +212,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   // DiffusionNet's first block takes the input layer in (it folds the layer into its own linear maps).
   const bool fold_input = config.backbone == Backbone::kDiffusionNet && config.blocks > 0;
   const torch::Tensor input = torch::cat(features, 0);
-  torch::Tensor x = fold_input ? input : input_layer(input);
+  torch::Tensor x = fold_input ? input : linear(input_layer, input);
   auto per_mesh = [&](const torch::Tensor& all, const std::function<torch::Tensor(const torch::Tensor&, size_t)>& fn) {
     if (sizes.size() == 1) return fn(all, 0);  // no split and copy for a single mesh
     std::vector<torch::Tensor> pieces = all.split_with_sizes(sizes, 0);

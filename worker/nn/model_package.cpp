@@ -70,7 +70,8 @@ absl::StatusOr<MeshModel> loadModel(const std::string& path) {
     archive.load_from(weights);
     model->load(archive);
   } catch (const c10::Error& e) {
-    return absl::InvalidArgumentError(absl::StrCat("'", path, "': weights do not match the config: ", e.what_without_backtrace()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("'", path, "': weights do not match the config: ", e.what_without_backtrace()));
   }
   return model;
 }

@@ -9,8 +9,8 @@ namespace meshattn::nn {
 
 NjfHeadImpl::NjfHeadImpl(int64_t channels_) : channels(channels_) {
   TORCH_CHECK(channels > 0, "NjfHead: channels must be positive");
-  jacobian_mlp = register_module("jacobian_mlp",
-                                 ComplexMlp(ComplexMlpOptions(channels, 3).hidden(channels).layers(2).modulation_in(channels)));
+  jacobian_mlp = register_module(
+      "jacobian_mlp", ComplexMlp(ComplexMlpOptions(channels, 3).hidden(channels).layers(2).modulation_in(channels)));
   // Start at the identity map: the predicted residual is zero.
   torch::NoGradGuard no_grad;
   jacobian_mlp->layers.back()->weight_re.zero_();

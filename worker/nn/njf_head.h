@@ -18,7 +18,7 @@
 namespace meshattn::nn {
 
 struct NjfOutput {
-  torch::Tensor vertices;  // [V, 3]
+  torch::Tensor vertices;                  // [V, 3]
   torch::Tensor jacobian_re, jacobian_im;  // [F, 3] each
 };
 
