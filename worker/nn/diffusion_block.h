@@ -43,8 +43,8 @@ class DiffusionBlockImpl : public torch::nn::Module {
   // (x W1[:, :C]^T + b1, [V, hidden]).
   torch::Tensor forwardProjected(const torch::Tensor& x, const torch::Tensor& projected, torch::Tensor hidden,
                                  const MeshTensors& mesh);
-  void checkMesh(
-      const MeshTensors& mesh) const;  // Linear(3C, hidden), ReLU, Linear(hidden, hidden), ReLU, Linear(hidden, C)
+  // Throws unless the mesh has what the block needs (eigenpairs, (M Phi)^T, vertex gradients).
+  void checkMesh(const MeshTensors& mesh) const;
 };
 TORCH_MODULE(DiffusionBlock);
 

@@ -38,7 +38,7 @@ inline void rowSums(const SparseF& A, int64_t i, const float* q, int64_t c, int6
   }
 }
 
-// x = tanh(x) on 16 lanes, within 3e-7 relative of the correctly rounded value. |x| < 1/2: the Taylor
+// x = tanh(x) on 16 lanes, within 4e-7 relative of the correctly rounded value. |x| < 1/2: the Taylor
 // series to x^15 (truncation below 1e-8 relative). Otherwise 1 - 2 / (e^{2|x|} + 1), e^y as 2^n e^r with
 // |r| <= ln(2)/2 and a degree-7 polynomial for e^r; |x| is clamped at 9.5, where tanh is 1 in float.
 // (In place: a vector argument by value would change the calling convention between the clones.)

@@ -234,8 +234,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   }
   std::vector<ModelOutput> outputs(batch.size());
   if (config.head == HeadType::kLinear) {
-    const std::vector<torch::Tensor> pieces =
-        gemm(x, linear_head->weight.t(), linear_head->bias).split_with_sizes(sizes, 0);
+    const std::vector<torch::Tensor> pieces = linear(linear_head, x).split_with_sizes(sizes, 0);
     for (size_t i = 0; i < pieces.size(); ++i) outputs[i].values = pieces[i];
   } else {
     const std::vector<torch::Tensor> pieces = x.split_with_sizes(sizes, 0);
