@@ -60,6 +60,9 @@ add_library(meshattn_geometry
   worker/geometry/tangent_frames.cpp
   worker/geometry/vertex_gradient.cpp
   worker/geometry/sparse_cholesky.cpp
+  worker/geometry/supernodal_solve.cpp
+  worker/geometry/tall_skinny_products.cpp
+  worker/geometry/scratch_buffer.cpp
   worker/geometry/eigenbasis.cpp
   worker/geometry/heat_kernel_signature.cpp
   worker/geometry/poisson_solver.cpp

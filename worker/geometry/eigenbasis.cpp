@@ -1,31 +1,27 @@
 #include "worker/geometry/eigenbasis.h"
 
-#include <omp.h>
-#include <sys/mman.h>
-
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <memory>
 #include <random>
 #include <string>
-#include <vector>
 
 #include "worker/geometry/dense_eigen.h"
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/scoped_omp_threads.h"
+#include "worker/geometry/scratch_buffer.h"
 #include "worker/geometry/sparse_cholesky.h"
+#include "worker/geometry/tall_skinny_products.h"
 
 namespace meshattn::geometry {
 namespace {
 
-// Asks the kernel to back a large buffer with 2 MiB pages: the Krylov basis is written one block
-// at a time, and on a virtual machine every 4 KiB first-touch fault costs microseconds.
-void adviseHugePages(double* data, size_t count) {
-  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
-  const uintptr_t begin = (reinterpret_cast<uintptr_t>(data) + kHuge - 1) & ~(kHuge - 1);
-  const uintptr_t end = (reinterpret_cast<uintptr_t>(data + count)) & ~(kHuge - 1);
-  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
-}
+// Krylov bases up to this size stay with their thread between calls (scratch_buffer.h): 37 MB at
+// 10k vertices took 0.06-0.1 s of first-touch page faults per call when allocated anew.
+constexpr size_t kRetainedBasisBytes = size_t{512} << 20;
 
 Eigen::VectorXd positiveMass(const Eigen::VectorXd& M) {
   Eigen::VectorXd m = M;
@@ -40,39 +36,6 @@ Eigen::MatrixXd randomBlock(int64_t n, int64_t b, std::mt19937_64& rng) {
   for (Eigen::Index j = 0; j < X.cols(); ++j)
     for (Eigen::Index i = 0; i < X.rows(); ++i) X(i, j) = normal(rng);
   return X;
-}
-
-// Tall-skinny products split by rows over the threads, one BLAS thread each: OpenBLAS does not
-// split the long inner dimension of Q^T W, and the row split ran 40% faster at 41k x 576 x 16.
-// `fn(thread, first_row, rows)` runs once per thread on its share of n rows.
-template <typename Fn>
-int forRowShares(Eigen::Index n, Fn&& fn) {
-  const int threads = std::max(1, omp_get_max_threads());
-#pragma omp parallel num_threads(threads)
-  {
-    const int t = omp_get_thread_num();
-    const Eigen::Index r0 = n * t / threads, r1 = n * (t + 1) / threads;
-    omp_set_num_threads(1);  // this thread's BLAS calls run single-threaded
-    fn(t, r0, r1 - r0);
-  }
-  return threads;
-}
-
-// Q^T W.
-Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::Ref<const Eigen::MatrixXd>& W) {
-  std::vector<Eigen::MatrixXd> parts(std::max(1, omp_get_max_threads()));
-  const int threads = forRowShares(Q.rows(), [&](int t, Eigen::Index r0, Eigen::Index rows) {
-    parts[t].noalias() = Q.middleRows(r0, rows).transpose() * W.middleRows(r0, rows);
-  });
-  for (int t = 1; t < threads; ++t) parts[0] += parts[t];
-  return parts[0];
-}
-
-// W += scale * Q H.
-void addProduct(Eigen::MatrixXd& W, const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::MatrixXd& H, double scale) {
-  forRowShares(Q.rows(), [&](int, Eigen::Index r0, Eigen::Index rows) {
-    W.middleRows(r0, rows).noalias() += scale * (Q.middleRows(r0, rows) * H);
-  });
 }
 
 // Block Gram-Schmidt of W against the orthonormal columns of Q; returns the coefficients C with
@@ -98,27 +61,28 @@ Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen:
   return C;
 }
 
-// Orthonormalises W in place (Cholesky QR, twice, on column-normalised W so that the rank test is
-// independent of the columns' scales, which span many orders of magnitude under shift-invert) and
-// returns R with W_in = W_out R. Returns false when W is numerically rank deficient.
+// Orthonormalises W in place by Cholesky QR and returns R with W_in = W_out R. The Gram matrix is
+// scaled to unit diagonal first, so that the rank test does not depend on the columns' scales
+// (they span many orders of magnitude under shift-invert). One pass leaves W orthonormal to about
+// eps * cond(U)^2; a second runs only for ill-conditioned blocks. Returns false when W is
+// numerically rank deficient.
 bool cholQR(Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
   R = Eigen::MatrixXd::Identity(W.cols(), W.cols());
   for (int pass = 0; pass < 2; ++pass) {
-    const Eigen::VectorXd d = W.colwise().norm().transpose();
+    const Eigen::MatrixXd G = transposeTimes(W, W);
+    const Eigen::VectorXd d = G.diagonal().cwiseSqrt();
     if (!(d.minCoeff() > 0.0) || !d.allFinite()) return false;
-    W = W * d.cwiseInverse().asDiagonal();
-    Eigen::MatrixXd G = transposeTimes(W, W);
-    Eigen::LLT<Eigen::MatrixXd> llt(G);
+    const Eigen::VectorXd inverse = d.cwiseInverse();
+    const Eigen::MatrixXd normalised = inverse.asDiagonal() * G * inverse.asDiagonal();
+    Eigen::LLT<Eigen::MatrixXd> llt(normalised);
     if (llt.info() != Eigen::Success) return false;
-    Eigen::MatrixXd U = llt.matrixU();
+    const Eigen::MatrixXd U = llt.matrixU();
     if (!(U.diagonal().minCoeff() > 1e-7)) return false;
-    // W U^-1 as a GEMM with the small inverse (a right-side triangular solve does not reach BLAS-3).
-    const Eigen::MatrixXd Uinv = U.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(U.rows(), U.cols()));
-    Eigen::MatrixXd product = Eigen::MatrixXd::Zero(W.rows(), W.cols());
-    addProduct(product, W, Uinv, 1.0);  // W U^-1
-    W = std::move(product);
+    // W D^-1 U^-1 as one small GEMM in place (a right-side triangular solve does not reach BLAS-3).
+    const Eigen::MatrixXd Uinv =
+        U.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(U.rows(), U.cols()));
+    multiplyInPlace(W, inverse.asDiagonal() * Uinv);
     R = U * d.asDiagonal() * R;
-    // One pass leaves W orthonormal to about eps * cond(U)^2; a second runs only for ill-conditioned blocks.
     if (U.diagonal().minCoeff() > 1e-2) break;
   }
   return true;
@@ -178,9 +142,15 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     progress.check("eigenpairs", 0.05);
 
     std::mt19937_64 rng(options.seed);
-    Eigen::MatrixXd Q(n, static_cast<Eigen::Index>(max_blocks + 1) * b);
-    adviseHugePages(Q.data(), static_cast<size_t>(Q.size()));
-    Eigen::MatrixXd T = Eigen::MatrixXd::Zero(Q.cols(), Q.cols());
+    // The basis Q and the projection T start at the size most problems need (4k + 4b: 440-472
+    // vectors were used at k = 128 on spheres) and grow by half when a problem needs more; Q lives
+    // in the thread's retained scratch buffer.
+    const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
+    Eigen::Index capacity = std::min<Eigen::Index>(max_columns, (4 * k + 4 * b + b - 1) / b * b);
+    auto storage = std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity,
+                                                   kRetainedBasisBytes);
+    Eigen::Map<Eigen::MatrixXd> Q(storage->data(), n, capacity);
+    Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
     {
       Eigen::MatrixXd W = randomBlock(n, b, rng), R;
       if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
@@ -211,20 +181,32 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
         R = fresh.transpose() * W;
         W = fresh;
       }
+      if (capacity < (j + 2) * b) {
+        capacity = std::min<Eigen::Index>(max_columns, (capacity * 3 / 2 + b - 1) / b * b);
+        auto grown = std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity,
+                                                     kRetainedBasisBytes);
+        std::memcpy(grown->data(), storage->data(), sizeof(double) * n * (j + 1) * b);
+        storage = std::move(grown);
+        new (&Q) Eigen::Map<Eigen::MatrixXd>(storage->data(), n, capacity);  // Eigen's way to re-point a Map
+        T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity, capacity));
+      }
       Q.middleCols((j + 1) * b, b) = W;
       T.block((j + 1) * b, j * b, b, b) = R;
       blocks = j + 1;
 
       const int64_t size = static_cast<int64_t>(blocks) * b;
-      progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (2.5 * k)));
-      // Rayleigh-Ritz costs O(m^3): it runs at 2k vectors, then where the geometric decay of the
-      // residual seen so far predicts convergence (one block early, to be safe).
-      if (size < std::min<int64_t>(max_basis, 5 * k / 2) || (size < next_check && j + 1 < max_blocks)) continue;
+      progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (3.5 * k)));
+      // Rayleigh-Ritz costs O(m^3): it runs at 3k vectors (k = 128 needed 3.6-4.5k on spheres), then
+      // where the decay of the residual seen so far predicts convergence.
+      if (size < std::min<int64_t>(max_basis, 3 * k) || (size < next_check && j + 1 < max_blocks)) continue;
 
       // Rayleigh-Ritz on the symmetric projection T_m (m = size).
       Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
       Tm = 0.5 * (Tm + Tm.transpose()).eval();
-      DenseEigenpairs ritz = symmetricEigen(Tm, size - k, size - 1);  // the k largest theta
+      DenseEigenpairs ritz = [&] {
+        ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
+        return symmetricEigen(Tm, size - k, size - 1);  // the k largest theta
+      }();
       // Residual of pair i: |B_last Y(last block, i)|.
       const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
       double worst = 0.0;
@@ -240,12 +222,15 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
         ritz_values = ritz.values;
         break;
       }
-      const int64_t min_step = std::max<int64_t>(b, k / 4), max_step = std::max<int64_t>(2 * b, k / 2);
-      int64_t step = min_step;
+      // The residual falls faster and faster as the basis grows, so extrapolating the last rate
+      // overestimates the vectors still needed: rounded up to a block, the next check lands on the
+      // first converged size or one block after it.
+      const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
+      int64_t step = std::max<int64_t>(b, k / 4);
       if (last_check_size > 0 && worst < last_worst) {
         const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
-        const double needed = std::log(worst / options.tolerance) / rate;
-        step = std::clamp<int64_t>(static_cast<int64_t>(needed) - b, min_step, max_step);
+        const double needed = std::ceil(std::log(worst / options.tolerance) / rate / b) * b;
+        step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
       }
       last_check_size = size;
       last_worst = worst;
@@ -259,8 +244,9 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     }
     out.basis_size = blocks * b;
     // Ritz vectors, largest theta first = smallest lambda first.
-    const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();  // materialised: the GEMM below goes to BLAS
-    out.vectors.noalias() = Q.leftCols(out.basis_size) * Y;  // one #V x k allocation, scaled in place
+    const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();
+    out.vectors = Eigen::MatrixXd::Zero(n, k);  // one #V x k allocation, scaled in place
+    addProduct(out.vectors, Q.leftCols(out.basis_size), Y, 1.0);
     out.vectors.array().colwise() /= sqrt_m.array();
     // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
     // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.

@@ -4,11 +4,12 @@
 //
 // Solver: block Lanczos on the shift-inverted, mass-symmetrised operator
 //   S = M^1/2 (L - sigma M)^-1 M^1/2,  sigma < 0,
-// with a CHOLMOD supernodal factor of L - sigma M (multi-RHS solves, BLAS-3), full block
-// re-orthogonalisation (classical Gram-Schmidt twice, BLAS-3 on both cores) and Rayleigh-Ritz on
-// the block-banded projection through LAPACK. The basis grows until the k wanted Ritz pairs meet
-// the residual tolerance; no restarts are needed for k up to a few hundred. Small problems go
-// straight to a dense solver.
+// with a CHOLMOD supernodal factor of L - sigma M (blocks of 8 right-hand sides through
+// supernodal_solve.h), full block re-orthogonalisation (classical Gram-Schmidt, a second pass when
+// the DGKS test asks for it, through tall_skinny_products.h on both cores) and Rayleigh-Ritz on the
+// block-banded projection through LAPACK. The basis grows until the k wanted Ritz pairs meet the
+// residual tolerance; no restarts are needed for k up to a few hundred. Small problems go straight
+// to a dense solver.
 #pragma once
 
 #include <Eigen/Core>
@@ -21,7 +22,9 @@ namespace meshattn::geometry {
 
 struct EigenbasisOptions {
   int k = 128;            // eigenpairs wanted (capped at #V)
-  int block_size = 16;    // largest Lanczos block width; k/4 is used when smaller (at least 4)
+  // Largest Lanczos block width; k/4 is used when smaller (at least 4). At k = 128 on the
+  // 10k-vertex icosphere, blocks of 8 needed 456 vectors, blocks of 16 576 and of 32 736.
+  int block_size = 8;
   double tolerance = 1e-9;  // relative residual |S x - theta x| / theta of every returned pair
   int max_basis = 0;      // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
   int dense_below = 600;  // #V at or below which a dense solver is used

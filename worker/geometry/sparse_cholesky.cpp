@@ -5,64 +5,22 @@
 
 #include <algorithm>
 #include <cstring>
+#include <exception>
 #include <vector>
 #include <string>
 
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/scoped_omp_threads.h"
+#include "worker/geometry/supernodal_solve.h"
 
 namespace meshattn::geometry {
-namespace {
-
-// Sets the OpenMP thread count of the calling thread for a scope (OpenBLAS's OpenMP build reads
-// it at every call), and restores it.
-class ScopedOmpThreads {
- public:
-  explicit ScopedOmpThreads(int threads) : previous_(omp_get_max_threads()), active_(threads > 0) {
-    if (active_) omp_set_num_threads(threads);
-  }
-  ~ScopedOmpThreads() {
-    if (active_) omp_set_num_threads(previous_);
-  }
-
- private:
-  int previous_;
-  bool active_;
-};
-
-}  // namespace
 
 struct SparseCholesky::Impl {
   cholmod_common common;
   cholmod_factor* factor = nullptr;
   SparseMatrix lower;  // the lower triangle, kept alive for CHOLMOD's view during factorization
-  // One workspace per solving thread: a CHOLMOD common plus the solution and scratch arrays that
-  // cholmod_solve2 reuses from call to call (no allocation, no page faults in the hot loop).
-  struct Workspace {
-    cholmod_common common;
-    cholmod_dense* X = nullptr;
-    cholmod_dense* Y = nullptr;
-    cholmod_dense* E = nullptr;
-  };
-  std::vector<std::unique_ptr<Workspace>> workspaces;
-
-  Workspace* workspace(size_t index) {
-    while (workspaces.size() <= index) {
-      auto w = std::make_unique<Workspace>();
-      cholmod_start(&w->common);
-      w->common.print = 0;
-      w->common.error_handler = nullptr;
-      workspaces.push_back(std::move(w));
-    }
-    return workspaces[index].get();
-  }
-  ~Impl() {
-    for (auto& w : workspaces) {
-      cholmod_free_dense(&w->X, &w->common);
-      cholmod_free_dense(&w->Y, &w->common);
-      cholmod_free_dense(&w->E, &w->common);
-      cholmod_finish(&w->common);
-    }
-  }
+  SupernodalFactor view;  // the factor's arrays, for the solves
+  std::vector<int> inverse_permutation;
 };
 
 SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOptions& options)
@@ -115,8 +73,25 @@ SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOption
                                   std::to_string(minor) + ")"
                             : "CHOLMOD factorization failed (status " + std::to_string(status) + ")");
   }
-  factor_nonzeros_ = impl_->factor->is_super ? static_cast<int64_t>(impl_->factor->xsize)
-                                             : static_cast<int64_t>(impl_->factor->nzmax);
+  const cholmod_factor* L = impl_->factor;
+  if (!L->is_super || !L->is_ll || L->itype != CHOLMOD_INT || L->xtype != CHOLMOD_REAL) {
+    cholmod_free_factor(&impl_->factor, &impl_->common);
+    cholmod_finish(&impl_->common);
+    throw GeometryError(GeometryErrorKind::kNumerical, "CHOLMOD returned a factor that is not supernodal LL^T");
+  }
+  factor_nonzeros_ = static_cast<int64_t>(L->xsize);
+  SupernodalFactor& v = impl_->view;
+  v.n = n_;
+  v.supernodes = static_cast<int64_t>(L->nsuper);
+  v.first_column = static_cast<const int*>(L->super);
+  v.row_start = static_cast<const int*>(L->pi);
+  v.value_start = static_cast<const int*>(L->px);
+  v.rows = static_cast<const int*>(L->s);
+  v.values = static_cast<const double*>(L->x);
+  v.permutation = static_cast<const int*>(L->Perm);
+  impl_->inverse_permutation.resize(static_cast<size_t>(n_));
+  for (int64_t k = 0; k < n_; ++k) impl_->inverse_permutation[static_cast<size_t>(v.permutation[k])] = static_cast<int>(k);
+  v.inverse_permutation = impl_->inverse_permutation.data();
   impl_->lower = SparseMatrix();  // CHOLMOD keeps its own copy of the factor
 }
 
@@ -135,44 +110,34 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   const int64_t m = B.cols();
   Eigen::MatrixXd X(n_, m);
   if (m == 0) return X;
-  std::lock_guard<std::mutex> lock(mutex_);
-  const int max_threads = options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads();
-  // Narrow solves are split so that every thread gets a chunk.
-  const int64_t chunk = std::clamp<int64_t>((m + max_threads - 1) / max_threads, 1, std::max(1, options_.solve_chunk));
+  // Columns are split evenly over the threads in chunks of at most solve_chunk (a multiple of the
+  // kernel's 8 lanes); 8 columns or fewer run on the calling thread.
+  const int max_threads = std::max(1, options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads());
+  const int64_t limit = std::clamp<int64_t>(options_.solve_chunk, 1, kSupernodalSolveMaxColumns);
+  const int64_t per_thread = std::max<int64_t>(8, (m + max_threads - 1) / max_threads);
+  const int64_t chunk = std::min(limit, per_thread);
   const int64_t chunks = (m + chunk - 1) / chunk;
   const int threads = static_cast<int>(std::min<int64_t>(chunks, max_threads));
-  for (int t = 0; t < threads; ++t) impl_->workspace(static_cast<size_t>(t));
-  bool failed = false;
-  int status = CHOLMOD_OK;
+  const SupernodalFactor& view = impl_->view;
+  if (threads == 1) {
+    for (int64_t first = 0; first < m; first += chunk) {
+      const int64_t width = std::min(chunk, m - first);
+      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width));
+    }
+    return X;
+  }
+  std::exception_ptr error;  // an allocation failure must not escape the parallel region
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
   for (int64_t c = 0; c < chunks; ++c) {
-    ScopedOmpThreads single(1);  // one BLAS thread per chunk: the chunks are the parallelism
-    Impl::Workspace* w = impl_->workspaces[static_cast<size_t>(omp_get_thread_num())].get();
     const int64_t first = c * chunk, width = std::min(chunk, m - first);
-    // A view of B's columns (CHOLMOD reads B through its leading dimension; it does not write it).
-    cholmod_dense view;
-    std::memset(&view, 0, sizeof view);
-    view.nrow = static_cast<size_t>(n_);
-    view.ncol = static_cast<size_t>(width);
-    view.d = static_cast<size_t>(B.outerStride());
-    view.nzmax = view.d * view.ncol;
-    view.x = const_cast<double*>(B.data() + first * B.outerStride());
-    view.xtype = CHOLMOD_REAL;
-    view.dtype = CHOLMOD_DOUBLE;
-    if (!cholmod_solve2(CHOLMOD_A, impl_->factor, &view, nullptr, &w->X, nullptr, &w->Y, &w->E, &w->common)) {
+    try {
+      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width));
+    } catch (...) {
 #pragma omp critical
-      {
-        failed = true;
-        status = w->common.status;
-      }
-      continue;
+      error = std::current_exception();
     }
-    X.middleCols(first, width) = Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(
-        static_cast<double*>(w->X->x), n_, width, Eigen::OuterStride<>(static_cast<Eigen::Index>(w->X->d)));
   }
-  if (failed) {
-    throw GeometryError(GeometryErrorKind::kNumerical, "CHOLMOD solve failed (status " + std::to_string(status) + ")");
-  }
+  if (error) std::rethrow_exception(error);
   return X;
 }
 

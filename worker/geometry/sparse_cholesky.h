@@ -1,14 +1,12 @@
 // SparseCholesky: a CHOLMOD supernodal LL^T factor of a sparse SPD matrix, kept for many solves.
 //
-// The factor is computed once (fill-reducing ordering chosen by CHOLMOD: AMD or METIS) and solves
-// take any number of right-hand sides at once, which CHOLMOD turns into BLAS-3 work. Solves are
-// serialised per object (CHOLMOD's workspace lives in its common struct); use one object per
-// thread for parallel solves of the same matrix.
+// The factor is computed once (fill-reducing ordering chosen by CHOLMOD: AMD or METIS); solves
+// take any number of right-hand sides at once and run through supernodal_solve.h's kernel, split
+// by columns over the threads. Concurrent solves on one object are safe (the factor is read-only).
 #pragma once
 
 #include <Eigen/Core>
 #include <memory>
-#include <mutex>
 
 #include "worker/geometry/sparse_matrix.h"
 
@@ -18,12 +16,10 @@ struct SparseCholeskyOptions {
   // BLAS threads during the numeric factorization. 1 is fastest for mesh Laplacians on 2 cores
   // (small supernodes; measured 0.30 s on 1 thread vs 0.81 s on 2 at 41k vertices).
   int factor_threads = 1;
-  // Threads that solve column chunks in parallel (0: the OpenMP default). Each chunk runs on one
-  // BLAS thread with its own CHOLMOD workspace.
+  // Threads that solve column chunks in parallel (0: the OpenMP default).
   int solve_threads = 0;
-  // Most right-hand sides per chunk. Wider chunks run faster per column (at 41k vertices, 128
-  // columns: 8 GFLOP/s in chunks of 4, 20 in chunks of 64, on 2 threads); narrow solves are split
-  // evenly over the threads.
+  // Most right-hand sides per chunk (at most 64). Wider chunks reuse each factor entry for more
+  // columns; the columns are split evenly over the threads, and 8 or fewer stay on one thread.
   int solve_chunk = 64;
 };
 
@@ -36,7 +32,7 @@ class SparseCholesky {
   SparseCholesky(const SparseCholesky&) = delete;
   SparseCholesky& operator=(const SparseCholesky&) = delete;
 
-  // B: n x m. Returns X = A^-1 B, n x m. Thread safe (concurrent calls are serialised).
+  // B: n x m. Returns X = A^-1 B, n x m. Thread safe.
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const;
 
   int64_t size() const { return n_; }
@@ -48,7 +44,6 @@ class SparseCholesky {
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
-  mutable std::mutex mutex_;
   int64_t n_ = 0;
   int64_t factor_nonzeros_ = 0;
   SparseCholeskyOptions options_;

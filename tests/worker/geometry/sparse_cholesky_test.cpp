@@ -1,0 +1,96 @@
+#include "worker/geometry/sparse_cholesky.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+
+#include "tests/test_meshes.h"
+#include "worker/geometry/geometry_error.h"
+#include "worker/geometry/icosphere.h"
+#include "worker/geometry/operator_set.h"
+#include "worker/geometry/supernodal_solve.h"
+
+namespace meshattn::geometry {
+namespace {
+
+// L + M: SPD on every mesh, whatever its components.
+SparseMatrix shifted(const SurfaceMesh& mesh) {
+  const OperatorSet ops = testing::basicOperators(mesh);
+  SparseMatrix A = ops.L;
+  A.diagonal() += ops.M;
+  return A;
+}
+
+// Every column count the kernel's lane groups meet: one group, partial groups, 2, 3 -> 4 and 8.
+TEST(SparseCholesky, SolveMatchesTheDenseFactorForEveryWidth) {
+  for (const auto& [name, mesh, closed] : testing::testMeshes()) {
+    SCOPED_TRACE(name);
+    const SparseMatrix A = shifted(mesh);
+    const SparseCholesky factor(A);
+    const Eigen::LLT<Eigen::MatrixXd> dense{Eigen::MatrixXd(A)};
+    for (int m : {1, 3, 8, 9, 17, 24, 33, 64, 65, 130}) {
+      SCOPED_TRACE(m);
+      const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), m);
+      const Eigen::MatrixXd X = factor.solve(B);
+      const Eigen::MatrixXd expected = dense.solve(B);
+      EXPECT_LT((X - expected).cwiseAbs().maxCoeff(), 1e-11 * std::max(1.0, expected.cwiseAbs().maxCoeff()));
+    }
+  }
+}
+
+TEST(SparseCholesky, ResidualOnALargerMeshAndThreadCountsAgreeExactly) {
+  const SurfaceMesh mesh = icosphere(4);  // 2,562 vertices: supernodes of many sizes
+  const SparseMatrix A = shifted(mesh);
+  const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), 128);
+  SparseCholeskyOptions one, two, narrow;
+  one.solve_threads = 1;
+  two.solve_threads = 2;
+  narrow.solve_chunk = 16;
+  const Eigen::MatrixXd X1 = SparseCholesky(A, one).solve(B);
+  const Eigen::MatrixXd X2 = SparseCholesky(A, two).solve(B);
+  const Eigen::MatrixXd X16 = SparseCholesky(A, narrow).solve(B);
+  EXPECT_LT((A * X1 - B).cwiseAbs().maxCoeff(), 1e-12 * B.cwiseAbs().maxCoeff() * A.diagonal().maxCoeff());
+  // The same chunks on one thread or two: the same arithmetic, bit for bit.
+  EXPECT_EQ((X1 - X2).cwiseAbs().maxCoeff(), 0.0);
+  // Narrower chunks sum in another order (more partial sums per lane group): equal to rounding.
+  EXPECT_LT((X1 - X16).cwiseAbs().maxCoeff(), 1e-13 * X1.cwiseAbs().maxCoeff());
+}
+
+TEST(SparseCholesky, ConcurrentSolvesOnOneFactorAgree) {
+  const SparseMatrix A = shifted(icosphere(3));
+  const SparseCholesky factor(A);
+  const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), 8);
+  const Eigen::MatrixXd expected = factor.solve(B);
+  std::vector<Eigen::MatrixXd> results(4);
+#pragma omp parallel for num_threads(4)
+  for (int t = 0; t < 4; ++t) results[t] = factor.solve(B);
+  for (const auto& X : results) EXPECT_EQ((X - expected).cwiseAbs().maxCoeff(), 0.0);
+}
+
+TEST(SparseCholesky, BadInputsGiveTypedErrors) {
+  const SparseMatrix A = shifted(icosphere(1));
+  const SparseCholesky factor(A);
+  try {
+    (void)factor.solve(Eigen::MatrixXd::Zero(A.rows() + 1, 2));
+    FAIL() << "expected a GeometryError";
+  } catch (const GeometryError& e) {
+    EXPECT_EQ(e.kind(), GeometryErrorKind::kInvalidArgument);
+    EXPECT_NE(std::string(e.what()).find("rows"), std::string::npos) << e.what();
+  }
+  SparseMatrix indefinite = A;
+  indefinite.coeffRef(3, 3) = -1.0;
+  EXPECT_THROW(SparseCholesky{indefinite}, GeometryError);
+  EXPECT_EQ(factor.solve(Eigen::MatrixXd::Zero(A.rows(), 0)).cols(), 0);
+}
+
+TEST(SupernodalSolve, RefusesMoreThan64ColumnsAndMismatchedShapes) {
+  SupernodalFactor empty;
+  empty.n = 4;
+  Eigen::MatrixXd B = Eigen::MatrixXd::Zero(4, kSupernodalSolveMaxColumns + 1), X = B;
+  EXPECT_THROW(supernodalSolve(empty, B, X), GeometryError);
+  Eigen::MatrixXd narrow = Eigen::MatrixXd::Zero(4, 2), wrong = Eigen::MatrixXd::Zero(5, 2);
+  EXPECT_THROW(supernodalSolve(empty, narrow, wrong), GeometryError);
+}
+
+}  // namespace
+}  // namespace meshattn::geometry

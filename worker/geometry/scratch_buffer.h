@@ -1,0 +1,37 @@
+// ScratchBuffer: a large scratch array that the calling thread keeps from call to call.
+//
+// The eigensolver's Krylov basis (37 MB at 10k vertices) and the supernodal solve's workspace are
+// written fresh on every call. On this virtual machine a first touch costs about 7 us per 4 KiB page,
+// so allocating them anew cost 0.06-0.1 s per eigenbasis at 10k vertices, a quarter of the solver.
+// A ScratchBuffer takes the thread's retained buffer for its slot when that is large enough,
+// returns it on destruction (kept up to `retain_bytes`), and asks for 2 MiB pages for large
+// buffers. Worker threads are long-lived, so steady-state calls touch no new pages.
+#pragma once
+
+#include <cstddef>
+
+namespace meshattn::geometry {
+
+enum class ScratchSlot { kSupernodalSolve, kKrylovBasis };
+
+class ScratchBuffer {
+ public:
+  // At least `bytes`, 64-byte aligned, uninitialised. Throws std::bad_alloc.
+  ScratchBuffer(ScratchSlot slot, size_t bytes, size_t retain_bytes);
+  ~ScratchBuffer();
+  ScratchBuffer(const ScratchBuffer&) = delete;
+  ScratchBuffer& operator=(const ScratchBuffer&) = delete;
+
+  double* data() const { return data_; }
+  size_t bytes() const { return bytes_; }
+  // Exchanges the buffers of two objects of the same slot.
+  void swap(ScratchBuffer& other);
+
+ private:
+  ScratchSlot slot_;
+  double* data_ = nullptr;
+  size_t bytes_ = 0;
+  size_t retain_bytes_ = 0;
+};
+
+}  // namespace meshattn::geometry
