@@ -78,10 +78,10 @@ inline void tanhInPlace(Lanes& x) {
 
 // z = grad u, w = A z and f = tanh(z_x w_x + z_y w_y) for rows [begin, end) into out ([V, c],
 // row-major), 16 channels at a time with the sums in registers.
-// Compiled for AVX-512, AVX2 and baseline x86-64; the loader picks the best the CPU has.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void featureRows(const SparseF& gx, const SparseF& gy,
-                                                                              const float* q, int64_t c, int64_t begin,
-                                                                              int64_t end, float* out) {
+// Compiled for x86-64-v4 (AVX-512), x86-64-v3 (AVX2 with FMA) and baseline x86-64; the loader
+// picks the best the CPU has. (A plain "avx2" clone would have no fused multiply-add.)
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void featureRows(
+    const SparseF& gx, const SparseF& gy, const float* q, int64_t c, int64_t begin, int64_t end, float* out) {
   const int64_t vector_end = c - c % kLanes;
   for (int64_t i = begin; i < end; ++i) {
     float* o = out + i * c;
