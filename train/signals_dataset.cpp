@@ -126,6 +126,11 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
   geometry::OperatorOptions ops;
   ops.vertex_operators = false;
   ops.eigen.k = o.signals;
+  // The targets are eigenfunctions, each defined up to its sign, and the sign the eigensolver
+  // returns depends on its Krylov space. The bundled signal models were trained on the signs that
+  // Lanczos blocks of 16 give (the solver's default until blocks of 8 became faster), so the
+  // dataset keeps them; a solver-independent sign convention would need those models retrained.
+  ops.eigen.block_size = 16;
   d.template_signals = geometry::computeOperators(c.rest, ops).eigenbasis.vectors;
   const int total = sampling.total();
   for (int i = 0; i < total; ++i) {

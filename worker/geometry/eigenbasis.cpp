@@ -23,6 +23,9 @@ namespace {
 // 10k vertices took 0.06-0.1 s of first-touch page faults per call when allocated anew.
 constexpr size_t kRetainedBasisBytes = size_t{512} << 20;
 
+// Ritz pairs computed by a Rayleigh-Ritz check that only steers the schedule.
+constexpr int64_t kProbePairs = 16;
+
 Eigen::VectorXd positiveMass(const Eigen::VectorXd& M) {
   Eigen::VectorXd m = M;
   const double floor = 1e-8 * std::max(M.mean(), 1e-300);
@@ -79,8 +82,7 @@ bool cholQR(Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
     const Eigen::MatrixXd U = llt.matrixU();
     if (!(U.diagonal().minCoeff() > 1e-7)) return false;
     // W D^-1 U^-1 as one small GEMM in place (a right-side triangular solve does not reach BLAS-3).
-    const Eigen::MatrixXd Uinv =
-        U.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(U.rows(), U.cols()));
+    const Eigen::MatrixXd Uinv = U.triangularView<Eigen::Upper>().solve(Eigen::MatrixXd::Identity(U.rows(), U.cols()));
     multiplyInPlace(W, inverse.asDiagonal() * Uinv);
     R = U * d.asDiagonal() * R;
     if (U.diagonal().minCoeff() > 1e-2) break;
@@ -109,8 +111,8 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
                                                                  std::to_string(M.size()) + " entries");
   }
   if (options.k < 1) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "eigenbasis: k must be at least 1, got " +
-                                                                 std::to_string(options.k));
+    throw GeometryError(GeometryErrorKind::kInvalidArgument,
+                        "eigenbasis: k must be at least 1, got " + std::to_string(options.k));
   }
   if (options.block_size < 1) {
     throw GeometryError(GeometryErrorKind::kInvalidArgument, "eigenbasis: block_size must be at least 1");
@@ -125,8 +127,7 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
   } else {
     // Narrow blocks for few eigenpairs: a block Krylov space of m vectors has polynomial degree m/b.
     const int b = std::clamp(k / 4, std::min(4, options.block_size), options.block_size);
-    int64_t max_basis = options.max_basis > 0 ? options.max_basis
-                                              : std::max<int64_t>(8 * k, k + 32 * b);
+    int64_t max_basis = options.max_basis > 0 ? options.max_basis : std::max<int64_t>(8 * k, k + 32 * b);
     max_basis = std::min<int64_t>(max_basis, n - b);
     const int max_blocks = static_cast<int>(max_basis / b);
 
@@ -147,8 +148,8 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     // in the thread's retained scratch buffer.
     const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
     Eigen::Index capacity = std::min<Eigen::Index>(max_columns, (4 * k + 4 * b + b - 1) / b * b);
-    auto storage = std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity,
-                                                   kRetainedBasisBytes);
+    auto storage =
+        std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
     Eigen::Map<Eigen::MatrixXd> Q(storage->data(), n, capacity);
     Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
     {
@@ -161,16 +162,17 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     int64_t next_check = 0;
     int64_t last_check_size = 0;
     double last_worst = 0.0;
+    bool expect_convergence = false;
     Eigen::MatrixXd ritz_vectors;
     Eigen::VectorXd ritz_values;
     for (int j = 0; j < max_blocks && !converged; ++j) {
       // W = S Q_j
       Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
-      
+
       out.solves += b;
       const auto basis = Q.leftCols((j + 1) * b);
       T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W, 2 * b);
-      
+
       Eigen::MatrixXd R;
       if (!cholQR(W, R)) {
         // Breakdown (an invariant subspace was found): continue from fresh directions. The
@@ -200,23 +202,32 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       // where the decay of the residual seen so far predicts convergence.
       if (size < std::min<int64_t>(max_basis, 3 * k) || (size < next_check && j + 1 < max_blocks)) continue;
 
-      // Rayleigh-Ritz on the symmetric projection T_m (m = size).
+      // Rayleigh-Ritz on the symmetric projection T_m (m = size). A check that only steers the
+      // schedule computes the kProbePairs slowest pairs (the smallest theta among the wanted ones:
+      // convergence runs from the largest theta down), a third of the cost of all k; the decision
+      // to stop always rests on all k pairs.
       Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
       Tm = 0.5 * (Tm + Tm.transpose()).eval();
-      DenseEigenpairs ritz = [&] {
-        ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
-        return symmetricEigen(Tm, size - k, size - 1);  // the k largest theta
-      }();
-      // Residual of pair i: |B_last Y(last block, i)|.
-      const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
-      double worst = 0.0;
-      for (int i = 0; i < k; ++i) {
-        const double theta = ritz.values[i];
-        worst = std::max(worst, coupling.col(i).norm() / std::abs(theta));
-      }
+      DenseEigenpairs ritz;
+      const auto worstResidual = [&](int64_t count) {
+        {
+          ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
+          ritz = symmetricEigen(Tm, size - k, size - k + count - 1);  // the `count` smallest of the k largest theta
+        }
+        // Residual of pair i: |B_last Y(last block, i)|.
+        const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
+        double worst = 0.0;
+        for (int64_t i = 0; i < count; ++i) worst = std::max(worst, coupling.col(i).norm() / std::abs(ritz.values[i]));
+        return worst;
+      };
+      const bool last = j + 1 == max_blocks;
+      const int64_t probe = std::min<int64_t>(k, kProbePairs);
+      double worst = expect_convergence || last ? 0.0 : worstResidual(probe);
+      const bool full = expect_convergence || last || probe == k || worst <= options.tolerance;
+      if (full) worst = worstResidual(k);
       out.max_residual = worst;
-     
-      if (worst <= options.tolerance || j + 1 == max_blocks) {
+
+      if (full && (worst <= options.tolerance || last)) {
         converged = worst <= options.tolerance;
         ritz_vectors = ritz.vectors;
         ritz_values = ritz.values;
@@ -227,10 +238,12 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       // first converged size or one block after it.
       const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
       int64_t step = std::max<int64_t>(b, k / 4);
+      expect_convergence = false;
       if (last_check_size > 0 && worst < last_worst) {
         const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
         const double needed = std::ceil(std::log(worst / options.tolerance) / rate / b) * b;
         step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
+        expect_convergence = needed <= static_cast<double>(max_step);  // the next check should be the last
       }
       last_check_size = size;
       last_worst = worst;
