@@ -12,7 +12,7 @@ namespace meshattn::geometry {
 namespace {
 
 constexpr size_t kHugePage = size_t{2} << 20;
-constexpr int kSlots = 2;
+constexpr int kSlots = 3;
 
 struct Retained {
   double* data = nullptr;

@@ -12,7 +12,7 @@
 
 namespace meshattn::geometry {
 
-enum class ScratchSlot { kSupernodalSolve, kKrylovBasis };
+enum class ScratchSlot { kSupernodalSolve, kSupernodalSolveSecond, kKrylovBasis };
 
 class ScratchBuffer {
  public:

@@ -6,29 +6,37 @@
 #include <algorithm>
 #include <cstring>
 #include <exception>
-#include <vector>
 #include <string>
+#include <vector>
 
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/scoped_omp_threads.h"
 #include "worker/geometry/supernodal_solve.h"
 
 namespace meshattn::geometry {
+namespace {
+
+// Factors below this many entries solve on one thread: two parallel regions per solve cost more
+// than they save.
+constexpr int64_t kSplitMinimumNonzeros = 100000;
+
+}  // namespace
 
 struct SparseCholesky::Impl {
   cholmod_common common;
   cholmod_factor* factor = nullptr;
-  SparseMatrix lower;  // the lower triangle, kept alive for CHOLMOD's view during factorization
+  SparseMatrix lower;     // the lower triangle, kept alive for CHOLMOD's view during factorization
   SupernodalFactor view;  // the factor's arrays, for the solves
   std::vector<int> inverse_permutation;
+  SupernodalSplit split;  // the elimination tree cut for two-thread solves of narrow blocks
 };
 
 SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOptions& options)
     : impl_(std::make_unique<Impl>()), n_(A.rows()), options_(options) {
   if (A.rows() != A.cols()) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "SparseCholesky needs a square matrix, got " +
-                                                                 std::to_string(A.rows()) + " x " +
-                                                                 std::to_string(A.cols()));
+    throw GeometryError(
+        GeometryErrorKind::kInvalidArgument,
+        "SparseCholesky needs a square matrix, got " + std::to_string(A.rows()) + " x " + std::to_string(A.cols()));
   }
   cholmod_start(&impl_->common);
   impl_->common.supernodal = CHOLMOD_SUPERNODAL;
@@ -67,11 +75,11 @@ SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOption
     const int status = impl_->common.status;
     cholmod_free_factor(&impl_->factor, &impl_->common);
     cholmod_finish(&impl_->common);
-    throw GeometryError(GeometryErrorKind::kNumerical,
-                        status == CHOLMOD_NOT_POSDEF
-                            ? "matrix is not positive definite (Cholesky failed at column " +
-                                  std::to_string(minor) + ")"
-                            : "CHOLMOD factorization failed (status " + std::to_string(status) + ")");
+    throw GeometryError(
+        GeometryErrorKind::kNumerical,
+        status == CHOLMOD_NOT_POSDEF
+            ? "matrix is not positive definite (Cholesky failed at column " + std::to_string(minor) + ")"
+            : "CHOLMOD factorization failed (status " + std::to_string(status) + ")");
   }
   const cholmod_factor* L = impl_->factor;
   if (!L->is_super || !L->is_ll || L->itype != CHOLMOD_INT || L->xtype != CHOLMOD_REAL) {
@@ -90,8 +98,11 @@ SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOption
   v.values = static_cast<const double*>(L->x);
   v.permutation = static_cast<const int*>(L->Perm);
   impl_->inverse_permutation.resize(static_cast<size_t>(n_));
-  for (int64_t k = 0; k < n_; ++k) impl_->inverse_permutation[static_cast<size_t>(v.permutation[k])] = static_cast<int>(k);
+  for (int64_t k = 0; k < n_; ++k)
+    impl_->inverse_permutation[static_cast<size_t>(v.permutation[k])] = static_cast<int>(k);
   v.inverse_permutation = impl_->inverse_permutation.data();
+  impl_->split = splitForTwoThreads(v);
+  if (factor_nonzeros_ >= kSplitMinimumNonzeros && impl_->split.parallel_fraction >= 0.6) v.split = &impl_->split;
   impl_->lower = SparseMatrix();  // CHOLMOD keeps its own copy of the factor
 }
 
@@ -102,10 +113,12 @@ SparseCholesky::~SparseCholesky() {
   }
 }
 
+const SupernodalFactor& SparseCholesky::supernodal() const { return impl_->view; }
+
 Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
   if (B.rows() != n_) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "right-hand side has " + std::to_string(B.rows()) +
-                                                                 " rows, the factor " + std::to_string(n_));
+    throw GeometryError(GeometryErrorKind::kInvalidArgument,
+                        "right-hand side has " + std::to_string(B.rows()) + " rows, the factor " + std::to_string(n_));
   }
   const int64_t m = B.cols();
   Eigen::MatrixXd X(n_, m);
@@ -120,9 +133,11 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   const int threads = static_cast<int>(std::min<int64_t>(chunks, max_threads));
   const SupernodalFactor& view = impl_->view;
   if (threads == 1) {
+    // One chunk: the threads share the elimination tree instead.
+    const int tree_threads = chunks == 1 ? std::min(max_threads, 2) : 1;
     for (int64_t first = 0; first < m; first += chunk) {
       const int64_t width = std::min(chunk, m - first);
-      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width));
+      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width), tree_threads);
     }
     return X;
   }

@@ -9,6 +9,7 @@
 #include <memory>
 
 #include "worker/geometry/sparse_matrix.h"
+#include "worker/geometry/supernodal_solve.h"
 
 namespace meshattn::geometry {
 
@@ -36,6 +37,8 @@ class SparseCholesky {
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const;
 
   int64_t size() const { return n_; }
+  // The factor's supernodal arrays and its two-thread split (valid while this object lives).
+  const SupernodalFactor& supernodal() const;
   // Stored entries of the factor L (supernodal blocks counted in full).
   int64_t factorNonzeros() const { return factor_nonzeros_; }
   // Floating-point operations of one solve with m right-hand sides (forward + backward).

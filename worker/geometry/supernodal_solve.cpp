@@ -1,5 +1,7 @@
 #include "worker/geometry/supernodal_solve.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cstring>
 #include <string>
@@ -37,61 +39,71 @@ inline __attribute__((always_inline)) void subtractSum(Lanes* acc, int64_t count
     for (int v = 0; v < V; ++v) acc[v] -= part[u][v];
 }
 
-// Forward L Z = Y, then backward L^T X = Z, in place on y (n rows of V lane groups, row-major).
+// Supernode s: its first column, column count, row count, row pattern and values.
+struct Supernode {
+  int64_t first_column, columns, rows;
+  const int* pattern;
+  const double* values;
+};
+inline Supernode supernode(const SupernodalFactor& f, int64_t s) {
+  return {f.first_column[s], f.first_column[s + 1] - f.first_column[s], f.row_start[s + 1] - f.row_start[s],
+          f.rows + f.row_start[s], f.values + f.value_start[s]};
+}
+
+// Forward step of supernode s for L Z = Y, in place on y (n rows of V lane groups, row-major).
 template <int V>
-inline __attribute__((always_inline)) void solveInPlace(const SupernodalFactor& f, Lanes* y) {
+inline __attribute__((always_inline)) void forwardSupernode(const SupernodalFactor& f, Lanes* y, int64_t s) {
   constexpr int U = V >= 4 ? 1 : 4 / V;
-  for (int64_t s = 0; s < f.supernodes; ++s) {
-    const int64_t k1 = f.first_column[s];
-    const int64_t ncols = f.first_column[s + 1] - k1;
-    const int64_t nrows = f.row_start[s + 1] - f.row_start[s];
-    const int* rows = f.rows + f.row_start[s];
-    const double* values = f.values + f.value_start[s];
-    const Lanes* own = y + k1 * V;  // the supernode's columns are consecutive unknowns
-    // Row by row: the rows of the diagonal block use the columns solved before them, the rows
-    // below use all of them. One load and one store of the target row.
-    for (int64_t r = 0; r < nrows; ++r) {
-      Lanes* target = y + static_cast<int64_t>(rows[r]) * V;
-      Lanes acc[V];
-      for (int v = 0; v < V; ++v) acc[v] = target[v];
-      const double* row = values + r;
-      subtractSum<V, U>(
-          acc, r < ncols ? r : ncols, [&](int64_t c) { return row[c * nrows]; },
-          [&](int64_t c) { return own + c * V; });
-      if (r < ncols) {
-        const double inverse = 1.0 / row[r * nrows];
-        for (int v = 0; v < V; ++v) acc[v] *= inverse;
-      }
-      for (int v = 0; v < V; ++v) target[v] = acc[v];
+  const Supernode node = supernode(f, s);
+  const Lanes* own = y + node.first_column * V;  // the supernode's columns are consecutive unknowns
+  // Row by row: the rows of the diagonal block use the columns solved before them, the rows
+  // below use all of them. One load and one store of the target row.
+  for (int64_t r = 0; r < node.rows; ++r) {
+    Lanes* target = y + static_cast<int64_t>(node.pattern[r]) * V;
+    Lanes acc[V];
+    for (int v = 0; v < V; ++v) acc[v] = target[v];
+    const double* row = node.values + r;
+    subtractSum<V, U>(
+        acc, r < node.columns ? r : node.columns, [&](int64_t c) { return row[c * node.rows]; },
+        [&](int64_t c) { return own + c * V; });
+    if (r < node.columns) {
+      const double inverse = 1.0 / row[r * node.rows];
+      for (int v = 0; v < V; ++v) acc[v] *= inverse;
     }
-  }
-  for (int64_t s = f.supernodes - 1; s >= 0; --s) {
-    const int64_t k1 = f.first_column[s];
-    const int64_t ncols = f.first_column[s + 1] - k1;
-    const int64_t nrows = f.row_start[s + 1] - f.row_start[s];
-    const int* rows = f.rows + f.row_start[s];
-    const double* values = f.values + f.value_start[s];
-    // Column by column from the last: column c of L is contiguous, and every row it reaches below
-    // c is already final (later columns of this supernode, or later supernodes).
-    for (int64_t c = ncols - 1; c >= 0; --c) {
-      const double* column = values + c * nrows + c + 1;
-      const int* below = rows + c + 1;
-      Lanes* target = y + (k1 + c) * V;
-      Lanes acc[V];
-      for (int v = 0; v < V; ++v) acc[v] = target[v];
-      subtractSum<V, U>(
-          acc, nrows - c - 1, [&](int64_t r) { return column[r]; },
-          [&](int64_t r) { return y + static_cast<int64_t>(below[r]) * V; });
-      const double inverse = 1.0 / values[c * nrows + c];
-      for (int v = 0; v < V; ++v) target[v] = acc[v] * inverse;
-    }
+    for (int v = 0; v < V; ++v) target[v] = acc[v];
   }
 }
 
-#define MESHATTN_SOLVE_CLONE(V)                                                                       \
-  __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void solveInPlace##V( \
-      const SupernodalFactor& f, Lanes* y) {                                                          \
-    solveInPlace<V>(f, y);                                                                            \
+// Backward step of supernode s for L^T X = Z, in place on y.
+template <int V>
+inline __attribute__((always_inline)) void backwardSupernode(const SupernodalFactor& f, Lanes* y, int64_t s) {
+  constexpr int U = V >= 4 ? 1 : 4 / V;
+  const Supernode node = supernode(f, s);
+  // Column by column from the last: column c of L is contiguous, and every row it reaches below
+  // c is already final (later columns of this supernode, or its ancestors).
+  for (int64_t c = node.columns - 1; c >= 0; --c) {
+    const double* column = node.values + c * node.rows + c + 1;
+    const int* below = node.pattern + c + 1;
+    Lanes* target = y + (node.first_column + c) * V;
+    Lanes acc[V];
+    for (int v = 0; v < V; ++v) acc[v] = target[v];
+    subtractSum<V, U>(
+        acc, node.rows - c - 1, [&](int64_t r) { return column[r]; },
+        [&](int64_t r) { return y + static_cast<int64_t>(below[r]) * V; });
+    const double inverse = 1.0 / node.values[c * node.rows + c];
+    for (int v = 0; v < V; ++v) target[v] = acc[v] * inverse;
+  }
+}
+
+// Supernodes [s0, s1) forwards, or (s1, s0] backwards, for V lane groups per row.
+#define MESHATTN_SOLVE_CLONE(V)                                                                        \
+  __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void forwardRange##V(  \
+      const SupernodalFactor& f, Lanes* y, int64_t s0, int64_t s1) {                                   \
+    for (int64_t s = s0; s < s1; ++s) forwardSupernode<V>(f, y, s);                                    \
+  }                                                                                                    \
+  __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void backwardRange##V( \
+      const SupernodalFactor& f, Lanes* y, int64_t s0, int64_t s1) {                                   \
+    for (int64_t s = s1 - 1; s >= s0; --s) backwardSupernode<V>(f, y, s);                              \
   }
 MESHATTN_SOLVE_CLONE(1)
 MESHATTN_SOLVE_CLONE(2)
@@ -99,14 +111,154 @@ MESHATTN_SOLVE_CLONE(4)
 MESHATTN_SOLVE_CLONE(8)
 #undef MESHATTN_SOLVE_CLONE
 
+using RangeStep = void (*)(const SupernodalFactor&, Lanes*, int64_t, int64_t);
+
+// The clone for V lane groups (1, 2, 4 or 8).
+RangeStep rangeStep(bool forward, int V) {
+  static const RangeStep forwards[] = {forwardRange1, forwardRange2, forwardRange4, forwardRange8};
+  static const RangeStep backwards[] = {backwardRange1, backwardRange2, backwardRange4, backwardRange8};
+  const int index = V == 1 ? 0 : V == 2 ? 1 : V == 4 ? 2 : 3;
+  return forward ? forwards[index] : backwards[index];
+}
+
+void forwardRange(int V, const SupernodalFactor& f, Lanes* y, int64_t s0, int64_t s1) {
+  rangeStep(true, V)(f, y, s0, s1);
+}
+void backwardRange(int V, const SupernodalFactor& f, Lanes* y, int64_t s0, int64_t s1) {
+  rangeStep(false, V)(f, y, s0, s1);
+}
+
+// Columns [first_column[s0], first_column[s1]) of y (V lane groups per row).
+inline Lanes* columnsOf(const SupernodalFactor& f, Lanes* y, int64_t s0, int V) { return y + f.first_column[s0] * V; }
+inline size_t bytesOf(const SupernodalFactor& f, int64_t s0, int64_t s1, int V) {
+  return static_cast<size_t>(f.first_column[s1] - f.first_column[s0]) * V * sizeof(Lanes);
+}
+
+// The two-thread solve (SupernodalSplit): the two groups' forward steps run in parallel, the
+// second on a copy whose top rows start at zero (the forward updates are subtractions, so the
+// copy's top rows then hold the second group's contribution), then the top runs alone; backwards
+// the top runs first and the groups in parallel, in place (they write disjoint rows and only read
+// their own rows and the now final top).
+void solveSplit(int V, const SupernodalFactor& f, Lanes* y, Lanes* second) {
+  const SupernodalSplit& split = *f.split;
+  for (const auto& [s0, s1] : split.groups[1])
+    std::memcpy(columnsOf(f, second, s0, V), columnsOf(f, y, s0, V), bytesOf(f, s0, s1, V));
+  for (const auto& [s0, s1] : split.top) std::memset(columnsOf(f, second, s0, V), 0, bytesOf(f, s0, s1, V));
+    // Inside another parallel region the team may have one thread: it then takes both groups.
+#pragma omp parallel num_threads(2)
+  for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
+    Lanes* target = g == 0 ? y : second;
+    for (const auto& [s0, s1] : split.groups[g]) forwardRange(V, f, target, s0, s1);
+  }
+  for (const auto& [s0, s1] : split.groups[1])
+    std::memcpy(columnsOf(f, y, s0, V), columnsOf(f, second, s0, V), bytesOf(f, s0, s1, V));
+  for (const auto& [s0, s1] : split.top) {
+    Lanes* a = columnsOf(f, y, s0, V);
+    const Lanes* b = columnsOf(f, second, s0, V);
+    const int64_t count = (f.first_column[s1] - f.first_column[s0]) * V;
+    for (int64_t i = 0; i < count; ++i) a[i] += b[i];
+  }
+  for (const auto& [s0, s1] : split.top) forwardRange(V, f, y, s0, s1);
+  for (auto it = split.top.rbegin(); it != split.top.rend(); ++it) backwardRange(V, f, y, it->first, it->second);
+#pragma omp parallel num_threads(2)
+  for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
+    const auto& ranges = split.groups[g];
+    for (auto it = ranges.rbegin(); it != ranges.rend(); ++it) backwardRange(V, f, y, it->first, it->second);
+  }
+}
+
 // Workspaces up to this size stay with their thread between calls (scratch_buffer.h): a fresh
 // 21 MiB workspace (41k unknowns, 64 columns) cost more in first-touch page faults than the solve.
 constexpr size_t kRetainedWorkspaceBytes = size_t{64} << 20;
 
 }  // namespace
 
+SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
+  SupernodalSplit split;
+  const int64_t S = f.supernodes;
+  if (S < 2) return split;
+  std::vector<int64_t> super_of(static_cast<size_t>(f.n));
+  for (int64_t s = 0; s < S; ++s)
+    for (int64_t c = f.first_column[s]; c < f.first_column[s + 1]; ++c) super_of[c] = s;
+  std::vector<int64_t> parent(S, -1), first(S), size(S, 1);
+  std::vector<double> work(S), subtree(S);
+  std::vector<std::vector<int64_t>> children(S);
+  for (int64_t s = 0; s < S; ++s) {
+    const int64_t ncols = f.first_column[s + 1] - f.first_column[s];
+    const int64_t nrows = f.row_start[s + 1] - f.row_start[s];
+    work[s] = static_cast<double>(ncols) * static_cast<double>(nrows);
+    if (nrows > ncols) parent[s] = super_of[f.rows[f.row_start[s] + ncols]];
+    if (parent[s] >= 0 && parent[s] <= s) return split;  // not a postorder
+    first[s] = s;
+    subtree[s] = work[s];
+  }
+  for (int64_t s = 0; s < S; ++s) {
+    if (parent[s] < 0) continue;
+    const int64_t p = parent[s];
+    children[p].push_back(s);
+    first[p] = std::min(first[p], first[s]);
+    size[p] += size[s];
+    subtree[p] += subtree[s];
+  }
+  for (int64_t s = 0; s < S; ++s)
+    if (s - first[s] + 1 != size[s]) return split;  // subtrees are not contiguous ranges
+  double total = 0.0;
+  for (int64_t s = 0; s < S; ++s) total += work[s];
+
+  // Grow the top from the roots, heaviest subtree first, and keep the best two-way packing of the
+  // subtrees below it.
+  std::vector<int64_t> frontier;
+  for (int64_t s = 0; s < S; ++s)
+    if (parent[s] < 0) frontier.push_back(s);
+  double top_work = 0.0, best = total;
+  std::vector<int64_t> best_groups[2];
+  for (int step = 0; step < 256 && !frontier.empty() && top_work < 0.5 * total; ++step) {
+    std::sort(frontier.begin(), frontier.end(), [&](int64_t a, int64_t b) { return subtree[a] > subtree[b]; });
+    std::vector<int64_t> bins[2];
+    double load[2] = {0.0, 0.0};
+    for (const int64_t r : frontier) {
+      const int g = load[0] <= load[1] ? 0 : 1;
+      bins[g].push_back(r);
+      load[g] += subtree[r];
+    }
+    const double cost = std::max(load[0], load[1]) + top_work;
+    if (cost < best && !bins[1].empty()) {
+      best = cost;
+      best_groups[0] = bins[0];
+      best_groups[1] = bins[1];
+    }
+    const int64_t heaviest = frontier.front();
+    frontier.erase(frontier.begin());
+    top_work += work[heaviest];
+    frontier.insert(frontier.end(), children[heaviest].begin(), children[heaviest].end());
+  }
+  if (best_groups[1].empty() || best > 0.8 * total) return split;
+  std::vector<char> in_group(S, 0);
+  double grouped = 0.0;
+  for (int g = 0; g < 2; ++g) {
+    std::sort(best_groups[g].begin(), best_groups[g].end());
+    for (const int64_t r : best_groups[g]) {
+      split.groups[g].emplace_back(first[r], r + 1);
+      std::fill(in_group.begin() + first[r], in_group.begin() + r + 1, 1);
+      grouped += subtree[r];
+    }
+  }
+  for (int64_t s = 0; s < S;) {
+    if (in_group[s]) {
+      ++s;
+      continue;
+    }
+    int64_t e = s;
+    while (e < S && !in_group[e]) ++e;
+    split.top.emplace_back(s, e);
+    s = e;
+  }
+  split.parallel_fraction = grouped / total;
+  return split;
+}
+
 void supernodalSolve(const SupernodalFactor& factor, const Eigen::Ref<const Eigen::MatrixXd>& B,
-                     Eigen::Ref<Eigen::MatrixXd> X) {
+                     Eigen::Ref<Eigen::MatrixXd> X, int threads) {
   const int64_t n = factor.n, m = B.cols();
   if (B.rows() != n || X.rows() != n || X.cols() != m) {
     throw GeometryError(GeometryErrorKind::kInvalidArgument,
@@ -140,19 +292,12 @@ void supernodalSolve(const SupernodalFactor& factor, const Eigen::Ref<const Eige
     }
   }
   Lanes* lanes = reinterpret_cast<Lanes*>(y);
-  switch (V) {
-    case 1:
-      solveInPlace1(factor, lanes);
-      break;
-    case 2:
-      solveInPlace2(factor, lanes);
-      break;
-    case 4:
-      solveInPlace4(factor, lanes);
-      break;
-    default:
-      solveInPlace8(factor, lanes);
-      break;
+  if (threads >= 2 && factor.split != nullptr && !factor.split->groups[1].empty()) {
+    ScratchBuffer copy(ScratchSlot::kSupernodalSolveSecond, bytes, kRetainedWorkspaceBytes);
+    solveSplit(V, factor, lanes, reinterpret_cast<Lanes*>(copy.data()));
+  } else {
+    forwardRange(V, factor, lanes, 0, factor.supernodes);
+    backwardRange(V, factor, lanes, 0, factor.supernodes);
   }
   // X = P^T Y, the same way round.
   for (int64_t j0 = 0; j0 < m; j0 += kLanes) {

@@ -83,6 +83,74 @@ TEST(SparseCholesky, BadInputsGiveTypedErrors) {
   EXPECT_EQ(factor.solve(Eigen::MatrixXd::Zero(A.rows(), 0)).cols(), 0);
 }
 
+TEST(SupernodalSolve, TheTwoThreadSplitCutsTheTreeIntoIndependentSubtrees) {
+  const SparseMatrix A = shifted(icosphere(5));  // 10,242 unknowns: above the split threshold
+  const SparseCholesky factor(A);
+  const SupernodalFactor& f = factor.supernodal();
+  ASSERT_NE(f.split, nullptr);
+  const SupernodalSplit& split = *f.split;
+  EXPECT_GE(split.parallel_fraction, 0.6);
+  EXPECT_LE(split.parallel_fraction, 1.0);
+  // Every supernode is in exactly one group range or top range.
+  std::vector<int> owner(f.supernodes, -1);
+  const auto mark = [&](const std::vector<std::pair<int64_t, int64_t>>& ranges, int who) {
+    for (const auto& [s0, s1] : ranges)
+      for (int64_t s = s0; s < s1; ++s) {
+        EXPECT_EQ(owner[s], -1) << "supernode " << s << " listed twice";
+        owner[s] = who;
+      }
+  };
+  mark(split.groups[0], 0);
+  mark(split.groups[1], 1);
+  mark(split.top, 2);
+  ASSERT_FALSE(split.groups[0].empty());
+  ASSERT_FALSE(split.groups[1].empty());
+  for (int64_t s = 0; s < f.supernodes; ++s) ASSERT_NE(owner[s], -1) << "supernode " << s << " not listed";
+  // A group's supernodes only update rows of their own group or of the top, and the top comes
+  // after both groups in the elimination order.
+  std::vector<int64_t> super_of(f.n);
+  for (int64_t s = 0; s < f.supernodes; ++s)
+    for (int64_t c = f.first_column[s]; c < f.first_column[s + 1]; ++c) super_of[c] = s;
+  for (int64_t s = 0; s < f.supernodes; ++s) {
+    for (int64_t p = f.row_start[s]; p < f.row_start[s + 1]; ++p) {
+      const int64_t t = super_of[f.rows[p]];
+      if (owner[s] == 2) {
+        EXPECT_EQ(owner[t], 2);
+      } else {
+        EXPECT_TRUE(owner[t] == owner[s] || owner[t] == 2) << s << " -> " << t;
+      }
+    }
+  }
+}
+
+TEST(SupernodalSolve, TwoThreadsOnTheTreeMatchOneThread) {
+  const SparseMatrix A = shifted(icosphere(5));
+  const SparseCholesky factor(A);
+  for (int m : {1, 8, 24}) {
+    SCOPED_TRACE(m);
+    const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), m);
+    Eigen::MatrixXd one(A.rows(), m), two(A.rows(), m);
+    supernodalSolve(factor.supernodal(), B, one, 1);
+    supernodalSolve(factor.supernodal(), B, two, 2);
+    EXPECT_LT((one - two).cwiseAbs().maxCoeff(), 1e-13 * one.cwiseAbs().maxCoeff());
+    EXPECT_LT((A * two - B).cwiseAbs().maxCoeff(), 1e-11 * B.cwiseAbs().maxCoeff() * A.diagonal().maxCoeff());
+  }
+}
+
+TEST(SupernodalSolve, TheSplitSolveIsRightInsideAnotherParallelRegion) {
+  // Nested parallelism is off by default: the inner team then has one thread, which must take
+  // both groups.
+  const SparseMatrix A = shifted(icosphere(5));
+  const SparseCholesky factor(A);
+  const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), 8);
+  Eigen::MatrixXd expected(A.rows(), 8);
+  supernodalSolve(factor.supernodal(), B, expected, 1);
+  std::vector<Eigen::MatrixXd> results(2, Eigen::MatrixXd(A.rows(), 8));
+#pragma omp parallel for num_threads(2)
+  for (int t = 0; t < 2; ++t) supernodalSolve(factor.supernodal(), B, results[t], 2);
+  for (const auto& X : results) EXPECT_LT((X - expected).cwiseAbs().maxCoeff(), 1e-13 * expected.cwiseAbs().maxCoeff());
+}
+
 TEST(SupernodalSolve, RefusesMoreThan64ColumnsAndMismatchedShapes) {
   SupernodalFactor empty;
   empty.n = 4;
