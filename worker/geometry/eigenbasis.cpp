@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <memory>
 #include <random>
 #include <string>
 
@@ -148,9 +147,8 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     // in the thread's retained scratch buffer.
     const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
     Eigen::Index capacity = std::min<Eigen::Index>(max_columns, (4 * k + 4 * b + b - 1) / b * b);
-    auto storage =
-        std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
-    Eigen::Map<Eigen::MatrixXd> Q(storage->data(), n, capacity);
+    ScratchBuffer storage(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
+    Eigen::Map<Eigen::MatrixXd> Q(storage.data(), n, capacity);
     Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
     {
       Eigen::MatrixXd W = randomBlock(n, b, rng), R;
@@ -185,11 +183,10 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       }
       if (capacity < (j + 2) * b) {
         capacity = std::min<Eigen::Index>(max_columns, (capacity * 3 / 2 + b - 1) / b * b);
-        auto grown = std::make_unique<ScratchBuffer>(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity,
-                                                     kRetainedBasisBytes);
-        std::memcpy(grown->data(), storage->data(), sizeof(double) * n * (j + 1) * b);
-        storage = std::move(grown);
-        new (&Q) Eigen::Map<Eigen::MatrixXd>(storage->data(), n, capacity);  // Eigen's way to re-point a Map
+        ScratchBuffer grown(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
+        std::memcpy(grown.data(), storage.data(), sizeof(double) * n * (j + 1) * b);
+        storage.swap(grown);  // the smaller buffer goes back to the thread's slot with `grown`
+        new (&Q) Eigen::Map<Eigen::MatrixXd>(storage.data(), n, capacity);  // Eigen's way to re-point a Map
         T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity, capacity));
       }
       Q.middleCols((j + 1) * b, b) = W;
@@ -222,8 +219,9 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       };
       const bool last = j + 1 == max_blocks;
       const int64_t probe = std::min<int64_t>(k, kProbePairs);
-      double worst = expect_convergence || last ? 0.0 : worstResidual(probe);
-      const bool full = expect_convergence || last || probe == k || worst <= options.tolerance;
+      const bool probing = !expect_convergence && !last && probe < k;
+      double worst = probing ? worstResidual(probe) : 0.0;
+      const bool full = !probing || worst <= options.tolerance;
       if (full) worst = worstResidual(k);
       out.max_residual = worst;
 

@@ -96,10 +96,10 @@ SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOption
   v.value_start = static_cast<const int*>(L->px);
   v.rows = static_cast<const int*>(L->s);
   v.values = static_cast<const double*>(L->x);
-  v.permutation = static_cast<const int*>(L->Perm);
+  const int* permutation = static_cast<const int*>(L->Perm);
   impl_->inverse_permutation.resize(static_cast<size_t>(n_));
   for (int64_t k = 0; k < n_; ++k)
-    impl_->inverse_permutation[static_cast<size_t>(v.permutation[k])] = static_cast<int>(k);
+    impl_->inverse_permutation[static_cast<size_t>(permutation[k])] = static_cast<int>(k);
   v.inverse_permutation = impl_->inverse_permutation.data();
   impl_->split = splitForTwoThreads(v);
   if (factor_nonzeros_ >= kSplitMinimumNonzeros && impl_->split.parallel_fraction >= 0.6) v.split = &impl_->split;
@@ -123,30 +123,29 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   const int64_t m = B.cols();
   Eigen::MatrixXd X(n_, m);
   if (m == 0) return X;
-  // Columns are split evenly over the threads in chunks of at most solve_chunk (a multiple of the
-  // kernel's 8 lanes); 8 columns or fewer run on the calling thread.
+  // Columns are split evenly over the threads in chunks of at most solve_chunk, at least 8 columns
+  // (the kernel's lanes) each.
   const int max_threads = std::max(1, options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads());
   const int64_t limit = std::clamp<int64_t>(options_.solve_chunk, 1, kSupernodalSolveMaxColumns);
   const int64_t per_thread = std::max<int64_t>(8, (m + max_threads - 1) / max_threads);
   const int64_t chunk = std::min(limit, per_thread);
   const int64_t chunks = (m + chunk - 1) / chunk;
   const int threads = static_cast<int>(std::min<int64_t>(chunks, max_threads));
-  const SupernodalFactor& view = impl_->view;
+  // A single chunk shares the elimination tree between the threads instead.
+  const int tree_threads = chunks == 1 ? std::min(max_threads, 2) : 1;
+  const auto solveChunk = [&](int64_t c) {
+    const int64_t first = c * chunk, width = std::min(chunk, m - first);
+    supernodalSolve(impl_->view, B.middleCols(first, width), X.middleCols(first, width), tree_threads);
+  };
   if (threads == 1) {
-    // One chunk: the threads share the elimination tree instead.
-    const int tree_threads = chunks == 1 ? std::min(max_threads, 2) : 1;
-    for (int64_t first = 0; first < m; first += chunk) {
-      const int64_t width = std::min(chunk, m - first);
-      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width), tree_threads);
-    }
+    for (int64_t c = 0; c < chunks; ++c) solveChunk(c);
     return X;
   }
   std::exception_ptr error;  // an allocation failure must not escape the parallel region
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
   for (int64_t c = 0; c < chunks; ++c) {
-    const int64_t first = c * chunk, width = std::min(chunk, m - first);
     try {
-      supernodalSolve(view, B.middleCols(first, width), X.middleCols(first, width));
+      solveChunk(c);
     } catch (...) {
 #pragma omp critical
       error = std::current_exception();

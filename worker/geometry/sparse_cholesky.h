@@ -2,7 +2,8 @@
 //
 // The factor is computed once (fill-reducing ordering chosen by CHOLMOD: AMD or METIS); solves
 // take any number of right-hand sides at once and run through supernodal_solve.h's kernel, split
-// by columns over the threads. Concurrent solves on one object are safe (the factor is read-only).
+// by columns over the threads, or along the elimination tree when the block is one chunk.
+// Concurrent solves on one object are safe (the factor is read-only).
 #pragma once
 
 #include <Eigen/Core>
@@ -20,7 +21,7 @@ struct SparseCholeskyOptions {
   // Threads that solve column chunks in parallel (0: the OpenMP default).
   int solve_threads = 0;
   // Most right-hand sides per chunk (at most 64). Wider chunks reuse each factor entry for more
-  // columns; the columns are split evenly over the threads, and 8 or fewer stay on one thread.
+  // columns; the columns are split evenly over the threads, and a block of 8 or fewer is one chunk.
   int solve_chunk = 64;
 };
 

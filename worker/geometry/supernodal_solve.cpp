@@ -144,11 +144,13 @@ void solveSplit(int V, const SupernodalFactor& f, Lanes* y, Lanes* second) {
   for (const auto& [s0, s1] : split.groups[1])
     std::memcpy(columnsOf(f, second, s0, V), columnsOf(f, y, s0, V), bytesOf(f, s0, s1, V));
   for (const auto& [s0, s1] : split.top) std::memset(columnsOf(f, second, s0, V), 0, bytesOf(f, s0, s1, V));
-    // Inside another parallel region the team may have one thread: it then takes both groups.
 #pragma omp parallel num_threads(2)
-  for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
-    Lanes* target = g == 0 ? y : second;
-    for (const auto& [s0, s1] : split.groups[g]) forwardRange(V, f, target, s0, s1);
+  {
+    // Inside another parallel region the team may have one thread: it then takes both groups.
+    for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
+      Lanes* target = g == 0 ? y : second;
+      for (const auto& [s0, s1] : split.groups[g]) forwardRange(V, f, target, s0, s1);
+    }
   }
   for (const auto& [s0, s1] : split.groups[1])
     std::memcpy(columnsOf(f, y, s0, V), columnsOf(f, second, s0, V), bytesOf(f, s0, s1, V));

@@ -22,8 +22,7 @@ struct SupernodalSplit;
 // first_column[s] .. first_column[s + 1] - 1 of L; its row pattern is rows[row_start[s] ..
 // row_start[s + 1]), the supernode's own columns first and in order, then the rows below; its
 // values are column-major (leading dimension: the pattern's length) from values[value_start[s]],
-// the upper triangle of the diagonal block unused. Row/column k of P A P^T is row/column
-// permutation[k] of A.
+// the upper triangle of the diagonal block unused. P is CHOLMOD's fill-reducing permutation.
 struct SupernodalFactor {
   int64_t n = 0;
   int64_t supernodes = 0;
@@ -32,7 +31,6 @@ struct SupernodalFactor {
   const int* value_start = nullptr;          // supernodes + 1
   const int* rows = nullptr;                 // row_start[supernodes]
   const double* values = nullptr;            // value_start[supernodes]
-  const int* permutation = nullptr;          // n
   const int* inverse_permutation = nullptr;  // n: row i of A is row inverse_permutation[i] of P A P^T
   const SupernodalSplit* split = nullptr;    // optional, for two-thread solves
 };
