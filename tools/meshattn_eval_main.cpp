@@ -305,7 +305,11 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
         train::loadCharacter((fs::path(o.data) / c.data.character).string());
     if (!character.ok()) throw Failure{std::string(character.status().message())};
     double full_mean = NAN;
-    for (bool partial : {false, true}) {
+    for (const train::PartialCut cut :
+         {train::PartialCut::kNone, train::PartialCut::kRandomFaces, train::PartialCut::kPatches}) {
+      const bool partial = cut != train::PartialCut::kNone;
+      // Dumps and rows: "full", "partial" (the seed's random faces), "patches".
+      const std::string kind = !partial ? "full" : cut == train::PartialCut::kRandomFaces ? "partial" : "patches";
       train::CorrespondenceDatasetOptions d;
       d.sampling.train = 0;
       d.sampling.validation = 0;
@@ -313,7 +317,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
       d.sampling.seed = c.data.seed + 1000;  // pairs of their own: not the training instances
       d.sampling.pose.max_angle_radians = c.data.max_angle_degrees * M_PI / 180.0;
       d.sampling.vary_shape = c.data.vary_shape;
-      d.partial = partial;
+      d.partial = cut;
       d.max_removed = 0.3;
       absl::StatusOr<train::CorrespondenceDataset> data = train::buildCorrespondenceDataset(*character, d, o.cache);
       if (!data.ok()) throw Failure{std::string(data.status().message())};
@@ -324,7 +328,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
       model->eval();
       for (size_t k = 0; k < data->pairs.size(); ++k) {
         const train::CorrespondencePair& p = data->pairs[k];
-        ev.bar().update(partial ? "partial pairs" : "full pairs", double(k) / double(data->pairs.size()));
+        ev.bar().update(kind + " pairs", double(k) / double(data->pairs.size()));
         const train::PreparedMesh a = train::prepareMesh(p.a, c.model, c.training.operator_eigenpairs);
         const train::PreparedMesh b = train::prepareMesh(p.b, c.model, c.training.operator_eigenpairs);
         const auto start = std::chrono::steady_clock::now();
@@ -346,28 +350,34 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
           json j = {
               {"model", name},
               {"partial", partial},
+              {"cut", train::toString(cut)},
               {"A", {{"V", matrixJson(p.a.V)}, {"F", matrixJson(p.a.F.cast<double>())}, {"rest", matrixJson(ca)}}},
               {"B", {{"V", matrixJson(p.b.V)}, {"F", matrixJson(p.b.F.cast<double>())}, {"rest", matrixJson(cb)}}},
               {"match", match},
               {"error", matrixJson(e)}};
-          writeDump(o, absl::StrCat(name, "-correspondence-", partial ? "partial" : "full"), j);
+          writeDump(o, absl::StrCat(name, "-correspondence-", kind), j);
         }
       }
       std::sort(all.begin(), all.end());
       const double mean = std::accumulate(all.begin(), all.end(), 0.0) / double(all.size());
       if (!partial) full_mean = mean;
-      t.rows.push_back({absl::StrCat(name, partial ? ", partial" : ", full"),
-                        {mean, all[all.size() / 2], 100.0 * removed / double(data->pairs.size()),
-                         1000.0 * seconds / double(data->pairs.size())}});
+      t.rows.push_back(
+          {absl::StrCat(name, !partial ? ", full" : absl::StrCat(", partial (", train::toString(cut), ")")),
+           {mean, all[all.size() / 2], 100.0 * removed / double(data->pairs.size()),
+            1000.0 * seconds / double(data->pairs.size())}});
       if (partial) {
-        t.notes.push_back(absl::StrFormat("%s: partial / full mean error = %.2f.", name, mean / full_mean));
+        t.notes.push_back(absl::StrFormat("%s: partial (%s) / full mean error = %.2f.", name, train::toString(cut),
+                                          mean / full_mean));
       }
     }
   }
   t.notes.push_back(
-      "Pairs of held-out posed, shape-varied, randomly re-triangulated instances; the query B is partial in the second "
-      "row (random patches, 0 to 30% of the faces, one component kept). Error: geodesic distance on A's full surface "
-      "from the true point, divided by sqrt(area). Time: both forward passes and the search.");
+      "Pairs of held-out posed, shape-varied, randomly re-triangulated instances. The query B is whole in the first "
+      "row "
+      "and partial in the others, 0 to 30% of its faces removed and its largest component kept: \"random faces\" "
+      "removes a uniform random sample of the faces (the seed's protocol: many small holes), \"patches\" removes "
+      "geodesic balls (whole regions missing, a harder case). Error: geodesic distance on A's full surface from the "
+      "true point, divided by sqrt(area). Time: both forward passes and the search.");
   return t;
 }
 

@@ -20,7 +20,7 @@ std::string cacheKey(const SkinnedCharacter& c, const CorrespondenceDatasetOptio
   cache::Sha256 h;
   h.update(kMagic, sizeof kMagic);
   hashInstanceInputs(h, c, o.sampling);
-  h.updateValue(o.partial);
+  h.updateValue(int32_t(o.partial));
   h.updateValue(o.max_removed);
   return cache::toHex(h.finish());
 }
@@ -88,7 +88,7 @@ std::optional<CorrespondenceDataset> deserialize(std::string_view bytes) {
   return d;
 }
 
-// The template points of a partial mesh cut from `remeshed`: removePatches keeps vertices, so
+// The template points of a partial mesh cut from `remeshed`: the cuts keep vertices, so
 // each partial vertex is a vertex of `remeshed` (a one-hot point), whose template point it takes.
 std::vector<SurfacePoint> composePartial(const Retriangulation& remeshed, const Retriangulation& partial) {
   std::vector<SurfacePoint> out;
@@ -99,6 +99,18 @@ std::vector<SurfacePoint> composePartial(const Retriangulation& remeshed, const 
 }
 
 }  // namespace
+
+const char* toString(PartialCut cut) {
+  switch (cut) {
+    case PartialCut::kNone:
+      return "none";
+    case PartialCut::kRandomFaces:
+      return "random faces";
+    case PartialCut::kPatches:
+      return "patches";
+  }
+  return "?";
+}
 
 std::vector<const CorrespondencePair*> CorrespondenceDataset::split(Split s) const {
   std::vector<const CorrespondencePair*> out;
@@ -147,8 +159,9 @@ absl::StatusOr<CorrespondenceDataset> buildCorrespondenceDataset(const SkinnedCh
     p.a = ra.mesh;
     p.a_points = ra.source;
     p.a_surface = *va;
-    if (o.partial) {
-      const Retriangulation cut = removePatches(rb.mesh, fraction, seed_cut);
+    if (o.partial != PartialCut::kNone) {
+      const Retriangulation cut = o.partial == PartialCut::kPatches ? removePatches(rb.mesh, fraction, seed_cut)
+                                                                    : removeRandomFaces(rb.mesh, fraction, seed_cut);
       p.b = cut.mesh;
       p.b_points = composePartial(rb, cut);
       p.removed_fraction = 1.0 - double(cut.mesh.numFaces()) / double(rb.mesh.numFaces());

@@ -7,7 +7,7 @@
 // predicted match is the geodesic distance on A's full surface (the posed, shape-varied template
 // before re-triangulation), normalised by the square root of that surface's area. Pair i draws A's and B's instances
 // from its own stream (instance_sampling.h), so the splits never share a pose or a shape; `partial` only removes
-// patches from B, so the full and the partial dataset built from one seed hold the same instances.
+// faces from B, so the full and the partial datasets built from one seed hold the same instances.
 #pragma once
 
 #include <string>
@@ -20,10 +20,18 @@
 
 namespace meshattn::train {
 
+// How B is made partial.
+enum class PartialCut {
+  kNone,         // B is whole
+  kRandomFaces,  // a uniform random sample of the faces removed (the seed's protocol): many small holes
+  kPatches,      // random geodesic-ball patches removed: whole regions (a fingertip, a side) missing
+};
+const char* toString(PartialCut cut);
+
 struct CorrespondenceDatasetOptions {
   InstanceSampling sampling;  // one pair per instance index
-  bool partial = false;       // remove random patches from B
-  double max_removed = 0.3;   // removed fraction of B's faces, uniform in [0, max_removed]
+  PartialCut partial = PartialCut::kNone;
+  double max_removed = 0.3;  // removed fraction of B's faces, uniform in [0, max_removed]
 };
 
 struct CorrespondencePair {

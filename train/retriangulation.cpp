@@ -9,6 +9,7 @@
 #include <map>
 #include <optional>
 #include <random>
+#include <stdexcept>
 
 #include "absl/strings/str_cat.h"
 #include "worker/geometry/connected_components.h"
@@ -79,6 +80,24 @@ SurfaceMesh assemble(const std::vector<Eigen::RowVector3d>& V, const std::vector
   for (size_t f = 0; f < F.size(); ++f)
     for (int c = 0; c < 3; ++c) m.F(Eigen::Index(f), c) = F[f][size_t(c)];
   return m;
+}
+
+// The faces of `s` flagged in `keep` (#F), unreferenced vertices dropped; each kept vertex keeps
+// its place, so its point is the source vertex itself.
+Retriangulation keptFaces(const SurfaceMesh& s, const std::vector<char>& keep) {
+  SurfaceMesh piece;
+  piece.V = s.V;
+  std::vector<int32_t> kept;
+  for (int32_t f = 0; f < s.numFaces(); ++f)
+    if (keep[size_t(f)]) kept.push_back(f);
+  piece.F.resize(Eigen::Index(kept.size()), 3);
+  for (size_t i = 0; i < kept.size(); ++i) piece.F.row(Eigen::Index(i)) = s.F.row(kept[i]);
+  const geometry::LoadedMesh clean = geometry::cleanMesh(piece, {});
+  const Retriangulation all = identity(s);
+  Retriangulation out;
+  out.mesh = clean.mesh;
+  for (int64_t src : clean.source_vertex) out.source.push_back(all.source[size_t(src)]);
+  return out;
 }
 
 }  // namespace
@@ -358,19 +377,42 @@ Retriangulation removePatches(const SurfaceMesh& s, double remove_fraction, uint
   int64_t best = 0, best_size = -1;
   for (const auto& [root, n] : sizes)
     if (n > best_size) best = root, best_size = n;
-  SurfaceMesh piece;
-  piece.V = s.V;
-  std::vector<int32_t> kept;
+  std::vector<char> keep(static_cast<size_t>(nf), 0);
+  for (int32_t f = 0; f < nf; ++f) keep[size_t(f)] = !removed[size_t(f)] && sets.find(f) == best;
+  return keptFaces(s, keep);
+}
+
+Retriangulation removeRandomFaces(const SurfaceMesh& s, double remove_fraction, uint64_t seed) {
+  if (!(remove_fraction >= 0.0 && remove_fraction < 1.0)) {
+    throw std::invalid_argument(absl::StrCat("removeRandomFaces: fraction ", remove_fraction, " is outside [0, 1)"));
+  }
+  std::mt19937_64 rng(seed);
+  const int64_t nf = s.numFaces();
+  const int64_t target = std::clamp<int64_t>(std::llround(remove_fraction * double(nf)), 0, nf);
+  std::vector<int32_t> order(static_cast<size_t>(nf));
+  for (int32_t f = 0; f < nf; ++f) order[size_t(f)] = f;
+  // Partial Fisher-Yates: the first `target` entries are a uniform sample without replacement.
+  for (int64_t i = 0; i < target; ++i) {
+    const int64_t j = std::uniform_int_distribution<int64_t>(i, nf - 1)(rng);
+    std::swap(order[size_t(i)], order[size_t(j)]);
+  }
+  std::vector<char> keep(static_cast<size_t>(nf), 1);
+  for (int64_t i = 0; i < target; ++i) keep[size_t(order[size_t(i)])] = 0;
+  // Largest component of what remains, by shared vertices (geometry::vertexComponents' notion).
+  geometry::DisjointSets sets(s.numVertices());
+  for (int32_t f = 0; f < nf; ++f) {
+    if (!keep[size_t(f)]) continue;
+    sets.unite(s.F(f, 0), s.F(f, 1));
+    sets.unite(s.F(f, 0), s.F(f, 2));
+  }
+  std::map<int64_t, int64_t> sizes;
   for (int32_t f = 0; f < nf; ++f)
-    if (!removed[size_t(f)] && sets.find(f) == best) kept.push_back(f);
-  piece.F.resize(Eigen::Index(kept.size()), 3);
-  for (size_t i = 0; i < kept.size(); ++i) piece.F.row(Eigen::Index(i)) = s.F.row(kept[i]);
-  const geometry::LoadedMesh clean = geometry::cleanMesh(piece, {});
-  const Retriangulation all = identity(s);
-  Retriangulation out;
-  out.mesh = clean.mesh;
-  for (int64_t src : clean.source_vertex) out.source.push_back(all.source[size_t(src)]);
-  return out;
+    if (keep[size_t(f)]) ++sizes[sets.find(s.F(f, 0))];
+  int64_t best = -1, best_size = 0;
+  for (const auto& [root, n] : sizes)
+    if (n > best_size) best = root, best_size = n;
+  for (int32_t f = 0; f < nf; ++f) keep[size_t(f)] = keep[size_t(f)] && sets.find(s.F(f, 0)) == best;
+  return keptFaces(s, keep);
 }
 
 }  // namespace meshattn::train

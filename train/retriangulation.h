@@ -9,7 +9,9 @@
 // - variableDensity: one half (by the first principal axis) coarsened, the other split;
 // - randomRemesh: random interior edge flips (vertices stay source vertices) plus random splits;
 // - removePatches: random geodesic-ball patches removed up to a fraction of the faces, the
-//   largest remaining component kept (partial shapes).
+//   largest remaining component kept (partial shapes with whole regions missing);
+// - removeRandomFaces: a uniform random sample of the faces removed, the largest remaining
+//   component (by shared vertices) kept (the seed's partial shapes: many small holes).
 // All are deterministic from their seed. Inputs must be edge-manifold (coarsen, flips).
 #pragma once
 
@@ -57,5 +59,10 @@ absl::StatusOr<Retriangulation> variableDensity(const geometry::SurfaceMesh& sou
 Retriangulation randomRemesh(const geometry::SurfaceMesh& source, uint64_t seed, double flip_fraction = 0.3,
                              double split_fraction = 0.2);
 Retriangulation removePatches(const geometry::SurfaceMesh& source, double remove_fraction, uint64_t seed);
+// Removes round(remove_fraction * #F) faces drawn uniformly without replacement, then keeps the
+// largest component of the rest. Faces that only share a vertex stay connected, so the result
+// may have non-manifold vertices (as a scan with dropouts does), but no non-manifold edges.
+// Throws std::invalid_argument unless remove_fraction is in [0, 1).
+Retriangulation removeRandomFaces(const geometry::SurfaceMesh& source, double remove_fraction, uint64_t seed);
 
 }  // namespace meshattn::train

@@ -14,7 +14,7 @@ namespace {
 
 using testing::hand;
 
-CorrespondenceDatasetOptions small(bool partial) {
+CorrespondenceDatasetOptions small(PartialCut partial) {
   CorrespondenceDatasetOptions o;
   o.sampling.train = 2;
   o.sampling.validation = 1;
@@ -24,7 +24,7 @@ CorrespondenceDatasetOptions small(bool partial) {
 }
 
 TEST(CorrespondenceDataset, PointsOfBothMeshesLieOnTheirPosedSurfaces) {
-  const CorrespondenceDataset d = *buildCorrespondenceDataset(hand(), small(false));
+  const CorrespondenceDataset d = *buildCorrespondenceDataset(hand(), small(PartialCut::kNone));
   ASSERT_EQ(d.pairs.size(), 6u);
   for (const CorrespondencePair& p : d.pairs) {
     ASSERT_EQ(p.b_points.size(), size_t(p.b.numVertices()));
@@ -38,28 +38,32 @@ TEST(CorrespondenceDataset, PointsOfBothMeshesLieOnTheirPosedSurfaces) {
 }
 
 TEST(CorrespondenceDataset, PartialPairsKeepTheFullPairsInstancesAndRemoveUpToTheBound) {
-  const CorrespondenceDataset full = *buildCorrespondenceDataset(hand(), small(false));
-  const CorrespondenceDataset partial = *buildCorrespondenceDataset(hand(), small(true));
-  ASSERT_EQ(full.pairs.size(), partial.pairs.size());
-  for (size_t i = 0; i < full.pairs.size(); ++i) {
-    const CorrespondencePair &f = full.pairs[i], &p = partial.pairs[i];
-    EXPECT_EQ(f.a.V, p.a.V);
-    EXPECT_EQ(f.a_surface, p.a_surface);
-    EXPECT_EQ(f.a.F, p.a.F);
-    EXPECT_GE(p.removed_fraction, 0.0);
-    EXPECT_LE(p.removed_fraction, 0.3 + 0.05);
-    EXPECT_LE(p.b.numVertices(), f.b.numVertices());
-    // B's partial vertices are vertices of the full B, with their points.
-    std::set<std::pair<int32_t, double>> full_points;
-    for (const SurfacePoint& q : f.b_points) full_points.insert({q.face, q.barycentric(0)});
-    for (const SurfacePoint& q : p.b_points) EXPECT_TRUE(full_points.count({q.face, q.barycentric(0)}));
-    EXPECT_EQ(geometry::vertexComponents(p.b.F, p.b.numVertices()).count, 1);  // one component kept
+  const CorrespondenceDataset full = *buildCorrespondenceDataset(hand(), small(PartialCut::kNone));
+  for (const PartialCut cut : {PartialCut::kRandomFaces, PartialCut::kPatches}) {
+    SCOPED_TRACE(toString(cut));
+    const CorrespondenceDataset partial = *buildCorrespondenceDataset(hand(), small(cut));
+    ASSERT_EQ(full.pairs.size(), partial.pairs.size());
+    for (size_t i = 0; i < full.pairs.size(); ++i) {
+      const CorrespondencePair &f = full.pairs[i], &p = partial.pairs[i];
+      EXPECT_EQ(f.a.V, p.a.V);
+      EXPECT_EQ(f.a_surface, p.a_surface);
+      EXPECT_EQ(f.a.F, p.a.F);
+      EXPECT_GE(p.removed_fraction, 0.0);
+      EXPECT_LE(p.removed_fraction, 0.3 + 0.05);
+      EXPECT_LE(p.b.numVertices(), f.b.numVertices());
+      // B's partial vertices are vertices of the full B, with their points.
+      std::set<std::pair<int32_t, double>> full_points;
+      for (const SurfacePoint& q : f.b_points) full_points.insert({q.face, q.barycentric(0)});
+      for (const SurfacePoint& q : p.b_points) EXPECT_TRUE(full_points.count({q.face, q.barycentric(0)}));
+      EXPECT_EQ(geometry::vertexComponents(p.b.F, p.b.numVertices()).count, 1);  // one component kept
+      EXPECT_LT(p.b.numFaces(), f.b.numFaces());                                 // the draws here all remove some faces
+    }
   }
 }
 
 TEST(CorrespondenceDataset, IsDeterministic) {
-  const CorrespondenceDataset a = *buildCorrespondenceDataset(hand(), small(true));
-  const CorrespondenceDataset b = *buildCorrespondenceDataset(hand(), small(true));
+  const CorrespondenceDataset a = *buildCorrespondenceDataset(hand(), small(PartialCut::kPatches));
+  const CorrespondenceDataset b = *buildCorrespondenceDataset(hand(), small(PartialCut::kPatches));
   for (size_t i = 0; i < a.pairs.size(); ++i) {
     EXPECT_EQ(a.pairs[i].a.V, b.pairs[i].a.V);
     EXPECT_EQ(a.pairs[i].b.F, b.pairs[i].b.F);
@@ -68,7 +72,7 @@ TEST(CorrespondenceDataset, IsDeterministic) {
 
 TEST(GeodesicErrors, TheTrueMapHasZeroErrorAndAKnownMapOnAPlaneItsEuclideanError) {
   // The true map: every vertex of B matched with its own true point.
-  const CorrespondenceDataset d = *buildCorrespondenceDataset(hand(), small(false));
+  const CorrespondenceDataset d = *buildCorrespondenceDataset(hand(), small(PartialCut::kNone));
   const CorrespondencePair& p = d.pairs[0];
   const geometry::SurfaceMesh a_full{p.a_surface, d.template_faces};
   const Eigen::VectorXd zero = geodesicErrors(a_full, p.b_points, p.b_points);

@@ -5,6 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
+#include <set>
+
 #include "tests/test_meshes.h"
 #include "worker/geometry/eigenbasis.h"
 #include "worker/geometry/mesh_validation.h"
@@ -62,6 +65,52 @@ TEST(Retriangulation, EveryKindMapsBackOntoTheSource) {
       EXPECT_GE(partial.mesh.numFaces(), int64_t(double(s.numFaces()) * (1.0 - fraction) * 0.5)) << name;
     }
   }
+}
+
+TEST(Retriangulation, RandomFaceRemovalTakesTheExactCountAndKeepsOneComponent) {
+  for (const auto& [name, s] : closedMeshes()) {
+    for (double fraction : {0.0, 0.1, 0.3}) {
+      const Retriangulation partial = removeRandomFaces(s, fraction, 5);
+      const std::string what = name + " random faces " + std::to_string(fraction);
+      ASSERT_EQ(int64_t(partial.source.size()), partial.mesh.numVertices()) << what;
+      for (size_t i = 0; i < partial.source.size(); ++i) {
+        EXPECT_LT((evaluate(s, partial.source[i]) - partial.mesh.V.row(Eigen::Index(i))).norm(), 1e-12) << what;
+      }
+      const geometry::ValidationReport rep = geometry::validateMesh(partial.mesh);
+      EXPECT_EQ(rep.connected_components, 1) << what;
+      EXPECT_EQ(rep.non_manifold_edges, 0) << what;
+      const int64_t removed = std::llround(fraction * double(s.numFaces()));
+      // Exactly `removed` faces drawn; the largest component holds nearly all of the rest.
+      EXPECT_LE(partial.mesh.numFaces(), s.numFaces() - removed) << what;
+      EXPECT_GE(partial.mesh.numFaces(), int64_t(0.95 * double(s.numFaces() - removed))) << what;
+      if (fraction == 0.0) {
+        EXPECT_EQ(partial.mesh.F, s.F) << what;
+      }
+    }
+  }
+  const SurfaceMesh s = testing::uvSphere(12, 16);
+  // Uniform: over many seeds every face is removed about as often as the fraction says.
+  std::vector<int> hits(size_t(s.numFaces()), 0);
+  const int trials = 400;
+  for (int seed = 0; seed < trials; ++seed) {
+    const Retriangulation r = removeRandomFaces(s, 0.25, uint64_t(seed));
+    std::set<std::array<int32_t, 3>> kept;
+    for (int64_t f = 0; f < r.mesh.numFaces(); ++f) {
+      std::array<int32_t, 3> corners;
+      for (int c = 0; c < 3; ++c) corners[size_t(c)] = nearestSourceVertex(s, r.source[size_t(r.mesh.F(f, c))]);
+      kept.insert(corners);
+    }
+    for (int64_t f = 0; f < s.numFaces(); ++f)
+      if (!kept.count({s.F(f, 0), s.F(f, 1), s.F(f, 2)})) ++hits[size_t(f)];
+  }
+  for (int h : hits) {
+    EXPECT_GT(h, trials * 0.25 * 0.6);  // 100 expected; a binomial s.d. of 8.7
+    EXPECT_LT(h, trials * 0.25 * 1.4 + 10);
+  }
+  EXPECT_EQ(removeRandomFaces(s, 0.2, 9).mesh.F, removeRandomFaces(s, 0.2, 9).mesh.F);
+  EXPECT_NE(removeRandomFaces(s, 0.2, 9).mesh.F, removeRandomFaces(s, 0.2, 10).mesh.F);
+  EXPECT_THROW(removeRandomFaces(s, 1.0, 1), std::invalid_argument);
+  EXPECT_THROW(removeRandomFaces(s, -0.1, 1), std::invalid_argument);
 }
 
 TEST(Retriangulation, VariableDensityIsCoarseOnOneSideAndFineOnTheOther) {
