@@ -305,11 +305,11 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
         train::loadCharacter((fs::path(o.data) / c.data.character).string());
     if (!character.ok()) throw Failure{std::string(character.status().message())};
     double full_mean = NAN;
-    for (const train::PartialCut cut :
-         {train::PartialCut::kNone, train::PartialCut::kRandomFaces, train::PartialCut::kPatches}) {
+    // Each cut with the name of its dumps: "partial" is the seed's protocol.
+    for (const auto& [cut, kind] : {std::pair<train::PartialCut, std::string>{train::PartialCut::kNone, "full"},
+                                    {train::PartialCut::kRandomFaces, "partial"},
+                                    {train::PartialCut::kPatches, "patches"}}) {
       const bool partial = cut != train::PartialCut::kNone;
-      // Dumps and rows: "full", "partial" (the seed's random faces), "patches".
-      const std::string kind = !partial ? "full" : cut == train::PartialCut::kRandomFaces ? "partial" : "patches";
       train::CorrespondenceDatasetOptions d;
       d.sampling.train = 0;
       d.sampling.validation = 0;
@@ -373,8 +373,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
   }
   t.notes.push_back(
       "Pairs of held-out posed, shape-varied, randomly re-triangulated instances. The query B is whole in the first "
-      "row "
-      "and partial in the others, 0 to 30% of its faces removed and its largest component kept: \"random faces\" "
+      "row and partial in the others, 0 to 30% of its faces removed and its largest component kept: \"random faces\" "
       "removes a uniform random sample of the faces (the seed's protocol: many small holes), \"patches\" removes "
       "geodesic balls (whole regions missing, a harder case). Error: geodesic distance on A's full surface from the "
       "true point, divided by sqrt(area). Time: both forward passes and the search.");

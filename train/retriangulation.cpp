@@ -82,6 +82,19 @@ SurfaceMesh assemble(const std::vector<Eigen::RowVector3d>& V, const std::vector
   return m;
 }
 
+// Clears `keep` (#F) outside the group holding the most kept faces; `group(f)` names a face's
+// group (a component root). Ties go to the smallest group name.
+template <typename Group>
+void keepLargestGroup(std::vector<char>* keep, Group&& group) {
+  std::map<int64_t, int64_t> sizes;
+  for (int32_t f = 0; f < int32_t(keep->size()); ++f)
+    if ((*keep)[size_t(f)]) ++sizes[group(f)];
+  int64_t best = 0, best_size = 0;
+  for (const auto& [root, n] : sizes)
+    if (n > best_size) best = root, best_size = n;
+  for (int32_t f = 0; f < int32_t(keep->size()); ++f) (*keep)[size_t(f)] = (*keep)[size_t(f)] && group(f) == best;
+}
+
 // The faces of `s` flagged in `keep` (#F), unreferenced vertices dropped; each kept vertex keeps
 // its place, so its point is the source vertex itself.
 Retriangulation keptFaces(const SurfaceMesh& s, const std::vector<char>& keep) {
@@ -371,14 +384,9 @@ Retriangulation removePatches(const SurfaceMesh& s, double remove_fraction, uint
   for (int32_t f = 0; f < nf; ++f)
     for (int32_t g : adjacent[size_t(f)])
       if (!removed[size_t(f)] && !removed[size_t(g)]) sets.unite(f, g);
-  std::map<int64_t, int64_t> sizes;
-  for (int32_t f = 0; f < nf; ++f)
-    if (!removed[size_t(f)]) ++sizes[sets.find(f)];
-  int64_t best = 0, best_size = -1;
-  for (const auto& [root, n] : sizes)
-    if (n > best_size) best = root, best_size = n;
-  std::vector<char> keep(static_cast<size_t>(nf), 0);
-  for (int32_t f = 0; f < nf; ++f) keep[size_t(f)] = !removed[size_t(f)] && sets.find(f) == best;
+  std::vector<char> keep(static_cast<size_t>(nf));
+  for (int32_t f = 0; f < nf; ++f) keep[size_t(f)] = !removed[size_t(f)];
+  keepLargestGroup(&keep, [&](int32_t f) { return sets.find(f); });
   return keptFaces(s, keep);
 }
 
@@ -405,13 +413,7 @@ Retriangulation removeRandomFaces(const SurfaceMesh& s, double remove_fraction, 
     sets.unite(s.F(f, 0), s.F(f, 1));
     sets.unite(s.F(f, 0), s.F(f, 2));
   }
-  std::map<int64_t, int64_t> sizes;
-  for (int32_t f = 0; f < nf; ++f)
-    if (keep[size_t(f)]) ++sizes[sets.find(s.F(f, 0))];
-  int64_t best = -1, best_size = 0;
-  for (const auto& [root, n] : sizes)
-    if (n > best_size) best = root, best_size = n;
-  for (int32_t f = 0; f < nf; ++f) keep[size_t(f)] = keep[size_t(f)] && sets.find(s.F(f, 0)) == best;
+  keepLargestGroup(&keep, [&](int32_t f) { return sets.find(s.F(f, 0)); });
   return keptFaces(s, keep);
 }
 
