@@ -46,6 +46,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
                                                   "blocks",
                                                   "self_attention_blocks",
                                                   "cross_attention_blocks",
+                                                  "self_attention_width",
                                                   "attention_heads",
                                                   "naive_attention",
                                                   "pose_joints",
@@ -67,6 +68,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
         readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width), readField(j, "blocks", &c.blocks),
         readField(j, "self_attention_blocks", &c.self_attention_blocks),
         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
+        readField(j, "self_attention_width", &c.self_attention_width),
         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
         readField(j, "pose_joints", &c.pose_joints), readField(j, "concat_pose", &c.concat_pose),
         readField(j, "token_channels", &c.token_channels),
@@ -100,9 +102,21 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
     return absl::InvalidArgumentError("model config: xyz input has 3 channels");
   if (c.width < 1) return absl::InvalidArgumentError("model config: width must be at least 1");
   if (c.blocks < 1) return absl::InvalidArgumentError("model config: blocks must be at least 1");
-  if (c.attention_heads < 1 || c.width % c.attention_heads != 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("model config: width ", c.width, " does not split into ", c.attention_heads, " attention heads"));
+  if (c.self_attention_width < 0) {
+    return absl::InvalidArgumentError("model config: self_attention_width must be positive (or 0 for the width)");
+  }
+  if (c.attention_heads < 1) return absl::InvalidArgumentError("model config: attention_heads must be at least 1");
+  // The attention widths the heads split: SA's (always checked, as the width was before SA had its
+  // own) and CA's when the model has CA.
+  std::vector<std::pair<std::string, int64_t>> split_widths = {
+      c.self_attention_width > 0 ? std::pair<std::string, int64_t>{"self_attention_width", c.self_attention_width}
+                                 : std::pair<std::string, int64_t>{"width", c.width}};
+  if (!c.cross_attention_blocks.empty()) split_widths.emplace_back("cross_attention_width", c.cross_attention_width);
+  for (const auto& [name, value] : split_widths) {
+    if (value % c.attention_heads != 0) {
+      return absl::InvalidArgumentError(absl::StrCat("model config: ", name, " ", value, " does not split into ",
+                                                     c.attention_heads, " attention heads"));
+    }
   }
   for (const auto* list : {&c.self_attention_blocks, &c.cross_attention_blocks}) {
     for (int64_t b : *list) {
@@ -132,6 +146,7 @@ std::string modelConfigToJson(const ModelConfig& c) {
   j["blocks"] = c.blocks;
   j["self_attention_blocks"] = c.self_attention_blocks;
   j["cross_attention_blocks"] = c.cross_attention_blocks;
+  j["self_attention_width"] = c.self_attention_width;
   j["attention_heads"] = c.attention_heads;
   j["naive_attention"] = c.naive_attention;
   j["pose_joints"] = c.pose_joints;
@@ -163,8 +178,10 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
     sa_index.push_back(sa ? static_cast<int64_t>(self_attention->size()) : -1);
     ca_index.push_back(ca ? static_cast<int64_t>(cross_attention->size()) : -1);
     if (sa)
-      self_attention->push_back(
-          MassAttention(MassAttentionOptions(w).heads(config.attention_heads).naive(config.naive_attention)));
+      self_attention->push_back(MassAttention(MassAttentionOptions(w)
+                                                  .width(config.self_attention_width)
+                                                  .heads(config.attention_heads)
+                                                  .naive(config.naive_attention)));
     if (ca) {
       cross_attention->push_back(CrossAttention(CrossAttentionOptions(w, config.token_channels)
                                                     .width(config.cross_attention_width)

@@ -37,10 +37,11 @@ struct ModelConfig {
   int64_t blocks = 4;
   std::vector<int64_t> self_attention_blocks;   // 0-based blocks followed by SA
   std::vector<int64_t> cross_attention_blocks;  // 0-based blocks followed by CA
-  int64_t attention_heads = 1;
-  bool naive_attention = false;  // SA without the mass (the ablation)
-  int64_t pose_joints = 0;       // pose parameters: joints x 3 axis-angle values
-  bool concat_pose = false;      // the pose appended to every vertex's input (the baseline to CA)
+  int64_t self_attention_width = 0;  // channels of SA's queries, keys and values; 0: width (126 in the paper)
+  int64_t attention_heads = 1;       // SA and CA; their widths must divide evenly
+  bool naive_attention = false;      // SA without the mass (the ablation)
+  int64_t pose_joints = 0;           // pose parameters: joints x 3 axis-angle values
+  bool concat_pose = false;          // the pose appended to every vertex's input (the baseline to CA)
   int64_t token_channels = 128;
   int64_t cross_attention_width = 128;
   HeadType head = HeadType::kLinear;

@@ -53,7 +53,7 @@ TEST(MassAttention, TriangulationAgnosticWhereNaiveAttentionIsNot) {
   }
   EXPECT_LT(mass_err[1], 0.25 * mass_err[0]);  // shrinks with refinement
   EXPECT_LT(mass_err[1], 2e-3);
-  EXPECT_GT(naive_err[1], 0.05);               // the pole density biases naive attention
+  EXPECT_GT(naive_err[1], 0.05);  // the pole density biases naive attention
   EXPECT_GT(naive_err[1], 20 * mass_err[1]);
 }
 
@@ -75,6 +75,31 @@ TEST(MassAttention, ModuleShapesResidualAndHeads) {
   }
 }
 
+TEST(MassAttention, AttentionWidthOtherThanTheChannelsMatchesTheFormula) {
+  // C = 6 channels in and out, W = 8 attention channels over 2 heads (d = 4):
+  //   f = x + W_o concat_h softmax_j(<q_i, k_j> / sqrt(d) + log(m_j + 1e-8)) v_j + b_o
+  torch::manual_seed(3);
+  MassAttention attention(MassAttentionOptions(6).width(8).heads(2));
+  EXPECT_EQ(attention->query->weight.sizes(), (std::vector<int64_t>{8, 6}));
+  EXPECT_EQ(attention->output->weight.sizes(), (std::vector<int64_t>{6, 8}));
+  torch::nn::init::normal_(attention->output->weight);
+  torch::nn::init::normal_(attention->output->bias);
+  const auto x = torch::randn({25, 6}), mass = torch::rand({25}) + 0.1;
+  torch::NoGradGuard no_grad;
+  const auto q = torch::matmul(x, attention->query->weight.t()), k = torch::matmul(x, attention->key->weight.t()),
+             v = torch::matmul(x, attention->value->weight.t());
+  std::vector<torch::Tensor> heads;
+  for (int64_t h = 0; h < 2; ++h) {
+    const auto cols = torch::indexing::Slice(4 * h, 4 * h + 4);
+    const auto logits =
+        torch::matmul(q.index({torch::indexing::Slice(), cols}), k.index({torch::indexing::Slice(), cols}).t()) / 2.0 +
+        torch::log(mass + 1e-8).unsqueeze(0);
+    heads.push_back(torch::matmul(torch::softmax(logits, 1), v.index({torch::indexing::Slice(), cols})));
+  }
+  const auto want = x + torch::matmul(torch::cat(heads, 1), attention->output->weight.t()) + attention->output->bias;
+  EXPECT_TRUE(torch::allclose(attention(x, mass), want, 1e-4, 1e-5));
+}
+
 TEST(MassAttention, SaveAndLoadGiveIdenticalOutputs) {
   torch::manual_seed(5);
   MassAttention a(MassAttentionOptions(8).heads(2));
@@ -92,6 +117,8 @@ TEST(MassAttention, SaveAndLoadGiveIdenticalOutputs) {
 TEST(MassAttention, BadConfigAndInputsAreRefused) {
   EXPECT_THROW(MassAttention(MassAttentionOptions(10).heads(3)), c10::Error);
   EXPECT_THROW(MassAttention(MassAttentionOptions(0)), c10::Error);
+  EXPECT_THROW(MassAttention(MassAttentionOptions(12).width(10).heads(3)), c10::Error);
+  EXPECT_THROW(MassAttention(MassAttentionOptions(12).width(-4)), c10::Error);
   MassAttention a(MassAttentionOptions(4));
   EXPECT_THROW(a(torch::randn({5, 3}), torch::rand({5})), c10::Error);
   EXPECT_THROW(a(torch::randn({5, 4}), torch::rand({6})), c10::Error);

@@ -24,14 +24,23 @@ TEST(ModelConfig, BadConfigsAreRefusedWithAMessage) {
   auto message = [](const std::string& json) { return std::string(parseModelConfig(json).status().message()); };
   EXPECT_THAT(message("{"), HasSubstr("not valid JSON"));
   EXPECT_THAT(message(R"({"backbone": "transformer"})"), HasSubstr("backbone 'transformer'"));
-  EXPECT_THAT(message(R"({"blocks": 2, "self_attention_blocks": [2]})"), HasSubstr("after block 2 but the model has 2"));
+  EXPECT_THAT(message(R"({"blocks": 2, "self_attention_blocks": [2]})"),
+              HasSubstr("after block 2 but the model has 2"));
   EXPECT_THAT(message(R"({"cross_attention_blocks": [0]})"), HasSubstr("needs pose_joints"));
-  EXPECT_THAT(message(R"({"width": 10, "attention_heads": 3})"), HasSubstr("does not split into 3"));
+  EXPECT_THAT(message(R"({"width": 10, "attention_heads": 3})"), HasSubstr("width 10 does not split into 3"));
+  EXPECT_THAT(message(R"({"width": 12, "self_attention_width": 10, "attention_heads": 3})"),
+              HasSubstr("self_attention_width 10 does not split into 3"));
+  EXPECT_THAT(message(R"({"width": 12, "self_attention_width": -1})"), HasSubstr("self_attention_width must be"));
+  EXPECT_THAT(message(R"({"width": 12, "attention_heads": 3, "pose_joints": 2, "cross_attention_blocks": [0],
+                          "cross_attention_width": 16})"),
+              HasSubstr("cross_attention_width 16 does not split into 3"));
   EXPECT_THAT(message(R"({"widht": 10})"), HasSubstr("unknown field 'widht'"));
   EXPECT_THAT(message(R"({"width": "wide"})"), HasSubstr("field 'width'"));
   const ModelConfig c = config(R"({"backbone": "diffusionnet", "blocks": 3, "self_attention_blocks": [1]})");
   EXPECT_EQ(c.backbone, Backbone::kDiffusionNet);
   EXPECT_EQ(parseModelConfig(modelConfigToJson(c))->self_attention_blocks, std::vector<int64_t>{1});
+  EXPECT_EQ(c.self_attention_width, 0);
+  EXPECT_EQ(parseModelConfig(modelConfigToJson(config(R"({"self_attention_width": 96})")))->self_attention_width, 96);
 }
 
 TEST(Model, NjfHeadStartsAsTheIdentityMap) {
@@ -53,10 +62,12 @@ TEST(Model, NjfHeadStartsAsTheIdentityMap) {
 
 TEST(Model, BatchingEqualsOneByOne) {
   torch::manual_seed(1);
-  const MeshTensors a = testing::meshTensors(geometry::icosphere(2)), b = testing::meshTensors(testing::testMeshes()[0].mesh);
-  for (const std::string json : {R"({"blocks": 2, "width": 16, "self_attention_blocks": [0], "out_channels": 5})",
-                                 R"({"backbone": "diffusionnet", "blocks": 2, "width": 16, "self_attention_blocks": [1], "out_channels": 5})",
-                                 R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
+  const MeshTensors a = testing::meshTensors(geometry::icosphere(2)),
+                    b = testing::meshTensors(testing::testMeshes()[0].mesh);
+  for (const std::string json :
+       {R"({"blocks": 2, "width": 16, "self_attention_blocks": [0], "out_channels": 5})",
+        R"({"backbone": "diffusionnet", "blocks": 2, "width": 16, "self_attention_blocks": [1], "out_channels": 5})",
+        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
     SCOPED_TRACE(json);
     MeshModel model(config(json));
     torch::NoGradGuard no_grad;
