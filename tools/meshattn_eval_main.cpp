@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <numeric>
@@ -186,7 +187,7 @@ train::ResultsTable robustness(Evaluator& ev, const Options& o) {
   for (const std::string& name : o.names) {
     const auto r = ev.evaluate(name);
     train::ResultsTable::Row row{name + " (" + r.model->architecture() + ")", {}};
-    double drop = 0;
+    double drop = -std::numeric_limits<double>::infinity();  // not clamped: negative when every variant scores higher
     for (const std::string& v : variants) {
       row.values.push_back(at(r.means, "psnr_db/" + v));
       drop = std::max(drop, at(r.means, "psnr_db/original") - row.values.back());
@@ -197,7 +198,8 @@ train::ResultsTable robustness(Evaluator& ev, const Options& o) {
   }
   t.notes.push_back(
       "PSNR = 10 log10(range^2 / MSE) per test mesh over all 64 eigenfunctions (unit-area scale), averaged per "
-      "re-triangulation kind; largest drop = original minus the worst variant.");
+      "re-triangulation kind; largest drop = original minus the worst variant (negative when every variant scores "
+      "higher than the original).");
   return t;
 }
 
@@ -294,6 +296,26 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
   return t;
 }
 
+// One correspondence pair for the pictures: both meshes coloured by each vertex's true point on
+// the rest template, B's predicted matches and its geodesic errors.
+void dumpCorrespondence(const Options& o, const std::string& model, train::PartialCut cut,
+                        const train::SkinnedCharacter& character, const train::CorrespondencePair& p,
+                        const std::vector<int64_t>& match, const Eigen::VectorXd& errors, const std::string& kind,
+                        const std::string& which) {
+  Eigen::MatrixXd ca(p.a.numVertices(), 3), cb(p.b.numVertices(), 3);
+  for (int64_t v = 0; v < p.a.numVertices(); ++v) ca.row(v) = train::evaluate(character.rest, p.a_points[size_t(v)]);
+  for (int64_t v = 0; v < p.b.numVertices(); ++v) cb.row(v) = train::evaluate(character.rest, p.b_points[size_t(v)]);
+  json j = {{"model", model},
+            {"partial", cut != train::PartialCut::kNone},
+            {"cut", train::toString(cut)},
+            {"which", which},
+            {"A", {{"V", matrixJson(p.a.V)}, {"F", matrixJson(p.a.F.cast<double>())}, {"rest", matrixJson(ca)}}},
+            {"B", {{"V", matrixJson(p.b.V)}, {"F", matrixJson(p.b.F.cast<double>())}, {"rest", matrixJson(cb)}}},
+            {"match", match},
+            {"error", matrixJson(errors)}};
+  writeDump(o, absl::StrCat(model, "-correspondence-", kind), j);
+}
+
 train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
   train::ResultsTable t;
   t.title = "Dense correspondence by nearest neighbours on normalised predicted features";
@@ -323,6 +345,12 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
       if (!data.ok()) throw Failure{std::string(data.status().message())};
       std::vector<double> all;
       double seconds = 0, removed = 0;
+      struct {
+        size_t index = 0;
+        double mean = -1;
+        std::vector<int64_t> match;
+        Eigen::VectorXd errors;
+      } worst;
       nn::MeshModel model = m->model;
       torch::NoGradGuard no_grad;
       model->eval();
@@ -341,22 +369,15 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
         const Eigen::VectorXd e = train::geodesicErrors(*data, p, match);
         all.insert(all.end(), e.data(), e.data() + e.size());
         removed += p.removed_fraction;
-        if (k == 0 && !o.dump.empty()) {
-          // Colours for the pictures: each vertex's true point on the rest template.
-          const geometry::SurfaceMesh rest = character->rest;
-          Eigen::MatrixXd ca(p.a.numVertices(), 3), cb(p.b.numVertices(), 3);
-          for (int64_t v = 0; v < p.a.numVertices(); ++v) ca.row(v) = train::evaluate(rest, p.a_points[size_t(v)]);
-          for (int64_t v = 0; v < p.b.numVertices(); ++v) cb.row(v) = train::evaluate(rest, p.b_points[size_t(v)]);
-          json j = {
-              {"model", name},
-              {"partial", partial},
-              {"cut", train::toString(cut)},
-              {"A", {{"V", matrixJson(p.a.V)}, {"F", matrixJson(p.a.F.cast<double>())}, {"rest", matrixJson(ca)}}},
-              {"B", {{"V", matrixJson(p.b.V)}, {"F", matrixJson(p.b.F.cast<double>())}, {"rest", matrixJson(cb)}}},
-              {"match", match},
-              {"error", matrixJson(e)}};
-          writeDump(o, absl::StrCat(name, "-correspondence-", kind), j);
+        if (!o.dump.empty()) {
+          // The first pair (a typical case) and the pair with the largest mean error (the failure case).
+          if (k == 0) dumpCorrespondence(o, name, cut, *character, p, match, e, kind, "first pair");
+          if (e.mean() > worst.mean) worst = {k, e.mean(), match, e};
         }
+      }
+      if (!o.dump.empty() && !data->pairs.empty()) {
+        dumpCorrespondence(o, name, cut, *character, data->pairs[worst.index], worst.match, worst.errors,
+                           kind + "-worst", absl::StrCat("worst of ", data->pairs.size(), " pairs"));
       }
       std::sort(all.begin(), all.end());
       const double mean = std::accumulate(all.begin(), all.end(), 0.0) / double(all.size());
