@@ -46,6 +46,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
                                                   "blocks",
                                                   "self_attention_blocks",
                                                   "cross_attention_blocks",
+                                                  "self_attention_layers",
                                                   "self_attention_width",
                                                   "attention_heads",
                                                   "naive_attention",
@@ -68,6 +69,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
         readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width), readField(j, "blocks", &c.blocks),
         readField(j, "self_attention_blocks", &c.self_attention_blocks),
         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
+        readField(j, "self_attention_layers", &c.self_attention_layers),
         readField(j, "self_attention_width", &c.self_attention_width),
         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
         readField(j, "pose_joints", &c.pose_joints), readField(j, "concat_pose", &c.concat_pose),
@@ -102,6 +104,9 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
     return absl::InvalidArgumentError("model config: xyz input has 3 channels");
   if (c.width < 1) return absl::InvalidArgumentError("model config: width must be at least 1");
   if (c.blocks < 1) return absl::InvalidArgumentError("model config: blocks must be at least 1");
+  if (c.self_attention_layers < 1) {
+    return absl::InvalidArgumentError("model config: self_attention_layers must be at least 1");
+  }
   if (c.self_attention_width < 0) {
     return absl::InvalidArgumentError("model config: self_attention_width must be positive (or 0 for the width)");
   }
@@ -146,6 +151,7 @@ std::string modelConfigToJson(const ModelConfig& c) {
   j["blocks"] = c.blocks;
   j["self_attention_blocks"] = c.self_attention_blocks;
   j["cross_attention_blocks"] = c.cross_attention_blocks;
+  j["self_attention_layers"] = c.self_attention_layers;
   j["self_attention_width"] = c.self_attention_width;
   j["attention_heads"] = c.attention_heads;
   j["naive_attention"] = c.naive_attention;
@@ -177,7 +183,7 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
     const bool ca = std::count(config.cross_attention_blocks.begin(), config.cross_attention_blocks.end(), b) > 0;
     sa_index.push_back(sa ? static_cast<int64_t>(self_attention->size()) : -1);
     ca_index.push_back(ca ? static_cast<int64_t>(cross_attention->size()) : -1);
-    if (sa)
+    for (int64_t l = 0; sa && l < config.self_attention_layers; ++l)
       self_attention->push_back(MassAttention(MassAttentionOptions(w)
                                                   .width(config.self_attention_width)
                                                   .heads(config.attention_heads)
@@ -243,7 +249,9 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
           config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
           : (b == 0 && fold_input) ? blocks[b]->as<DiffusionBlock>()->forward(xi, input_layer, *batch[i].mesh)
                                    : blocks[b]->as<DiffusionBlock>()->forward(xi, *batch[i].mesh);
-      if (sa_index[b] >= 0) y = self_attention[sa_index[b]]->as<MassAttention>()->forward(y, batch[i].mesh->mass);
+      for (int64_t l = 0; sa_index[b] >= 0 && l < config.self_attention_layers; ++l) {
+        y = self_attention[sa_index[b] + l]->as<MassAttention>()->forward(y, batch[i].mesh->mass);
+      }
       if (ca_index[b] >= 0) y = cross_attention[ca_index[b]]->as<CrossAttention>()->forward(y, tokens[i]);
       return y;
     });

@@ -1,6 +1,6 @@
 // Model: a mesh network built from a config (JSON), the inference API, and variable-size batches.
 //
-//   input -> Linear(in, width) -> [block -> (SA) -> (CA)] x blocks -> head
+//   input -> Linear(in, width) -> [block -> (SA x layers) -> (CA)] x blocks -> head
 //
 // backbone: PoissonNet or DiffusionNet blocks; after any block, mass-weighted self-attention
 // (SA, on that mesh's vertices only) and/or cross-attention (CA) to pose tokens; head: per-vertex
@@ -37,6 +37,7 @@ struct ModelConfig {
   int64_t blocks = 4;
   std::vector<int64_t> self_attention_blocks;   // 0-based blocks followed by SA
   std::vector<int64_t> cross_attention_blocks;  // 0-based blocks followed by CA
+  int64_t self_attention_layers = 1;            // SA layers stacked after each of those blocks
   int64_t self_attention_width = 0;  // channels of SA's queries, keys and values; 0: width (126 in the paper)
   int64_t attention_heads = 1;       // SA and CA; their widths must divide evenly
   bool naive_attention = false;      // SA without the mass (the ablation)
@@ -80,7 +81,8 @@ class MeshModelImpl : public torch::nn::Module {
   torch::nn::ModuleList pose_tokens{nullptr};
   torch::nn::Linear linear_head{nullptr};
   torch::nn::ModuleList njf_head{nullptr};
-  std::vector<int64_t> sa_index, ca_index;  // per block: index into self_attention / cross_attention, or -1
+  // Per block: index into self_attention (its first of self_attention_layers) / cross_attention, or -1.
+  std::vector<int64_t> sa_index, ca_index;
 };
 TORCH_MODULE(MeshModel);
 

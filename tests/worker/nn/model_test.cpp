@@ -7,7 +7,9 @@
 #include <cstdio>
 
 #include "tests/worker/nn/nn_test_meshes.h"
+#include "worker/nn/mass_attention.h"
 #include "worker/nn/model_package.h"
+#include "worker/nn/poisson_block.h"
 
 namespace meshattn::nn {
 namespace {
@@ -31,6 +33,7 @@ TEST(ModelConfig, BadConfigsAreRefusedWithAMessage) {
   EXPECT_THAT(message(R"({"width": 12, "self_attention_width": 10, "attention_heads": 3})"),
               HasSubstr("self_attention_width 10 does not split into 3"));
   EXPECT_THAT(message(R"({"width": 12, "self_attention_width": -1})"), HasSubstr("self_attention_width must be"));
+  EXPECT_THAT(message(R"({"self_attention_layers": 0})"), HasSubstr("self_attention_layers must be at least 1"));
   EXPECT_THAT(message(R"({"width": 12, "attention_heads": 3, "pose_joints": 2, "cross_attention_blocks": [0],
                           "cross_attention_width": 16})"),
               HasSubstr("cross_attention_width 16 does not split into 3"));
@@ -41,6 +44,8 @@ TEST(ModelConfig, BadConfigsAreRefusedWithAMessage) {
   EXPECT_EQ(parseModelConfig(modelConfigToJson(c))->self_attention_blocks, std::vector<int64_t>{1});
   EXPECT_EQ(c.self_attention_width, 0);
   EXPECT_EQ(parseModelConfig(modelConfigToJson(config(R"({"self_attention_width": 96})")))->self_attention_width, 96);
+  EXPECT_EQ(c.self_attention_layers, 1);
+  EXPECT_EQ(parseModelConfig(modelConfigToJson(config(R"({"self_attention_layers": 3})")))->self_attention_layers, 3);
 }
 
 TEST(Model, NjfHeadStartsAsTheIdentityMap) {
@@ -58,6 +63,24 @@ TEST(Model, NjfHeadStartsAsTheIdentityMap) {
     expected.index_copy_(0, rows, p - (p * w).sum(0) / w.sum());
   }
   EXPECT_LT((out - expected).abs().max().item<float>(), 1e-4);
+}
+
+TEST(Model, StackedSelfAttentionLayersRunInOrderAfterTheirBlock) {
+  // input -> block 0 -> block 1 -> SA 0 -> SA 1 -> head, written out by hand.
+  torch::manual_seed(4);
+  const MeshTensors m = testing::meshTensors(testing::testMeshes()[0].mesh);
+  MeshModel model(config(R"({"blocks": 2, "width": 8, "self_attention_blocks": [1], "self_attention_layers": 2,
+                             "self_attention_width": 12, "attention_heads": 2, "out_channels": 3})"));
+  ASSERT_EQ(model->self_attention->size(), 2u);
+  for (const auto& sa : *model->self_attention) torch::nn::init::normal_(sa->as<MassAttention>()->output->weight);
+  torch::NoGradGuard no_grad;
+  torch::Tensor x = model->input_layer(m.positions);
+  for (int b = 0; b < 2; ++b) x = model->blocks[b]->as<PoissonBlock>()->forward(x, m);
+  torch::Tensor once = model->self_attention[0]->as<MassAttention>()->forward(x, m.mass);
+  const torch::Tensor twice = model->self_attention[1]->as<MassAttention>()->forward(once, m.mass);
+  const torch::Tensor out = model->forward({{&m, m.positions, {}}})[0].values;
+  EXPECT_LT((out - model->linear_head(twice)).abs().max().item<float>(), 1e-5);
+  EXPECT_GT((out - model->linear_head(once)).abs().max().item<float>(), 1e-3);  // the second layer is not skipped
 }
 
 TEST(Model, BatchingEqualsOneByOne) {
