@@ -190,7 +190,7 @@ train::ResultsTable robustness(Evaluator& ev, const Options& o) {
     double drop = -std::numeric_limits<double>::infinity();  // not clamped: negative when every variant scores higher
     for (const std::string& v : variants) {
       row.values.push_back(at(r.means, "psnr_db/" + v));
-      drop = std::max(drop, at(r.means, "psnr_db/original") - row.values.back());
+      if (v != "original") drop = std::max(drop, at(r.means, "psnr_db/original") - row.values.back());
     }
     row.values.push_back(drop);
     t.rows.push_back(row);
