@@ -111,17 +111,22 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
     return absl::InvalidArgumentError("model config: self_attention_width must be positive (or 0 for the width)");
   }
   if (c.attention_heads < 1) return absl::InvalidArgumentError("model config: attention_heads must be at least 1");
-  // The attention widths the heads split: SA's (always checked, as the width was before SA had its
-  // own) and CA's when the model has CA.
-  std::vector<std::pair<std::string, int64_t>> split_widths = {
-      c.self_attention_width > 0 ? std::pair<std::string, int64_t>{"self_attention_width", c.self_attention_width}
-                                 : std::pair<std::string, int64_t>{"width", c.width}};
-  if (!c.cross_attention_blocks.empty()) split_widths.emplace_back("cross_attention_width", c.cross_attention_width);
-  for (const auto& [name, value] : split_widths) {
-    if (value % c.attention_heads != 0) {
-      return absl::InvalidArgumentError(absl::StrCat("model config: ", name, " ", value, " does not split into ",
-                                                     c.attention_heads, " attention heads"));
-    }
+  // The heads split SA's width (always checked, as the width was before SA had its own) and CA's
+  // when the model has CA.
+  auto split = [&](const std::string& name, int64_t value) {
+    return value % c.attention_heads == 0
+               ? absl::OkStatus()
+               : absl::InvalidArgumentError(absl::StrCat("model config: ", name, " ", value, " does not split into ",
+                                                         c.attention_heads, " attention heads"));
+  };
+  if (absl::Status s =
+          c.self_attention_width > 0 ? split("self_attention_width", c.self_attention_width) : split("width", c.width);
+      !s.ok()) {
+    return s;
+  }
+  if (absl::Status s = split("cross_attention_width", c.cross_attention_width);
+      !s.ok() && !c.cross_attention_blocks.empty()) {
+    return s;
   }
   for (const auto* list : {&c.self_attention_blocks, &c.cross_attention_blocks}) {
     for (int64_t b : *list) {
