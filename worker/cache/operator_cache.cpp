@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -152,19 +153,30 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
       } else {
         flight = it->second;
         ++stats_.shared_waits;
-        flight_done_.wait(lock, [&] { return flight->done; });
+        absl::StatusOr<OperatorSetPtr> shared = waitFor(flight, lock, progress);
         // A leader that was cancelled says nothing about this request: try again.
-        if (!flight->result.ok() && flight->result.status().code() == absl::StatusCode::kCancelled) continue;
-        return flight->result;
+        if (flight->done && !shared.ok() && shared.status().code() == absl::StatusCode::kCancelled) continue;
+        return shared;
       }
     }
-    // Leader: disk, then compute.
+    // Leader: disk, then compute, recording each report for the waiters before passing it on.
+    geometry::Progress leader = progress;
+    leader.report = [this, &progress, flight](std::string_view stage, double fraction) {
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        flight->stage = std::string(stage);
+        flight->fraction = fraction;
+        ++flight->reports;
+      }
+      flight_done_.notify_all();
+      if (progress.report) progress.report(stage, fraction);
+    };
     absl::StatusOr<OperatorSetPtr> result = readDisk(key);
     if (result.ok()) {
       ++stats_.disk_hits;
     } else {
       try {
-        auto ops = std::make_shared<const geometry::OperatorSet>(geometry::computeOperators(mesh, options, progress));
+        auto ops = std::make_shared<const geometry::OperatorSet>(geometry::computeOperators(mesh, options, leader));
         ++stats_.misses;
         writeDisk(key, *ops);
         result = OperatorSetPtr(ops);
@@ -182,6 +194,34 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
     flight_done_.notify_all();
     return result;
   }
+}
+
+absl::StatusOr<OperatorSetPtr> OperatorCache::waitFor(const std::shared_ptr<Flight>& flight,
+                                                      std::unique_lock<std::mutex>& lock,
+                                                      const geometry::Progress& progress) {
+  // Woken by each leader report and at the end; the poll bounds how late a cancellation is seen.
+  constexpr auto kCancellationPoll = std::chrono::milliseconds(20);
+  int64_t relayed = 0;
+  while (!flight->done) {
+    if (flight->reports != relayed && progress.report) {
+      relayed = flight->reports;
+      const std::string stage = flight->stage;
+      const double fraction = flight->fraction;
+      lock.unlock();  // the callback may write to a client stream
+      progress.report(stage, fraction);
+      lock.lock();
+    }
+    if (progress.is_cancelled) {
+      lock.unlock();
+      const bool cancelled = progress.is_cancelled();
+      lock.lock();
+      if (cancelled)
+        return absl::CancelledError("cancelled while waiting for another request computing the same operators");
+    }
+    if (flight->done) break;
+    flight_done_.wait_for(lock, kCancellationPoll);
+  }
+  return flight->result;
 }
 
 void OperatorCache::clearMemory() {

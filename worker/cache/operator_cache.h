@@ -4,7 +4,8 @@
 // with a byte budget sits in front of an on-disk store with one file per entry, written to a
 // temporary and renamed (atomic), carrying a checksum: a corrupt or truncated entry is detected,
 // deleted and recomputed, never returned. Concurrent requests for one key compute once (single
-// flight); the others wait for that result. Thread safe.
+// flight); the others wait for that result, see the leader's progress reports and stop waiting when
+// their own request is cancelled. Thread safe.
 #pragma once
 
 #include <atomic>
@@ -24,7 +25,7 @@
 namespace meshattn::cache {
 
 struct OperatorCacheOptions {
-  std::string directory;                          // on-disk store; empty: memory only
+  std::string directory;                           // on-disk store; empty: memory only
   int64_t memory_budget_bytes = int64_t{2} << 30;  // LRU budget (an entry larger than it is not kept)
 };
 
@@ -32,11 +33,11 @@ struct OperatorCacheOptions {
 struct OperatorCacheStats {
   std::atomic<int64_t> memory_hits{0};
   std::atomic<int64_t> disk_hits{0};
-  std::atomic<int64_t> misses{0};          // computed
-  std::atomic<int64_t> shared_waits{0};    // served by another request's computation (single flight)
+  std::atomic<int64_t> misses{0};           // computed
+  std::atomic<int64_t> shared_waits{0};     // served by another request's computation (single flight)
   std::atomic<int64_t> corrupt_entries{0};  // disk entries that failed verification
   std::atomic<int64_t> evictions{0};
-  std::atomic<int64_t> memory_bytes{0};    // bytes held by the LRU now
+  std::atomic<int64_t> memory_bytes{0};  // bytes held by the LRU now
   std::atomic<int64_t> disk_bytes_written{0};
   std::atomic<int64_t> disk_bytes_read{0};
 };
@@ -50,8 +51,10 @@ class OperatorCache {
  public:
   explicit OperatorCache(OperatorCacheOptions options);
 
-  // Returns the operators of `mesh`, computing them at most once per key across threads. Errors:
-  // the geometry error as a Status (INVALID_ARGUMENT for a bad mesh, CANCELLED, ...).
+  // Returns the operators of `mesh`, computing them at most once per key across threads. A request
+  // that waits for another's computation gets that computation's reports through `progress.report`
+  // and returns CANCELLED as soon as `progress.is_cancelled` says so (the computation goes on for the
+  // others). Errors: the geometry error as a Status (INVALID_ARGUMENT for a bad mesh, CANCELLED, ...).
   absl::StatusOr<OperatorSetPtr> get(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
                                      const geometry::Progress& progress = {});
 
@@ -68,6 +71,10 @@ class OperatorCache {
   struct Flight {
     bool done = false;
     absl::StatusOr<OperatorSetPtr> result = absl::UnknownError("pending");
+    // The leader's latest progress report, relayed to the waiters.
+    std::string stage;
+    double fraction = 0.0;
+    int64_t reports = 0;
   };
   struct Entry {
     OperatorSetPtr ops;
@@ -78,6 +85,9 @@ class OperatorCache {
   OperatorSetPtr memoryLookupLocked(const std::string& hex);
   void insertLocked(const std::string& hex, OperatorSetPtr ops);
   absl::StatusOr<OperatorSetPtr> readDisk(const Digest& key);
+  // Waits (lock held on entry and exit) until `flight` is done or `progress` is cancelled.
+  absl::StatusOr<OperatorSetPtr> waitFor(const std::shared_ptr<Flight>& flight, std::unique_lock<std::mutex>& lock,
+                                         const geometry::Progress& progress);
   void writeDisk(const Digest& key, const geometry::OperatorSet& ops);
 
   OperatorCacheOptions options_;

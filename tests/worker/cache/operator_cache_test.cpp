@@ -2,9 +2,16 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
+#include <future>
+#include <mutex>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "worker/cache/operator_serialization.h"
 #include "worker/geometry/icosphere.h"
@@ -144,6 +151,109 @@ TEST_F(OperatorCacheTest, SingleFlightComputesOnceUnderConcurrency) {
     EXPECT_EQ(r.get(), results[0].get());
   }
   EXPECT_EQ(cache.stats().memory_hits + cache.stats().shared_waits, 7);
+}
+
+// A request that leads the computation of a mesh's operators and is held inside its first progress
+// report ("laplacian") until finish(), so that any other request for that mesh is certain to wait for it.
+class HeldLeader {
+ public:
+  HeldLeader(OperatorCache& cache, const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options) {
+    geometry::Progress progress;
+    progress.report = [this](std::string_view, double) {
+      std::unique_lock<std::mutex> lock(mutex_);
+      entered_ = true;
+      changed_.notify_all();
+      changed_.wait(lock, [&] { return released_; });
+    };
+    thread_ = std::thread([this, &cache, &mesh, options, progress] { result_ = cache.get(mesh, options, progress); });
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [&] { return entered_; });
+  }
+  ~HeldLeader() { finish(); }
+
+  // Lets the computation go on and returns its result.
+  const absl::StatusOr<OperatorSetPtr>& finish() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      released_ = true;
+      changed_.notify_all();
+    }
+    if (thread_.joinable()) thread_.join();
+    return result_;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  bool entered_ = false;
+  bool released_ = false;
+  absl::StatusOr<OperatorSetPtr> result_ = absl::UnknownError("not run");
+  std::thread thread_;
+};
+
+TEST_F(OperatorCacheTest, ACancelledWaiterStopsWaitingWhileTheLeaderGoesOn) {
+  OperatorCache cache({dir_, int64_t{1} << 30});
+  HeldLeader leader(cache, mesh_, options_);
+
+  std::atomic<bool> cancel{false};
+  geometry::Progress waiter_progress;
+  waiter_progress.is_cancelled = [&] { return cancel.load(); };
+  absl::StatusOr<OperatorSetPtr> waited = absl::UnknownError("not run");
+  std::promise<void> returned;
+  std::future<void> waiter_returned = returned.get_future();
+  std::thread waiter([&] {
+    waited = cache.get(mesh_, options_, waiter_progress);
+    returned.set_value();
+  });
+  while (cache.stats().shared_waits == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  cancel = true;
+  // The leader is still held: only the waiter's own cancellation can let it return. (The bound turns
+  // a waiter that ignores it into a failure instead of a hung test.)
+  EXPECT_EQ(waiter_returned.wait_for(std::chrono::seconds(30)), std::future_status::ready)
+      << "the waiter kept waiting after its request was cancelled";
+  const absl::StatusOr<OperatorSetPtr> led = leader.finish();
+  waiter.join();
+  EXPECT_EQ(waited.status().code(), absl::StatusCode::kCancelled);
+  EXPECT_EQ(waited.status().message(), "cancelled while waiting for another request computing the same operators");
+
+  ASSERT_TRUE(led.ok()) << led.status();
+  EXPECT_EQ(cache.stats().misses, 1);
+  absl::StatusOr<OperatorSetPtr> after = cache.get(mesh_, options_);
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(after->get(), led->get());  // the leader's result was kept for everyone
+}
+
+TEST_F(OperatorCacheTest, AWaiterSeesTheLeadersProgress) {
+  OperatorCache cache({dir_, int64_t{1} << 30});
+  HeldLeader leader(cache, mesh_, options_);
+
+  std::mutex mutex;
+  std::condition_variable reported;
+  std::vector<std::string> stages;
+  geometry::Progress waiter_progress;
+  waiter_progress.report = [&](std::string_view stage, double) {
+    std::lock_guard<std::mutex> lock(mutex);
+    stages.emplace_back(stage);
+    reported.notify_all();
+  };
+  absl::StatusOr<OperatorSetPtr> waited = absl::UnknownError("not run");
+  std::thread waiter([&] { waited = cache.get(mesh_, options_, waiter_progress); });
+  {
+    // The leader is still held in "laplacian": the waiter can only have it from the relay.
+    std::unique_lock<std::mutex> lock(mutex);
+    const bool seen = reported.wait_for(lock, std::chrono::seconds(30), [&] { return !stages.empty(); });
+    EXPECT_TRUE(seen) << "the waiter saw no progress while the leader was computing";
+    if (seen) {
+      EXPECT_EQ(stages.front(), "laplacian");
+    }
+  }
+  const absl::StatusOr<OperatorSetPtr> led = leader.finish();
+  waiter.join();
+  ASSERT_TRUE(led.ok());
+  ASSERT_TRUE(waited.ok());
+  EXPECT_EQ(waited->get(), led->get());
+  EXPECT_EQ(cache.stats().misses, 1);
+  EXPECT_EQ(cache.stats().shared_waits, 1);
 }
 
 TEST_F(OperatorCacheTest, LruRespectsTheByteBudget) {
