@@ -327,6 +327,16 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
         train::loadCharacter((fs::path(o.data) / c.data.character).string());
     if (!character.ok()) throw Failure{std::string(character.status().message())};
     double full_mean = NAN;
+    // A is whole in every cut: the same mesh for a pair index, prepared once (checked, in case it is not).
+    std::vector<train::PreparedMesh> prepared_a;
+    auto prepareA = [&](size_t k, const geometry::SurfaceMesh& mesh) -> const train::PreparedMesh& {
+      if (k >= prepared_a.size()) prepared_a.resize(k + 1);
+      train::PreparedMesh& a = prepared_a[k];
+      if (!a.tensors || a.mesh.V != mesh.V || a.mesh.F != mesh.F) {
+        a = train::prepareMesh(mesh, c.model, c.training.operator_eigenpairs);
+      }
+      return a;
+    };
     // Each cut with the name of its dumps: "partial" is the seed's protocol.
     for (const auto& [cut, kind] : {std::pair<train::PartialCut, std::string>{train::PartialCut::kNone, "full"},
                                     {train::PartialCut::kRandomFaces, "partial"},
@@ -357,7 +367,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
       for (size_t k = 0; k < data->pairs.size(); ++k) {
         const train::CorrespondencePair& p = data->pairs[k];
         ev.bar().update(kind + " pairs", double(k) / double(data->pairs.size()));
-        const train::PreparedMesh a = train::prepareMesh(p.a, c.model, c.training.operator_eigenpairs);
+        const train::PreparedMesh& a = prepareA(k, p.a);
         const train::PreparedMesh b = train::prepareMesh(p.b, c.model, c.training.operator_eigenpairs);
         const auto start = std::chrono::steady_clock::now();
         const auto out = model->forward({{a.tensors.get(), a.features, {}}, {b.tensors.get(), b.features, {}}});
