@@ -436,15 +436,30 @@ TEST_F(GrpcService, APassedDeadlineEndsTheCallAndFreesTheWorker) {
   r.set_mesh_id(big);
   r.mutable_operators()->set_eigenpairs(127);
   EXPECT_EQ(impatient->computeOperators(r).status().code(), absl::StatusCode::kDeadlineExceeded);
-  // The worker stops at its next check point: a small request right after waits little.
+  // The worker stops at its next check point instead of finishing the eigensolve: the job ends
+  // cancelled (the call ended) or expired (its own deadline; whichever the worker sees first)
+  // during a stage, not succeeded. Its state says so on a loaded machine too, where a bound on the
+  // next request's wall time would not.
+  const std::vector<pool::JobPtr> newest = server_->server->service()->jobs(1, std::nullopt);
+  ASSERT_EQ(newest.size(), 1u);
+  const auto* task = std::get_if<tasks::ComputeOperatorsTask>(&newest[0]->spec());
+  ASSERT_NE(task, nullptr);
+  EXPECT_EQ(task->mesh.id, big);
+  pool::JobSnapshot job = newest[0]->snapshot();
+  for (int i = 0; i < 1200 && !pool::isTerminal(job.state); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    job = newest[0]->snapshot();
+  }
+  EXPECT_TRUE(job.state == pool::JobState::kCancelled || job.state == pool::JobState::kExpired)
+      << pool::toString(job.state) << " " << job.status;
+  EXPECT_NE(job.status.message().find(" during "), std::string_view::npos) << job.status;
+  // The freed worker serves the next request.
   v1::DescribeRequest small;
   small.set_mesh_id(*torus_);
   small.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
   small.mutable_operators()->set_eigenpairs(33);
-  const auto start = std::chrono::steady_clock::now();
   absl::StatusOr<client::TaskOutput> out = c().describe(small);
   ASSERT_TRUE(out.ok()) << out.status();
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 5.0);
   expectServing(c());
 }
 
