@@ -312,6 +312,7 @@ v1::ModelInfo toProto(const tasks::ServedModel& m, bool is_default) {
   p.set_is_default(is_default);
   p.set_description(m.card.description);
   for (const auto& [k, v] : m.card.metrics) (*p.mutable_metrics())[k] = v;
+  p.set_config(nn::modelConfigToJson(c));
   return p;
 }
 

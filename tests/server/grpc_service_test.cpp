@@ -16,6 +16,7 @@
 #include "tests/test_meshes.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/mesh_io.h"
+#include "worker/nn/model.h"
 
 namespace meshattn {
 namespace {
@@ -282,6 +283,19 @@ TEST_F(GrpcService, ModelsAreListedWithTheirCards) {
   EXPECT_TRUE(deform->is_default());
   EXPECT_EQ(deform->metrics().at("test_metric"), 1.5);
   EXPECT_GT(deform->parameters(), 0);
+  // The full architecture the short label leaves out, as the fixture built it.
+  absl::StatusOr<nn::ModelConfig> config = nn::parseModelConfig(deform->config());
+  ASSERT_TRUE(config.ok()) << config.status();
+  EXPECT_EQ(config->width, 16);
+  EXPECT_EQ(config->blocks, 2);
+  EXPECT_EQ(config->cross_attention_blocks, std::vector<int64_t>{0});
+  EXPECT_EQ(config->cross_attention_width, 16);
+  absl::StatusOr<v1::ModelInfo> signals = c().getModel(testing::kSignalsModel);
+  ASSERT_TRUE(signals.ok());
+  absl::StatusOr<nn::ModelConfig> signals_config = nn::parseModelConfig(signals->config());
+  ASSERT_TRUE(signals_config.ok()) << signals_config.status();
+  EXPECT_EQ(signals_config->self_attention_blocks, std::vector<int64_t>{1});
+  EXPECT_EQ(signals_config->out_channels, 8);
   EXPECT_EQ(c().getModel("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
