@@ -4,12 +4,9 @@
 ARG BASE=debian:bookworm-slim
 
 FROM ${BASE} AS build
-RUN apt-get update && apt-get install -y --no-install-recommends \
-      build-essential cmake ninja-build pkg-config ca-certificates \
-      libeigen3-dev libspectra-dev libsuitesparse-dev libopenmesh-dev libopenblas0-openmp libopenblas-openmp-dev \
-      libtorch-dev libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler prometheus-cpp-dev \
-      libssl-dev zlib1g-dev grpc-proto nlohmann-json3-dev libgtest-dev libgmock-dev \
-    && rm -rf /var/lib/apt/lists/*
+# The same package list the host build uses (scripts/install-deps), without the test suite's.
+COPY scripts/install-deps /usr/local/sbin/meshattn-install-deps
+RUN meshattn-install-deps --build-only
 WORKDIR /src
 COPY . .
 RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DMESHATTN_BUILD_TESTS=OFF \
@@ -17,7 +14,7 @@ RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DMESHATTN_BUILD_TES
 
 FROM ${BASE}
 RUN apt-get update && apt-get install -y --no-install-recommends \
-      libtorch1.13 libgrpc++1.51 libprotobuf32 libopenmesh1 libcholmod3 libopenblas0-openmp \
+      libtorch1.13 libdnnl2 libgrpc++1.51 libprotobuf32 libopenmesh1 libcholmod3 libopenblas0-openmp \
       libprometheus-cpp-core1.0 libabsl20220623 libssl3 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home /var/lib/meshattn meshattn \
