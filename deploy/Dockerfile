@@ -6,7 +6,7 @@ ARG BASE=debian:bookworm-slim
 FROM ${BASE} AS build
 # The same package list the host build uses (scripts/install-deps), without the test suite's.
 COPY scripts/install-deps /usr/local/sbin/meshattn-install-deps
-RUN meshattn-install-deps --build-only
+RUN meshattn-install-deps --build-only && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
 RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DMESHATTN_BUILD_TESTS=OFF \
