@@ -209,8 +209,13 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
   t.title = deform            ? "Pose-conditioned deformation on held-out poses and shapes (unit-area units)"
             : o.task == "hks" ? "Heat kernel signatures on held-out meshes"
                               : "Canonical signals (64 eigenfunctions) on held-out poses and shapes";
+  // Signals: PSNR per quarter of the eigenfunctions too, where the seed's "high frequency" shows.
+  constexpr int kBands = 4;
+  const bool banded = o.task == "signals";
   t.columns = deform ? std::vector<std::string>{"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"}
-                     : std::vector<std::string>{"MSE", "PSNR (dB)", "parameters"};
+              : banded ? std::vector<std::string>{"MSE",         "PSNR (dB)",   "PSNR, 1st quarter", "2nd quarter",
+                                                  "3rd quarter", "4th quarter", "parameters"}
+                       : std::vector<std::string>{"MSE", "PSNR (dB)", "parameters"};
   std::vector<std::pair<std::string, const train::TrainingSets*>> identity;  // deform: the "no deformation" rows
   std::vector<train::ResultsTable::Row> recorded;                            // deform: recorded animations
   std::vector<std::vector<train::TrainingExample>> recorded_sets;
@@ -264,7 +269,17 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
         writeDump(o, absl::StrCat(name, "-", e.label), j);
       }
     } else {
-      row.values = {at(r.means, "mse"), at(r.means, "psnr_db"), double(r.model->parameters)};
+      row.values = {at(r.means, "mse"), at(r.means, "psnr_db")};
+      if (banded) {
+        std::vector<double> sums(kBands, 0.0);
+        for (size_t i = 0; i < r.examples.size(); ++i) {
+          const std::vector<double> db = train::bandPsnr(train::toMatrix(r.examples[i].prediction),
+                                                         train::toMatrix(r.sets->test[i].target), kBands);
+          for (int b = 0; b < kBands; ++b) sums[size_t(b)] += db[size_t(b)];
+        }
+        for (double sum : sums) row.values.push_back(sum / double(r.examples.size()));
+      }
+      row.values.push_back(double(r.model->parameters));
       dumpSignalExamples(o, r);
     }
     t.rows.push_back(row);
@@ -292,6 +307,12 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
         "thumb joint.");
   } else {
     t.notes.push_back("MSE over every vertex and channel, PSNR = 10 log10(range^2 / MSE) per test mesh, averaged.");
+    if (banded) {
+      t.notes.push_back(
+          "Quarters: the eigenfunctions in order of frequency, a quarter of them each (the constant one first); each "
+          "quarter's "
+          "PSNR uses the range of all the mesh's signals, so quarters and models compare directly.");
+    }
   }
   return t;
 }

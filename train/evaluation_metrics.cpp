@@ -31,6 +31,11 @@ Eigen::VectorXd nearestDistances(const Eigen::MatrixXd& A, const Eigen::MatrixXd
   return out;
 }
 
+double psnrOf(double mse, double peak) {
+  if (mse == 0.0) return std::numeric_limits<double>::infinity();
+  return 10.0 * std::log10(peak * peak / mse);
+}
+
 }  // namespace
 
 double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth) {
@@ -39,10 +44,23 @@ double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd
 }
 
 double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth) {
-  const double mse = meanSquaredError(prediction, truth);
+  return psnrOf(meanSquaredError(prediction, truth), truth.maxCoeff() - truth.minCoeff());
+}
+
+std::vector<double> bandPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, int bands) {
+  requireSameShape(prediction, truth, "bandPsnr");
+  if (bands <= 0 || truth.cols() % bands != 0) {
+    throw std::invalid_argument("bandPsnr: " + std::to_string(truth.cols()) + " columns do not split into " +
+                                std::to_string(bands) + " equal bands");
+  }
   const double peak = truth.maxCoeff() - truth.minCoeff();
-  if (mse == 0.0) return std::numeric_limits<double>::infinity();
-  return 10.0 * std::log10(peak * peak / mse);
+  const Eigen::Index width = truth.cols() / bands;
+  std::vector<double> out;
+  for (int b = 0; b < bands; ++b) {
+    const auto error = prediction.middleCols(b * width, width) - truth.middleCols(b * width, width);
+    out.push_back(psnrOf(error.squaredNorm() / double(truth.rows() * width), peak));
+  }
+  return out;
 }
 
 PointSetDistances pointSetDistances(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B) {

@@ -3,6 +3,9 @@
 // - meanSquaredError: mean over all entries of (prediction - truth)^2;
 // - psnr: 10 log10(peak^2 / MSE), peak the truth's range (max - min over all entries), so a
 //   signal and its prediction scaled together keep their PSNR; +inf for an exact prediction;
+// - bandPsnr: the PSNR of each of `bands` equal contiguous groups of columns (eigenfunctions in
+//   order of frequency), each against the peak of the whole truth, so a band's dB and the whole's
+//   compare directly and a gap between two models in one band is their MSE ratio there;
 // - chamfer / hausdorff between point sets (the vertices of two meshes): symmetric mean and max of
 //   the nearest-neighbour distances, in the points' units (not squared);
 // - vertexMse: mean over vertices of the squared distance between matching rows, optionally over a
@@ -17,6 +20,8 @@ namespace meshattn::train {
 
 double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
 double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
+// [bands] dB. `bands` must divide the column count (std::invalid_argument otherwise).
+std::vector<double> bandPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, int bands);
 
 struct PointSetDistances {
   double chamfer = 0;    // (mean_a min_b |a - b| + mean_b min_a |a - b|) / 2

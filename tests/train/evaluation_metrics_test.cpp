@@ -18,6 +18,26 @@ TEST(EvaluationMetrics, PsnrOfAKnownError) {
   EXPECT_THROW(psnr(prediction.topRows(3), truth), std::invalid_argument);
 }
 
+TEST(EvaluationMetrics, BandPsnrOfKnownErrorsPerBand) {
+  // 6 columns in 3 bands of 2; errors 0.1, 0.2 and 0 per band; the peak is the whole truth's range 2.
+  Eigen::MatrixXd truth = Eigen::MatrixXd::Random(40, 6) * 0.5;
+  truth(0, 5) = -1.0;
+  truth(1, 5) = 1.0;  // the extremes in the last band: each band still uses the whole range
+  Eigen::MatrixXd prediction = truth;
+  prediction.middleCols(0, 2).array() += 0.1;
+  prediction.middleCols(2, 2).array() -= 0.2;
+  const std::vector<double> db = bandPsnr(prediction, truth, 3);
+  ASSERT_EQ(db.size(), 3u);
+  EXPECT_NEAR(db[0], 10.0 * std::log10(4.0 / 0.01), 1e-9);
+  EXPECT_NEAR(db[1], 10.0 * std::log10(4.0 / 0.04), 1e-9);
+  EXPECT_TRUE(std::isinf(db[2]));
+  // One band is the whole: the same as psnr.
+  EXPECT_NEAR(bandPsnr(prediction, truth, 1)[0], psnr(prediction, truth), 1e-12);
+  EXPECT_THROW(bandPsnr(prediction, truth, 4), std::invalid_argument);  // 6 columns, 4 bands
+  EXPECT_THROW(bandPsnr(prediction, truth, 0), std::invalid_argument);
+  EXPECT_THROW(bandPsnr(prediction.leftCols(4), truth, 2), std::invalid_argument);
+}
+
 TEST(EvaluationMetrics, ChamferAndHausdorffOfShiftedCopies) {
   // A 10 x 10 grid of spacing 1 and its copy shifted by 0.1: each point's nearest is its own copy.
   Eigen::MatrixXd A(100, 3);
