@@ -271,13 +271,19 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     } else {
       row.values = {at(r.means, "mse"), at(r.means, "psnr_db")};
       if (banded) {
-        std::vector<double> sums(kBands, 0.0);
-        for (size_t i = 0; i < r.examples.size(); ++i) {
+        // Averaged over the test meshes as meanMetrics does: an exact band (+inf) is left out. A model
+        // whose signal count does not split into quarters gets NaN (an empty cell) there.
+        std::vector<double> sums(kBands, 0.0), counts(kBands, 0.0);
+        for (size_t i = 0; i < r.examples.size() && r.examples[i].prediction.size(1) % kBands == 0; ++i) {
           const std::vector<double> db = train::bandPsnr(train::toMatrix(r.examples[i].prediction),
                                                          train::toMatrix(r.sets->test[i].target), kBands);
-          for (int b = 0; b < kBands; ++b) sums[size_t(b)] += db[size_t(b)];
+          for (size_t b = 0; b < db.size(); ++b) {
+            if (!std::isfinite(db[b])) continue;
+            sums[b] += db[b];
+            ++counts[b];
+          }
         }
-        for (double sum : sums) row.values.push_back(sum / double(r.examples.size()));
+        for (size_t b = 0; b < sums.size(); ++b) row.values.push_back(counts[b] > 0 ? sums[b] / counts[b] : NAN);
       }
       row.values.push_back(double(r.model->parameters));
       dumpSignalExamples(o, r);
@@ -309,9 +315,8 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     t.notes.push_back("MSE over every vertex and channel, PSNR = 10 log10(range^2 / MSE) per test mesh, averaged.");
     if (banded) {
       t.notes.push_back(
-          "Quarters: the eigenfunctions in order of frequency, a quarter of them each (the constant one first); each "
-          "quarter's "
-          "PSNR uses the range of all the mesh's signals, so quarters and models compare directly.");
+          "Quarters: the eigenfunctions in order of frequency, a quarter of them each (the constant one first); "
+          "each quarter's PSNR uses the range of all the mesh's signals, so quarters and models compare directly.");
     }
   }
   return t;
