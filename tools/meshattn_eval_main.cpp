@@ -103,11 +103,7 @@ class Evaluator {
 
   // The test examples of a model's data (shared by models of the same data and operators).
   const train::TrainingSets& testSets(const train::TrainingConfig& c) {
-    const std::string key = json(c.data.character + "|" + c.data.meshes).dump() + std::to_string(c.data.seed) +
-                            std::to_string(c.data.test) + std::to_string(int(c.model.backbone)) +
-                            std::to_string(int(c.model.input)) + std::to_string(c.model.out_channels) +
-                            std::to_string(c.data.arbitrary_source) + std::to_string(c.data.train) +
-                            std::to_string(c.data.validation);
+    const std::string key = train::testSetsKey(c);
     auto it = sets_.find(key);
     if (it != sets_.end()) return it->second;
     geometry::Progress p;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
@@ -186,6 +187,32 @@ PreparedMesh prepareMesh(const geometry::SurfaceMesh& mesh, const nn::ModelConfi
       nn::makeMeshTensors(mesh, ops, p.normalization.scale, p.normalization.centre));
   p.features = tasks::modelFeatures(config, mesh, ops);
   return p;
+}
+
+std::string testSetsKey(const TrainingConfig& c) {
+  const DataConfig& d = c.data;
+  std::vector<std::string> remeshing;
+  for (Remeshing r : d.train_remeshing) remeshing.push_back(toString(r));
+  const nlohmann::json key = {{"task", int(c.task)},
+                              {"character", d.character},
+                              {"meshes", d.meshes},
+                              {"train", d.train},
+                              {"validation", d.validation},
+                              {"test", d.test},
+                              {"seed", d.seed},
+                              {"max_angle_degrees", d.max_angle_degrees},
+                              {"vary_shape", d.vary_shape},
+                              {"arbitrary_source", d.arbitrary_source},
+                              {"train_remeshing", remeshing},
+                              {"hks_eigenpairs", d.hks_eigenpairs},
+                              {"hks_min_vertices", d.hks_min_vertices},
+                              {"hks_max_vertices", d.hks_max_vertices},
+                              {"backbone", int(c.model.backbone)},
+                              {"input", int(c.model.input)},
+                              {"in_channels", c.model.in_channels},
+                              {"out_channels", c.model.out_channels},
+                              {"operator_eigenpairs", c.training.operator_eigenpairs}};
+  return key.dump();
 }
 
 absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path) {

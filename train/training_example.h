@@ -66,6 +66,12 @@ absl::StatusOr<TrainingSets> buildTrainingSets(const TrainingConfig& config, con
                                                const std::string& cache_folder, const geometry::Progress& progress = {},
                                                bool test_only = false);
 
+// What buildTrainingSets(config, ..., test_only = true) depends on, as a string: two configs with
+// the same key build the same test examples (the task, every data field but the training-only
+// partial_fraction and max_removed, and what prepareMesh reads: backbone, input, in_channels,
+// out_channels, operator_eigenpairs). For sharing test sets between models of one data.
+std::string testSetsKey(const TrainingConfig& config);
+
 // The character a config names: GLB or IQM by extension.
 absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path);
 
