@@ -24,6 +24,7 @@ namespace meshattn::train {
 
 enum class LearningRateSchedule { kConstant, kCosine, kStep };
 
+// A field that changes the test examples must also be listed in testSetsKey (training_example.h).
 struct DataConfig {
   std::string character;                      // signals, deform: a .glb or .iqm skinned character
   std::string meshes;                         // hks: a folder of meshes (OBJ, PLY, OFF, STL)
