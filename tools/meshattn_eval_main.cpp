@@ -267,19 +267,17 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
     } else {
       row.values = {at(r.means, "mse"), at(r.means, "psnr_db")};
       if (banded) {
-        // Averaged over the test meshes as meanMetrics does: an exact band (+inf) is left out. A model
-        // whose signal count does not split into quarters gets NaN (an empty cell) there.
-        std::vector<double> sums(kBands, 0.0), counts(kBands, 0.0);
-        for (size_t i = 0; i < r.examples.size() && r.examples[i].prediction.size(1) % kBands == 0; ++i) {
+        // Per test mesh, then averaged by meanMetrics (an exact band, +inf, is left out). A model whose
+        // signal count does not split into quarters has none: NaN, an empty cell.
+        std::vector<train::ExampleEvaluation> quarters(r.examples.size());
+        for (size_t i = 0; i < r.examples.size(); ++i) {
+          if (r.examples[i].prediction.size(1) % kBands != 0) continue;
           const std::vector<double> db = train::bandPsnr(train::toMatrix(r.examples[i].prediction),
                                                          train::toMatrix(r.sets->test[i].target), kBands);
-          for (size_t b = 0; b < db.size(); ++b) {
-            if (!std::isfinite(db[b])) continue;
-            sums[b] += db[b];
-            ++counts[b];
-          }
+          for (size_t b = 0; b < db.size(); ++b) quarters[i].metrics["psnr_db/quarter_" + std::to_string(b)] = db[b];
         }
-        for (size_t b = 0; b < sums.size(); ++b) row.values.push_back(counts[b] > 0 ? sums[b] / counts[b] : NAN);
+        const auto means = train::meanMetrics(quarters);
+        for (int b = 0; b < kBands; ++b) row.values.push_back(at(means, "psnr_db/quarter_" + std::to_string(b)));
       }
       row.values.push_back(double(r.model->parameters));
       dumpSignalExamples(o, r);
