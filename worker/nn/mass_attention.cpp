@@ -21,6 +21,7 @@ void MassAttentionImpl::reset() {
   key = register_module("key", torch::nn::Linear(torch::nn::LinearOptions(c, w).bias(false)));
   value = register_module("value", torch::nn::Linear(torch::nn::LinearOptions(c, w).bias(false)));
   output = register_module("output", torch::nn::Linear(w, c));
+  if (options.normalize()) norm = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({c})));
   if (options.residual()) {
     // Start as the identity: the attention branch is added to the skip path from zero.
     torch::NoGradGuard no_grad;
@@ -38,7 +39,9 @@ torch::Tensor MassAttentionImpl::forward(const torch::Tensor& x, const torch::Te
   auto split = [&](const torch::Tensor& t) { return t.view({n, h, d}).permute({1, 0, 2}).contiguous(); };
   const torch::Tensor bias = options.naive() ? torch::zeros({n}, x.options()) : massBias(mass.to(x.scalar_type()));
   // Q, K and V in one product.
-  const auto qkv = gemm(x, torch::cat({query->weight, key->weight, value->weight}, 0).t()).chunk(3, 1);
+  const auto qkv =
+      gemm(options.normalize() ? norm(x) : x, torch::cat({query->weight, key->weight, value->weight}, 0).t())
+          .chunk(3, 1);
   const torch::Tensor attended =
       chunkedAttention(split(qkv[0]), split(qkv[1]), split(qkv[2]), bias, 1.0 / std::sqrt(double(d)), options.tiles());
   torch::Tensor y = linear(output, attended.permute({1, 0, 2}).reshape({n, w}));

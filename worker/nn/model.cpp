@@ -48,6 +48,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
                                                   "cross_attention_blocks",
                                                   "self_attention_layers",
                                                   "self_attention_width",
+                                                  "self_attention_norm",
                                                   "attention_heads",
                                                   "naive_attention",
                                                   "pose_joints",
@@ -71,6 +72,7 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
         readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
         readField(j, "self_attention_layers", &c.self_attention_layers),
         readField(j, "self_attention_width", &c.self_attention_width),
+        readField(j, "self_attention_norm", &c.self_attention_norm),
         readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
         readField(j, "pose_joints", &c.pose_joints), readField(j, "concat_pose", &c.concat_pose),
         readField(j, "token_channels", &c.token_channels),
@@ -158,6 +160,7 @@ std::string modelConfigToJson(const ModelConfig& c) {
   j["cross_attention_blocks"] = c.cross_attention_blocks;
   j["self_attention_layers"] = c.self_attention_layers;
   j["self_attention_width"] = c.self_attention_width;
+  j["self_attention_norm"] = c.self_attention_norm;
   j["attention_heads"] = c.attention_heads;
   j["naive_attention"] = c.naive_attention;
   j["pose_joints"] = c.pose_joints;
@@ -192,7 +195,8 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
       self_attention->push_back(MassAttention(MassAttentionOptions(w)
                                                   .width(config.self_attention_width)
                                                   .heads(config.attention_heads)
-                                                  .naive(config.naive_attention)));
+                                                  .naive(config.naive_attention)
+                                                  .normalize(config.self_attention_norm)));
     if (ca) {
       cross_attention->push_back(CrossAttention(CrossAttentionOptions(w, config.token_channels)
                                                     .width(config.cross_attention_width)

@@ -39,6 +39,7 @@ struct ModelConfig {
   std::vector<int64_t> cross_attention_blocks;  // 0-based blocks followed by CA
   int64_t self_attention_layers = 1;            // SA layers stacked after each of those blocks
   int64_t self_attention_width = 0;  // channels of SA's queries, keys and values; 0: width (126 in the paper)
+  bool self_attention_norm = false;  // SA projects LayerNorm of its input (pre-norm), not the input
   int64_t attention_heads = 1;       // SA and CA; their widths must divide evenly
   bool naive_attention = false;      // SA without the mass (the ablation)
   int64_t pose_joints = 0;           // pose parameters: joints x 3 axis-angle values

@@ -100,6 +100,34 @@ TEST(MassAttention, AttentionWidthOtherThanTheChannelsMatchesTheFormula) {
   EXPECT_TRUE(torch::allclose(attention(x, mass), want, 1e-4, 1e-5));
 }
 
+TEST(MassAttention, NormalizedLayerProjectsTheLayerNormOfItsInput) {
+  // Pre-norm: f = x + attention branch of LayerNorm(x). The branch is then blind to a per-vertex
+  // affine change of the features (x_i -> a_i x_i + b_i, a_i > 0), while the skip path keeps x.
+  torch::manual_seed(7);
+  MassAttention attention(MassAttentionOptions(6).width(8).heads(2).normalize(true));
+  MassAttention plain(MassAttentionOptions(6).width(8).heads(2));
+  ASSERT_TRUE(attention->norm);
+  EXPECT_FALSE(plain->norm);
+  EXPECT_EQ(attention->parameters().size(), plain->parameters().size() + 2);  // LayerNorm's gain and bias
+  torch::nn::init::normal_(attention->output->weight);
+  torch::nn::init::normal_(attention->norm->weight);
+  torch::nn::init::normal_(attention->norm->bias);
+  torch::NoGradGuard no_grad;
+  for (const char* name : {"query", "key", "value", "output"})
+    plain->named_parameters()[std::string(name) + ".weight"].copy_(
+        attention->named_parameters()[std::string(name) + ".weight"]);
+  plain->output->bias.copy_(attention->output->bias);
+  const auto x = torch::randn({30, 6}), mass = torch::rand({30}) + 0.1;
+  const auto scale = torch::rand({30, 1}) * 4 + 0.5, shift = torch::randn({30, 1}) * 3;
+  const auto y = attention(x, mass), branch = y - x;
+  const auto x2 = scale * x + shift;
+  EXPECT_TRUE(torch::allclose(attention(x2, mass) - x2, branch, 1e-4, 1e-5));
+  // The branch is the plain layer's branch on LayerNorm(x).
+  const auto normalized = attention->norm(x);
+  EXPECT_TRUE(torch::allclose(plain(normalized, mass) - normalized, branch, 1e-4, 1e-5));
+  EXPECT_FALSE(torch::allclose(plain(x, mass) - x, branch, 1e-2, 1e-2));
+}
+
 TEST(MassAttention, SaveAndLoadGiveIdenticalOutputs) {
   torch::manual_seed(5);
   MassAttention a(MassAttentionOptions(8).heads(2));

@@ -46,6 +46,9 @@ TEST(ModelConfig, BadConfigsAreRefusedWithAMessage) {
   EXPECT_EQ(parseModelConfig(modelConfigToJson(config(R"({"self_attention_width": 96})")))->self_attention_width, 96);
   EXPECT_EQ(c.self_attention_layers, 1);
   EXPECT_EQ(parseModelConfig(modelConfigToJson(config(R"({"self_attention_layers": 3})")))->self_attention_layers, 3);
+  EXPECT_FALSE(c.self_attention_norm);
+  EXPECT_TRUE(parseModelConfig(modelConfigToJson(config(R"({"self_attention_norm": true})")))->self_attention_norm);
+  EXPECT_THAT(message(R"({"self_attention_norm": 1})"), HasSubstr("field 'self_attention_norm'"));
 }
 
 TEST(Model, NjfHeadStartsAsTheIdentityMap) {
