@@ -6,9 +6,10 @@
 //                  [--resume] [--steps N] [--threads N]
 //
 // --work holds the run's checkpoint (NAME.checkpoint) and JSON log (NAME.log.jsonl, one object a
-// line: steps, validations, the final evaluation). --resume continues from the checkpoint. The
-// model card (NAME.json and NAME.md) records the data, the split, the config, the parameter count,
-// this command, the seeds, the steps, the wall time, throughput and the validation and test metrics.
+// line: steps, validations, the final evaluation, or the divergence that ended the run without a
+// model: Trainer::health). --resume continues from the checkpoint. The model card (NAME.json and
+// NAME.md) records the data, the split, the config, the parameter count, this command, the seeds,
+// the steps, the wall time, throughput and the validation and test metrics.
 #include <torch/torch.h>
 
 #include <filesystem>
@@ -210,6 +211,12 @@ int main(int argc, char** argv) {
     log.flush();
   }
   bar.finish();
+  // A diverged run writes no model: its checkpoint stays, and the message says what to change.
+  if (absl::Status s = trainer.health(); !s.ok()) {
+    log << json{{"event", "diverged"}, {"step", trainer.stepsTaken()}, {"message", std::string(s.message())}}.dump()
+        << "\n";
+    return fail(config.name + ": " + std::string(s.message()));
+  }
 
   // The best validation weights, evaluated on validation and test, become the model.
   nn::MeshModel best = trainer.bestModel();

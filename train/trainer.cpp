@@ -8,6 +8,7 @@
 #include <random>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "train/skinned_character.h"
 #include "train/training_loss.h"
 
@@ -106,7 +107,13 @@ StepReport Trainer::step() {
   r.skipped = !std::isfinite(r.loss) || (factor > 0 && losses_seen_ >= 20 && r.loss > factor * loss_mean_);
   if (r.skipped) {
     ++skipped_;
+    if (skipped_in_a_row_++ == 0) {
+      streak_start_ = s;
+      streak_loss_ = r.loss;
+      streak_mean_ = loss_mean_;
+    }
   } else {
+    skipped_in_a_row_ = 0;
     total.backward();
     const double max_norm = config_.training.clip_grad_norm;
     r.gradient_norm = torch::nn::utils::clip_grad_norm_(model_->parameters(),
@@ -122,6 +129,22 @@ StepReport Trainer::step() {
   step_seconds_ += r.seconds;
   meshes_seen_ += r.meshes;
   return r;
+}
+
+absl::Status Trainer::health() const {
+  const int limit = config_.training.max_skipped_in_a_row;
+  if (limit == 0 || skipped_in_a_row_ < limit) return absl::OkStatus();
+  const std::string loss = std::isfinite(streak_loss_)
+                               ? absl::StrFormat("loss %.4g, %.0fx the running mean %.4g", streak_loss_,
+                                                 streak_loss_ / streak_mean_, streak_mean_)
+                               : absl::StrFormat("a loss that is not finite (running mean %.4g)", streak_mean_);
+  const std::string best =
+      best_step_ >= 0 ? absl::StrFormat("the best validation loss, %.4g, was at step %d", best_loss_, best_step_)
+                      : std::string("no validation ran before it");
+  return absl::AbortedError(absl::StrFormat(
+      "training diverged: %d steps in a row skipped, from step %d on (%s; training.skip_loss_factor %g); %s; "
+      "lower training.learning_rate or lengthen training.warmup_steps",
+      skipped_in_a_row_, streak_start_ + 1, loss, config_.training.skip_loss_factor, best));
 }
 
 ValidationReport Trainer::validate() {

@@ -46,7 +46,12 @@ class Trainer {
   StepReport step();
   ValidationReport validate();
   int stepsTaken() const { return steps_taken_; }
-  bool done() const { return steps_taken_ >= config_.training.steps; }
+  // At the last step, or diverged (health()).
+  bool done() const { return steps_taken_ >= config_.training.steps || !health().ok(); }
+  // OK, or ABORTED once TrainingOptions::max_skipped_in_a_row steps in a row were skipped: the
+  // message names the step the streak began at, its loss against the running mean, and the best
+  // validation step. Counted from the start of this Trainer (a resumed run counts afresh).
+  absl::Status health() const;
 
   // The whole state: weights, Adam's moments, steps taken, the best weights and their loss.
   absl::Status saveCheckpoint(const std::string& path);
@@ -82,7 +87,10 @@ class Trainer {
   int losses_seen_ = 0;
   int64_t meshes_seen_ = 0;
   int skipped_ = 0;
-  std::vector<torch::Tensor> best_;  // parameters and buffers, in named order
+  int skipped_in_a_row_ = 0;
+  int streak_start_ = -1;                     // the first step of the current run of skipped steps (0-based)
+  double streak_loss_ = 0, streak_mean_ = 0;  // its loss, and the running mean it was held against
+  std::vector<torch::Tensor> best_;           // parameters and buffers, in named order
 };
 
 }  // namespace meshattn::train

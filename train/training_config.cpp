@@ -149,6 +149,7 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
       .field("step_factor", &o.step_factor)
       .field("clip_grad_norm", &o.clip_grad_norm)
       .field("skip_loss_factor", &o.skip_loss_factor)
+      .field("max_skipped_in_a_row", &o.max_skipped_in_a_row)
       .field("weight_decay", &o.weight_decay)
       .field("validate_every", &o.validate_every)
       .field("checkpoint_every", &o.checkpoint_every)
@@ -191,6 +192,7 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
                  "training.step_every: the step schedule needs step_every >= 1"),
            check(o.clip_grad_norm >= 0, "training.clip_grad_norm: must be >= 0 (0: off)"),
            check(o.skip_loss_factor == 0 || o.skip_loss_factor > 1, "training.skip_loss_factor: 0 (off) or > 1"),
+           check(o.max_skipped_in_a_row >= 0, "training.max_skipped_in_a_row: must be >= 0 (0: never)"),
            check(o.validate_every >= 1 && o.checkpoint_every >= 1 && o.log_every >= 1,
                  "training.validate_every, checkpoint_every and log_every: at least 1"),
            check(o.threads >= 0, "training.threads: must be >= 0 (0: every core)"),

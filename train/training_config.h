@@ -53,6 +53,10 @@ struct TrainingOptions {
   // A step whose loss exceeds this many times the running mean (after 20 steps), or is not finite,
   // is skipped: one outlier batch must not inflate Adam's moments and stall the run. 0: off.
   double skip_loss_factor = 20.0;
+  // This many skipped steps in a row end the run as diverged (Trainer::health): the weights
+  // themselves have gone bad, every batch now looks like a spike, and no step would ever be taken
+  // again. 0: never (the run goes on to its last step).
+  int max_skipped_in_a_row = 50;
   double weight_decay = 0;
   int validate_every = 100;       // steps; also at the end
   int checkpoint_every = 100;     // steps; also at the end

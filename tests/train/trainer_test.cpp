@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <set>
 
+#include "absl/strings/str_format.h"
 #include "train/model_evaluation.h"
 
 namespace meshattn::train {
@@ -120,6 +121,61 @@ TEST(Trainer, BestModelHasTheBestValidationWeights) {
   for (const ExampleEvaluation& e : evaluateModel(m, tasks::ModelTask::kSignals, s.validation))
     loss += e.metrics.at("mse") / double(s.validation.size());
   EXPECT_NEAR(loss, best, 1e-5 * best);
+}
+
+// Wrecked weights make every batch a loss spike: the run ends as diverged after exactly
+// max_skipped_in_a_row skipped steps, and one step taken in between starts the count afresh.
+TEST(Trainer, SkippedStepsInARowEndTheRunAsDiverged) {
+  TrainingConfig c = tiny();
+  c.training.max_skipped_in_a_row = 5;
+  const TrainingSets& s = sets(tasks::ModelTask::kSignals);
+  torch::manual_seed(5);
+  Trainer t(c, nn::MeshModel(c.model), s);
+  for (int i = 0; i < 20; ++i) ASSERT_FALSE(t.step().skipped) << i;
+  const double best = t.validate().loss;
+  std::vector<torch::Tensor> good;
+  for (const auto& p : t.model()->parameters()) good.push_back(p.detach().clone());
+  // An offset of 30 on every output: a finite loss far above 20x the running mean.
+  auto wreck = [](nn::MeshModel& m) {
+    torch::NoGradGuard no_grad;
+    m->named_parameters()["linear_head.bias"].add_(30);
+  };
+  auto restore = [&] {
+    torch::NoGradGuard no_grad;
+    const auto now = t.model()->parameters();
+    for (size_t i = 0; i < now.size(); ++i) now[i].copy_(good[i]);
+  };
+
+  wreck(t.model());
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(t.step().skipped) << i;
+  EXPECT_TRUE(t.health().ok());
+  EXPECT_FALSE(t.done());
+  restore();
+  ASSERT_FALSE(t.step().skipped);  // step 25 is taken: the streak of 4 ends
+  wreck(t.model());
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(t.step().skipped) << i;
+  EXPECT_TRUE(t.health().ok());
+  ASSERT_TRUE(t.step().skipped);
+  const absl::Status h = t.health();
+  EXPECT_EQ(h.code(), absl::StatusCode::kAborted);
+  EXPECT_TRUE(t.done());
+  EXPECT_EQ(t.stepsTaken(), 30);
+  EXPECT_EQ(t.skippedSteps(), 9);
+  const std::string m(h.message());
+  EXPECT_NE(m.find("training diverged: 5 steps in a row skipped, from step 26 on"), std::string::npos) << m;
+  EXPECT_NE(m.find(absl::StrFormat("the best validation loss, %.4g, was at step 20", best)), std::string::npos) << m;
+  EXPECT_NE(m.find("training.learning_rate"), std::string::npos) << m;
+
+  // 0 turns the check off: the same wrecked run goes on skipping to its last step.
+  c.training.max_skipped_in_a_row = 0;
+  torch::manual_seed(5);
+  Trainer off(c, nn::MeshModel(c.model), s);
+  for (int i = 0; i < 20; ++i) off.step();
+  wreck(off.model());
+  while (!off.done()) off.step();
+  EXPECT_EQ(off.stepsTaken(), c.training.steps);
+  EXPECT_EQ(off.skippedSteps(), c.training.steps - 20);
+  EXPECT_TRUE(off.health().ok());
 }
 
 }  // namespace

@@ -20,6 +20,8 @@ TEST(TrainingConfig, ParsesFieldsAndKeepsDefaults) {
   EXPECT_EQ(c.training.batch_meshes, 4);  // default
   EXPECT_EQ(c.model.width, 16);
   EXPECT_EQ(c.data.train, 48);
+  EXPECT_EQ(c.training.max_skipped_in_a_row, 50);  // default
+  EXPECT_EQ(parseTrainingConfig(config(R"({"max_skipped_in_a_row": 0})"))->training.max_skipped_in_a_row, 0);
 }
 
 TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {
@@ -30,6 +32,8 @@ TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {
   EXPECT_NE(c.status().message().find("training.steps"), std::string_view::npos) << c.status().message();
   c = parseTrainingConfig(config(R"({"schedule": "linear"})"));
   EXPECT_NE(c.status().message().find("training.schedule"), std::string_view::npos) << c.status().message();
+  c = parseTrainingConfig(config(R"({"max_skipped_in_a_row": -1})"));
+  EXPECT_NE(c.status().message().find("training.max_skipped_in_a_row"), std::string_view::npos) << c.status().message();
   c = parseTrainingConfig(config(R"({"steps": "many"})"));
   EXPECT_NE(c.status().message().find("training.steps"), std::string_view::npos) << c.status().message();
   // A deform task with a linear head does not fit.
