@@ -211,11 +211,13 @@ int main(int argc, char** argv) {
     log.flush();
   }
   bar.finish();
-  // A diverged run writes no model: its checkpoint stays, and the message says what to change.
+  // A diverged run writes no model: its checkpoint stays, and the message says what to change. Resumed
+  // with --steps at the steps taken, the run is done at once and writes its best weights.
   if (absl::Status s = trainer.health(); !s.ok()) {
     log << json{{"event", "diverged"}, {"step", trainer.stepsTaken()}, {"message", std::string(s.message())}}.dump()
         << "\n";
-    return fail(config.name + ": " + std::string(s.message()));
+    return fail(absl::StrCat(config.name, ": ", s.message(), "; to keep the best weights as the model, run again with ",
+                             "--resume --steps ", trainer.stepsTaken()));
   }
 
   // The best validation weights, evaluated on validation and test, become the model.
