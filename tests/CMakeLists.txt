@@ -9,10 +9,15 @@ target_compile_definitions(meshattn_test_meshes PUBLIC
   MESHATTN_EXTERNAL_DATA_DIR="${CMAKE_SOURCE_DIR}/data/test")
 meshattn_target_warnings(meshattn_test_meshes)
 
+# Scratch folders, removed when a test process exits (tests/scratch_directory.h).
+add_library(meshattn_test_scratch STATIC scratch_directory.cpp)
+target_include_directories(meshattn_test_scratch PUBLIC ${CMAKE_SOURCE_DIR})
+meshattn_target_warnings(meshattn_test_scratch)
+
 # meshattn_add_test(NAME source LABEL label LIBS ...)
 function(meshattn_add_test name source label)
   add_executable(${name} ${source})
-  target_link_libraries(${name} PRIVATE meshattn_test_meshes GTest::gtest_main ${ARGN})
+  target_link_libraries(${name} PRIVATE meshattn_test_meshes meshattn_test_scratch GTest::gtest_main ${ARGN})
   meshattn_target_warnings(${name})
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
 endfunction()
@@ -48,7 +53,7 @@ meshattn_add_test(model_test worker/nn/model_test.cpp nn meshattn_nn)
 # Service: in-process server on loopback ports, C++ client, small models built by the fixture.
 add_library(meshattn_service_fixture STATIC service_fixture.cpp)
 target_include_directories(meshattn_service_fixture PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_client GTest::gtest)
+target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_client meshattn_test_scratch GTest::gtest)
 meshattn_target_warnings(meshattn_service_fixture)
 
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)

@@ -49,15 +49,6 @@ void writeTestModels(const std::string& folder) {
   save(kDeformModel, tasks::ModelTask::kDeform, deform);
 }
 
-std::string freshDirectory(const std::string& name) {
-  static std::atomic<int> counter{0};
-  const fs::path p = fs::temp_directory_path() /
-                     ("meshattn-" + name + "-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
-
 server::ServerConfig testConfig(const std::string& dir) {
   server::ServerConfig c;
   c.listen = "127.0.0.1:0";

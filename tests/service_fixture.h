@@ -8,6 +8,7 @@
 
 #include "client/meshattn_client.h"
 #include "server/meshattn_server.h"
+#include "tests/scratch_directory.h"
 
 namespace meshattn::testing {
 
@@ -19,9 +20,6 @@ inline constexpr int kDeformPoseLength = 6;
 
 // Writes the three models with their cards into `folder`.
 void writeTestModels(const std::string& folder);
-
-// A fresh folder under the test temp dir.
-std::string freshDirectory(const std::string& name);
 
 // Loopback ports chosen by the OS, models in dir/models, data in dir/data, 1 worker.
 server::ServerConfig testConfig(const std::string& dir);

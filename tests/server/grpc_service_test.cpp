@@ -50,7 +50,7 @@ void expectServing(client::Client& c) {
 class GrpcService : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new std::string(testing::freshDirectory("grpc"));
+    dir_ = new std::string(testing::scratchDirectory("grpc"));
     testing::writeTestModels(*dir_ + "/models");
     server::ServerConfig c = testing::testConfig(*dir_);
     c.service.upload.max_upload_bytes = int64_t{64} << 20;
@@ -542,14 +542,14 @@ TEST_F(GrpcService, MetricsScrapePassesPromtool) {
         "meshattn_jobs_total{kind=\"describe\",state=\"succeeded\"}"}) {
     EXPECT_NE(body.find(name), std::string::npos) << name;
   }
-  const std::string file = testing::freshDirectory("metrics") + "/metrics.txt";
+  const std::string file = testing::scratchDirectory("metrics") + "/metrics.txt";
   std::ofstream(file) << body;
   EXPECT_EQ(std::system(("promtool check metrics < " + file).c_str()), 0);
   EXPECT_NE(httpGet(server_->server->metricsPort(), "/other").find("404"), std::string::npos);
 }
 
 TEST(GrpcServiceAdmission, AFullQueueIsResourceExhaustedWithARetryDelay) {
-  const std::string dir = testing::freshDirectory("queue");
+  const std::string dir = testing::scratchDirectory("queue");
   server::ServerConfig c = testing::testConfig(dir);
   c.service.queue_capacity = 1;
   c.service.retry_delay_seconds = 2.5;
@@ -586,7 +586,7 @@ TEST(GrpcServiceAdmission, AFullQueueIsResourceExhaustedWithARetryDelay) {
 }
 
 TEST(GrpcServiceAdmission, OldResultArraysAreReleasedBeyondTheMemoryBudget) {
-  const std::string dir = testing::freshDirectory("budget");
+  const std::string dir = testing::scratchDirectory("budget");
   server::ServerConfig c = testing::testConfig(dir);
   c.service.result_memory_bytes = 1;  // only the newest job keeps its arrays
   RunningServer s = testing::startServer(c);
@@ -608,7 +608,7 @@ TEST(GrpcServiceAdmission, OldResultArraysAreReleasedBeyondTheMemoryBudget) {
 }
 
 TEST(GrpcServiceRestart, MeshesAndOperatorsSurviveARestart) {
-  const std::string dir = testing::freshDirectory("restart");
+  const std::string dir = testing::scratchDirectory("restart");
   server::ServerConfig c = testing::testConfig(dir);
   std::string id;
   {
@@ -632,7 +632,7 @@ TEST(GrpcServiceRestart, MeshesAndOperatorsSurviveARestart) {
 }
 
 TEST(GrpcServiceAuth, UnauthenticatedCallsAreRefused) {
-  const std::string dir = testing::freshDirectory("auth");
+  const std::string dir = testing::scratchDirectory("auth");
   std::ofstream(dir + "/tokens") << "# tokens\nsecret-token\n";
   server::ServerConfig c = testing::testConfig(dir);
   c.auth_tokens_file = dir + "/tokens";
@@ -652,7 +652,7 @@ TEST(GrpcServiceAuth, UnauthenticatedCallsAreRefused) {
 }
 
 TEST(GrpcServiceTls, MutualTlsNeedsAClientCertificate) {
-  const std::string d = testing::freshDirectory("tls");
+  const std::string d = testing::scratchDirectory("tls");
   const std::string script =
       "cd " + d +
       " && "
@@ -689,7 +689,7 @@ TEST(GrpcServiceTls, MutualTlsNeedsAClientCertificate) {
 }
 
 TEST(GrpcServiceLifecycle, NotServingUntilTheModelsAreLoadedThenReflectionListsTheService) {
-  const std::string dir = testing::freshDirectory("lifecycle");
+  const std::string dir = testing::scratchDirectory("lifecycle");
   testing::writeTestModels(dir + "/models");
   auto server = *server::MeshattnServer::start(testing::testConfig(dir));
   client::ClientOptions o;
@@ -728,7 +728,7 @@ std::string mediumSphereObj() { return objBytes(geometry::icosphere(5)); }
 
 TEST(GrpcServiceLifecycle, DrainFinishesInFlightWorkWithinTheGraceAndCancelsTheRest) {
   for (double grace : {30.0, 0.0}) {
-    const std::string dir = testing::freshDirectory("drain");
+    const std::string dir = testing::scratchDirectory("drain");
     server::ServerConfig c = testing::testConfig(dir);
     c.grace_seconds = grace;
     RunningServer s = testing::startServer(c);

@@ -14,7 +14,7 @@ namespace {
 geometry::LoadedMesh loaded(const geometry::SurfaceMesh& m) { return geometry::cleanMesh(m, {}); }
 
 TEST(MeshStore, IdsAreContentHashesAndPutIsIdempotent) {
-  const std::string dir = testing::freshDirectory("store");
+  const std::string dir = testing::scratchDirectory("store");
   auto store = *MeshStore::open({dir});
   for (const auto& [name, mesh, closed] : testing::testMeshes()) {
     auto first = store->put(loaded(mesh), name, "obj", 10);
@@ -35,7 +35,7 @@ TEST(MeshStore, IdsAreContentHashesAndPutIsIdempotent) {
 }
 
 TEST(MeshStore, SurvivesReopeningAndDetectsCorruption) {
-  const std::string dir = testing::freshDirectory("store");
+  const std::string dir = testing::scratchDirectory("store");
   const geometry::SurfaceMesh& torus = testing::testMeshes()[0].mesh;
   std::string id;
   {
@@ -63,7 +63,7 @@ TEST(MeshStore, SurvivesReopeningAndDetectsCorruption) {
 }
 
 TEST(MeshStore, RefusesBadIdsAndUnusableMeshes) {
-  auto store = *MeshStore::open({testing::freshDirectory("store")});
+  auto store = *MeshStore::open({testing::scratchDirectory("store")});
   EXPECT_EQ(store->record("../../etc/passwd").status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(store->record(std::string(64, 'f')).status().code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(store->remove(std::string(64, 'f')).code(), absl::StatusCode::kNotFound);

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 
+#include "tests/scratch_directory.h"
 #include "tests/train/test_characters.h"
 
 namespace meshattn::train {
@@ -44,9 +45,7 @@ TEST(DeformDataset, FingerVerticesAreTheFingers) {
 }
 
 TEST(DeformDataset, DeterministicAndCached) {
-  const auto dir =
-      (std::filesystem::temp_directory_path() / ("meshattn-deform-" + std::to_string(::getpid()))).string();
-  std::filesystem::remove_all(dir);
+  const std::string dir = testing::scratchDirectory("deform");
   const DeformDataset a = *buildDeformDataset(hand(), small(true), dir);
   const DeformDataset b = *buildDeformDataset(hand(), small(true), dir);  // from the cache
   const DeformDataset c = *buildDeformDataset(hand(), small(true));

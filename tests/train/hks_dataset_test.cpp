@@ -4,6 +4,7 @@
 
 #include <filesystem>
 
+#include "tests/scratch_directory.h"
 #include "tests/test_meshes.h"
 #include "worker/geometry/mesh_validation.h"
 
@@ -48,8 +49,7 @@ TEST(HksDataset, SplitsAreByNameAndTheCacheReproducesTheSamples) {
   for (int k = 0; k < 1000; ++k) ++counts[int(hksSplitOf("mesh" + std::to_string(k), o))];
   EXPECT_NEAR(counts[int(Split::kTest)], 200, 50);
   EXPECT_NEAR(counts[int(Split::kValidation)], 100, 40);
-  const auto dir = (std::filesystem::temp_directory_path() / ("meshattn-hks-" + std::to_string(::getpid()))).string();
-  std::filesystem::remove_all(dir);
+  const std::string dir = testing::scratchDirectory("hks");
   const HksDataset a = *buildHksDataset(meshes(), o, dir);
   const HksDataset b = *buildHksDataset(meshes(), o, dir);
   ASSERT_EQ(a.samples.size(), b.samples.size());

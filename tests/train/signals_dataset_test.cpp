@@ -6,6 +6,7 @@
 #include <fstream>
 #include <set>
 
+#include "tests/scratch_directory.h"
 #include "tests/test_meshes.h"
 #include "tests/train/test_characters.h"
 #include "worker/geometry/operator_set.h"
@@ -22,12 +23,6 @@ SignalsDatasetOptions small() {
   o.sampling.validation = 2;
   o.sampling.test = 4;
   return o;
-}
-
-std::string freshDir(const std::string& name) {
-  const auto p = std::filesystem::temp_directory_path() / ("meshattn-" + name + "-" + std::to_string(::getpid()));
-  std::filesystem::remove_all(p);
-  return p.string();
 }
 
 TEST(SignalsDataset, TemplateSignalsAreMOrthonormalAndPosedInstancesCarryThemExactly) {
@@ -64,7 +59,7 @@ TEST(SignalsDataset, SplitsNeverShareAPose) {
 }
 
 TEST(SignalsDataset, IsDeterministicAndCachedOnDisk) {
-  const std::string dir = freshDir("signals-cache");
+  const std::string dir = testing::scratchDirectory("signals-cache");
   const SignalsDataset a = *buildSignalsDataset(hand(), small(), dir);
   ASSERT_EQ(std::distance(std::filesystem::directory_iterator(dir), std::filesystem::directory_iterator{}), 1);
   const SignalsDataset b = *buildSignalsDataset(hand(), small());       // fresh, no cache
