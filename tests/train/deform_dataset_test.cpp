@@ -2,8 +2,6 @@
 
 #include <gtest/gtest.h>
 
-#include <filesystem>
-
 #include "tests/scratch_directory.h"
 #include "tests/train/test_characters.h"
 
