@@ -132,8 +132,7 @@ StepReport Trainer::step() {
 }
 
 absl::Status Trainer::health() const {
-  const int limit = config_.training.max_skipped_in_a_row;
-  if (limit == 0 || skipped_in_a_row_ < limit) return absl::OkStatus();
+  if (!diverged()) return absl::OkStatus();
   const std::string loss = std::isfinite(streak_loss_)
                                ? absl::StrFormat("loss %.4g, %.0fx the running mean %.4g", streak_loss_,
                                                  streak_loss_ / streak_mean_, streak_mean_)

@@ -47,7 +47,7 @@ class Trainer {
   ValidationReport validate();
   int stepsTaken() const { return steps_taken_; }
   // At the last step, or diverged (health()).
-  bool done() const { return steps_taken_ >= config_.training.steps || !health().ok(); }
+  bool done() const { return steps_taken_ >= config_.training.steps || diverged(); }
   // OK, or ABORTED once TrainingOptions::max_skipped_in_a_row steps in a row were skipped: the
   // message names the step the streak began at, its loss against the running mean, and the best
   // validation step. Counted from the start of this Trainer (a resumed run counts afresh).
@@ -73,6 +73,9 @@ class Trainer {
   std::vector<size_t> batchIndices(int s) const;
 
  private:
+  bool diverged() const {
+    return config_.training.max_skipped_in_a_row > 0 && skipped_in_a_row_ >= config_.training.max_skipped_in_a_row;
+  }
   std::vector<nn::ModelInput> inputs(const std::vector<const TrainingExample*>& examples, int s, bool augment) const;
 
   TrainingConfig config_;
