@@ -41,11 +41,18 @@ function(meshattn_target_warnings target)
   endif()
 endfunction()
 
+# --- storage: atomic files ------------------------------------------------------------------
+add_library(meshattn_storage worker/storage/atomic_file.cpp)
+target_include_directories(meshattn_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(meshattn_storage PUBLIC absl::status absl::strings)
+meshattn_target_warnings(meshattn_storage)
+
 # --- geometry: mesh I/O, validation, intrinsic operators ------------------------------------
 add_library(meshattn_geometry
   worker/geometry/surface_mesh.cpp
   worker/geometry/geometry_error.cpp
   worker/geometry/mesh_io.cpp
+  worker/geometry/mesh_parsers.cpp
   worker/geometry/mesh_validation.cpp
   worker/geometry/connected_components.cpp
   worker/geometry/sparse_matrix.cpp
@@ -74,12 +81,12 @@ target_include_directories(meshattn_geometry PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_geometry SYSTEM PUBLIC ${CHOLMOD_INCLUDE_DIR})
 target_compile_definitions(meshattn_geometry PUBLIC EIGEN_USE_BLAS _USE_MATH_DEFINES)
 target_link_libraries(meshattn_geometry
-  PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings OpenMP::OpenMP_CXX
+  PUBLIC meshattn_storage Eigen3::Eigen absl::status absl::statusor absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX
   PRIVATE OpenMeshCore ${CHOLMOD_LIBRARY} ${LAPACK_LIBRARIES} ${BLAS_LIBRARIES})
 meshattn_target_warnings(meshattn_geometry)
 
 # --- runtime: process-wide thread budget and allocator setup -------------------------------
-add_library(meshattn_runtime worker/runtime/process_setup.cpp)
+add_library(meshattn_runtime worker/runtime/process_setup.cpp worker/runtime/memory_limit.cpp)
 target_include_directories(meshattn_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(meshattn_runtime PUBLIC OpenMP::OpenMP_CXX)
 meshattn_target_warnings(meshattn_runtime)
@@ -128,7 +135,7 @@ add_library(meshattn_worker
   worker/pool/job_queue.cpp
   worker/pool/worker_pool.cpp
 )
-target_link_libraries(meshattn_worker PUBLIC meshattn_nn meshattn_cache Threads::Threads)
+target_link_libraries(meshattn_worker PUBLIC meshattn_nn meshattn_cache meshattn_runtime Threads::Threads)
 meshattn_target_warnings(meshattn_worker)
 
 # --- train: skinned characters (GLB, IQM), LBS posing; later datasets and the trainer ----------
@@ -159,6 +166,7 @@ add_library(meshattn_service
   server/status_details.cpp
   server/mesh_store.cpp
   server/upload_session.cpp
+  server/upload_budget.cpp
   server/service_metrics.cpp
   server/inference_service.cpp
 )
@@ -169,6 +177,7 @@ add_library(meshattn_server
   server/status_mapping.cpp
   server/bearer_auth.cpp
   server/proto_conversion.cpp
+  server/idle_streams.cpp
   server/grpc_service.cpp
   server/server_config.cpp
   server/structured_log.cpp

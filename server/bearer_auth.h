@@ -9,6 +9,7 @@
 
 #include <map>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -22,6 +23,8 @@ class BearerAuth {
   bool enabled() const { return !tokens_.empty(); }
   // UNAUTHENTICATED naming what is missing or wrong.
   absl::Status check(const std::multimap<grpc::string_ref, grpc::string_ref>& metadata) const;
+  // The same for the value of one authorization header (HTTP /metrics); empty: missing.
+  absl::Status checkHeader(std::string_view value) const;
 
  private:
   std::vector<std::string> tokens_;

@@ -8,6 +8,7 @@
 #include "server/proto_conversion.h"
 #include "server/status_details.h"
 #include "server/status_mapping.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
@@ -23,6 +24,16 @@ std::optional<pool::Clock::time_point> deadlineOf(const grpc::CallbackServerCont
   return pool::Clock::now() + std::chrono::duration_cast<pool::Clock::duration>(d - std::chrono::system_clock::now());
 }
 
+// Runs `body` (returning a StatusOr) with every exception turned into a status.
+template <typename Body>
+auto guarded(Body&& body) -> decltype(body()) {
+  try {
+    return body();
+  } catch (...) {
+    return geometry::currentExceptionToStatus();
+  }
+}
+
 // A finished-at-once write reactor (an error before any job exists).
 class FailedStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
  public:
@@ -31,22 +42,33 @@ class FailedStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
 };
 
 // UploadMesh: metadata, then chunks; parsing runs off the gRPC thread once the client half-closes.
+// The upload holds a ticket of the process's UploadBudget from its first message to its end, and
+// is watched for idleness: one that sends nothing for the idle timeout is cancelled.
 class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
  public:
   UploadReactor(GrpcService& owner, grpc::CallbackServerContext* ctx, v1::UploadMeshResponse* response)
-      : owner_(owner), ctx_(ctx), response_(response), session_(UploadLimits{}) {
+      : owner_(owner), ctx_(ctx), response_(response) {
     if (absl::Status s = owner_.admit(ctx); !s.ok()) {
       finish(s);
       return;
     }
-    session_ = owner_.service().newUpload();
+    absl::StatusOr<UploadSession> session = owner_.service().newUpload();
+    if (!session.ok()) {
+      finish(session.status());
+      return;
+    }
+    session_.emplace(*std::move(session));
+    owner_.idleUploads().watch(this, ctx_, owner_.service().uploadLimits().idle_timeout_seconds);
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
+    owner_.idleUploads().touch(this);
     if (!ok) {
-      if (ctx_->IsCancelled()) return finish(absl::CancelledError("the upload was cancelled"));
+      if (ctx_->IsCancelled()) return finish(absl::CancelledError("the upload was cancelled or idle too long"));
       // Half-close: the upload is complete. Parsing a large mesh takes seconds: not on a gRPC thread.
+      // The thread is bounded by the upload budget (one per open upload).
+      owner_.idleUploads().forget(this);
       std::thread([this] { complete(); }).detach();
       return;
     }
@@ -56,13 +78,13 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
         s = invalidField("metadata", "the first message of an upload must be its metadata, not a chunk");
       } else {
         absl::StatusOr<UploadSpec> spec = fromProto(request_.metadata());
-        s = spec.ok() ? session_.begin(*spec) : spec.status();
+        s = spec.ok() ? session_->begin(*spec) : spec.status();
         begun_ = true;
       }
     } else if (request_.part_case() != v1::UploadMeshRequest::kChunk) {
       s = invalidField("metadata", "metadata may only be sent once, in the first message");
     } else {
-      s = session_.append(request_.chunk());
+      s = session_->append(request_.chunk());
     }
     if (!s.ok()) return finish(s);
     StartRead(&request_);
@@ -71,8 +93,18 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
   void OnDone() override { delete this; }
 
  private:
+  // Runs on its own thread: nothing may escape it (an exception would end the process).
   void complete() {
-    absl::StatusOr<MeshStore::PutResult> put = owner_.service().finishUpload(session_);
+    absl::StatusOr<MeshStore::PutResult> put = guarded([&] {
+      return owner_.service().finishUpload(*session_, [this]() -> absl::Status {
+        if (ctx_->IsCancelled()) return absl::CancelledError("the upload was cancelled while parsing");
+        if (std::chrono::system_clock::now() > ctx_->deadline()) {
+          return absl::DeadlineExceededError("the upload's deadline passed while parsing");
+        }
+        return absl::OkStatus();
+      });
+    });
+    session_.reset();  // releases the buffered bytes and the budget ticket before answering
     if (!put.ok()) return finish(put.status());
     *response_->mutable_mesh() = toProto(put->record);
     response_->set_created(put->created);
@@ -80,6 +112,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
   }
 
   void finish(const absl::Status& s) {
+    owner_.idleUploads().forget(this);
     const grpc::Status g = toGrpcStatus(s);
     owner_.record("UploadMesh", g, start_);
     Finish(g);
@@ -88,7 +121,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
   GrpcService& owner_;
   grpc::CallbackServerContext* ctx_;
   v1::UploadMeshResponse* response_;
-  UploadSession session_;
+  std::optional<UploadSession> session_;
   v1::UploadMeshRequest request_;
   bool begun_ = false;
   const Clock::time_point start_ = Clock::now();

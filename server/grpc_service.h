@@ -11,6 +11,7 @@
 
 #include "meshattn/v1/meshattn.grpc.pb.h"
 #include "server/bearer_auth.h"
+#include "server/idle_streams.h"
 #include "server/inference_service.h"
 #include "server/service_metrics.h"
 
@@ -51,6 +52,8 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
   absl::Status admit(Ctx* ctx) const;
   // Only after admit() succeeded.
   InferenceService& service() { return *service_.load(); }
+  // Upload streams watched for idleness.
+  IdleStreams& idleUploads() { return idle_uploads_; }
 
  private:
   template <typename Body>
@@ -60,6 +63,7 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
   std::atomic<InferenceService*> service_{nullptr};
   const BearerAuth* auth_;
   ServiceMetrics* metrics_;
+  IdleStreams idle_uploads_;
 };
 
 }  // namespace meshattn::server

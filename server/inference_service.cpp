@@ -49,10 +49,12 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   cache::OperatorCacheOptions co;
   co.directory = (std::filesystem::path(s->options_.data_directory) / "operators").string();
   co.memory_budget_bytes = s->options_.cache_memory_bytes;
+  co.disk_budget_bytes = s->options_.cache_disk_bytes;
   s->cache_ = std::make_unique<cache::OperatorCache>(co);
   s->runner_ = std::make_unique<tasks::TaskRunner>(*s->cache_, *s->models_, s->options_.runner);
   if (metrics) {
     metrics->setMeshesStored(s->meshes_->size());
+    metrics->addMeshRecordsQuarantined(s->meshes_->quarantined());
     s->queue_.on_depth = [metrics](int64_t depth) { metrics->setQueueDepth(depth); };
     s->queue_.on_taken = [metrics](const pool::Job&, double wait) { metrics->observeQueueWait(wait); };
     s->queue_.on_dropped = [metrics](const pool::Job& job) {
@@ -62,6 +64,7 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   pool::WorkerPoolOptions po;
   po.workers = s->options_.workers;
   po.thread_budget = s->options_.thread_budget;
+  po.memory_budget_bytes = s->runner_->memoryBudgetBytes();
   s->pool_ = std::make_unique<pool::WorkerPool>(s->queue_, *s->runner_, po);
   InferenceService* raw = s.get();
   s->pool_->on_start = [raw](const pool::Job&) {
@@ -79,18 +82,46 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
 InferenceService::InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,
                                    ServiceMetrics* metrics)
     : options_(std::move(options)),
+      upload_budget_(options_.upload_budget),
       models_(std::move(models)),
       metrics_(metrics),
       queue_(pool::JobQueueOptions{options_.queue_capacity}) {}
 
-InferenceService::~InferenceService() { drain(std::chrono::milliseconds(0)); }
+InferenceService::~InferenceService() {
+  drain(std::chrono::milliseconds(0));
+  if (abandoned_ > 0) pool_.release();  // its threads are stuck in a job; they end with the process
+}
 
-absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSession& session) {
+absl::StatusOr<UploadSession> InferenceService::newUpload() {
+  absl::StatusOr<std::unique_ptr<UploadBudget::Ticket>> ticket = upload_budget_.open();
+  if (!ticket.ok()) return ticket.status();
+  return UploadSession(options_.upload, *std::move(ticket));
+}
+
+absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSession& session,
+                                                                    const geometry::CheckPoint& check_point) {
   if (metrics_) metrics_->addUploadedBytes(session.bytesReceived());
   const int64_t bytes = session.bytesReceived();
-  absl::StatusOr<geometry::LoadedMesh> loaded = session.finish();
+  uint64_t parse = 0;
+  {
+    std::lock_guard<std::mutex> lock(parses_mutex_);
+    parse = next_parse_++;
+    parses_[parse] = pool::Clock::now();
+  }
+  absl::StatusOr<geometry::LoadedMesh> loaded = session.finish([&]() -> absl::Status {
+    {
+      std::lock_guard<std::mutex> lock(parses_mutex_);
+      parses_[parse] = pool::Clock::now();
+    }
+    return check_point ? check_point() : absl::OkStatus();
+  });
+  {
+    std::lock_guard<std::mutex> lock(parses_mutex_);
+    parses_.erase(parse);
+  }
   if (!loaded.ok()) {
     absl::Status s = loaded.status();
+    if (s.code() != absl::StatusCode::kInvalidArgument) return s;  // cancelled, deadline, budget
     return fieldOf(s) ? s : withField(s, "chunk");
   }
   absl::StatusOr<MeshStore::PutResult> put =
@@ -115,6 +146,7 @@ absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService
 
 absl::Status InferenceService::deleteMesh(const std::string& id) {
   absl::Status s = meshes_->remove(id);
+  if (s.ok()) runner_->forgetMesh(id);  // its operators go with it
   if (metrics_) metrics_->setMeshesStored(meshes_->size());
   return s;
 }
@@ -230,7 +262,15 @@ std::vector<pool::JobPtr> InferenceService::jobs(int limit, std::optional<pool::
   return out;
 }
 
-void InferenceService::drain(std::chrono::milliseconds grace) {
+double InferenceService::longestStallSeconds() const {
+  double longest = pool_ ? pool_->longestStallSeconds() : 0.0;
+  const pool::Clock::time_point now = pool::Clock::now();
+  std::lock_guard<std::mutex> lock(parses_mutex_);
+  for (const auto& [id, last] : parses_) longest = std::max(longest, std::chrono::duration<double>(now - last).count());
+  return longest;
+}
+
+void InferenceService::drain(std::chrono::milliseconds grace, std::chrono::milliseconds cancel_grace) {
   std::lock_guard<std::mutex> lock(drain_mutex_);
   if (drained_) return;
   draining_ = true;
@@ -245,8 +285,16 @@ void InferenceService::drain(std::chrono::milliseconds grace) {
     std::lock_guard<std::mutex> jl(jobs_mutex_);
     for (auto& [id, j] : jobs_) j->cancel();
   }
-  pool_->join();
+  const auto stop_by = pool::Clock::now() + cancel_grace;
+  while (pool::Clock::now() < stop_by && pool_->running() > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   drained_ = true;
+  if (pool_->running() > 0) {
+    abandoned_ = pool_->running();  // stuck past every check point: joining would never return
+    return;
+  }
+  pool_->join();
 }
 
 }  // namespace meshattn::server

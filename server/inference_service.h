@@ -45,7 +45,9 @@ struct InferenceServiceOptions {
   int64_t result_memory_bytes = int64_t{1} << 30;  // result arrays kept for WatchJob (oldest released first)
   double retry_delay_seconds = 1.0;                // suggested to clients refused for a full queue
   UploadLimits upload;
+  UploadBudgetOptions upload_budget;              // uploads open at once and the bytes they buffer together
   int64_t cache_memory_bytes = int64_t{2} << 30;  // operator LRU
+  int64_t cache_disk_bytes = int64_t{10} << 30;   // on-disk operator store, least recently used evicted (0: no limit)
   int64_t mesh_memory_bytes = int64_t{1} << 30;   // parsed meshes kept in memory
   tasks::TaskRunnerOptions runner;
 };
@@ -65,8 +67,14 @@ class InferenceService {
   ~InferenceService();  // drains with no grace period
 
   // Meshes.
-  UploadSession newUpload() const { return UploadSession(options_.upload); }
-  absl::StatusOr<MeshStore::PutResult> finishUpload(UploadSession& session);
+  // A new upload holding a ticket of the upload budget; RESOURCE_EXHAUSTED (retry delay) when too
+  // many are open.
+  absl::StatusOr<UploadSession> newUpload();
+  const UploadLimits& uploadLimits() const { return options_.upload; }
+  const UploadBudget& uploadBudget() const { return upload_budget_; }
+  // Parses (polling `check_point`) and stores the upload.
+  absl::StatusOr<MeshStore::PutResult> finishUpload(UploadSession& session,
+                                                    const geometry::CheckPoint& check_point = {});
   absl::StatusOr<MeshRecord> mesh(const std::string& id) const { return meshes_->record(id); }
   // Paged, newest first; the token is the index of the next record. INVALID_ARGUMENT for a bad token.
   absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> listMeshes(int page_size,
@@ -88,9 +96,17 @@ class InferenceService {
   int threadsPerWorker() const { return pool_->threadsPerWorker(); }
 
   // Stops accepting jobs, lets queued and running ones finish for up to `grace`, then cancels the
-  // rest and joins the workers. Idempotent.
-  void drain(std::chrono::milliseconds grace);
+  // rest and waits up to `cancel_grace` for them to stop at a check point. A job still running
+  // then is stuck (a loop without check points): it is abandoned, and drain returns anyway with
+  // the count in abandonedJobs() (the process must then exit without destroying the service).
+  // Idempotent.
+  void drain(std::chrono::milliseconds grace, std::chrono::milliseconds cancel_grace = std::chrono::milliseconds(5000));
   bool draining() const { return draining_.load(); }
+  int64_t abandonedJobs() const { return abandoned_.load(); }
+
+  // How long the worker or the upload parse that least recently passed a check point has gone
+  // without one (zero when nothing runs); the watchdog compares it with its stall time.
+  double longestStallSeconds() const;
 
  private:
   InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,
@@ -101,6 +117,7 @@ class InferenceService {
   void enforceResultBudget(int64_t incoming_bytes);
 
   InferenceServiceOptions options_;
+  UploadBudget upload_budget_;
   std::unique_ptr<tasks::ModelRegistry> models_;
   ServiceMetrics* metrics_;
   std::unique_ptr<MeshStore> meshes_;
@@ -113,6 +130,10 @@ class InferenceService {
   std::map<std::string, pool::JobPtr> jobs_;
   std::deque<std::string> job_order_;  // submission order, oldest first
   std::atomic<bool> draining_{false};
+  std::atomic<int64_t> abandoned_{0};
+  mutable std::mutex parses_mutex_;
+  std::map<uint64_t, pool::Clock::time_point> parses_;  // upload parses running: last check point
+  uint64_t next_parse_ = 0;
   std::mutex drain_mutex_;
   bool drained_ = false;
 };

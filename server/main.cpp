@@ -1,5 +1,6 @@
 // meshattn-server: the gRPC inference service. See server_config.h for the settings.
 #include <csignal>
+#include <cstdlib>
 #include <iostream>
 #include <thread>
 
@@ -54,5 +55,11 @@ int main(int argc, char** argv) {
   sigwait(&signals, &signal);
   logEvent(LogLevel::kInfo, "signal", {{"signal", signal == SIGTERM ? "SIGTERM" : "SIGINT"}});
   (*server)->stop();
+  if ((*server)->abandonedJobs() > 0) {
+    // A stuck worker thread would never let the service's destructor return: end the process
+    // now (the drain is over and the logs are written).
+    std::cerr.flush();
+    std::_Exit(0);
+  }
   return 0;
 }

@@ -1,13 +1,16 @@
 #include "server/mesh_store.h"
 
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "worker/cache/content_hash.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::server {
 
@@ -53,20 +56,6 @@ geometry::ValidationReport reportFromJson(const json& j) {
   return r;
 }
 #undef MESHATTN_REPORT_COUNTS
-
-absl::Status writeAtomically(const fs::path& path, const std::string& bytes) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), std::streamsize(bytes.size()));
-    out.flush();
-    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp.string()));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) return absl::InternalError(absl::StrCat("cannot rename ", tmp.string(), ": ", ec.message()));
-  return absl::OkStatus();
-}
 
 absl::StatusOr<std::string> readFile(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
@@ -161,17 +150,22 @@ absl::StatusOr<std::unique_ptr<MeshStore>> MeshStore::open(MeshStoreOptions opti
   fs::create_directories(options.directory, ec);
   if (ec) return absl::InternalError(absl::StrCat("mesh store: cannot create ", options.directory, ": ", ec.message()));
   std::unique_ptr<MeshStore> store(new MeshStore(std::move(options)));
+  storage::sweepAtomicTemporaries(store->options_.directory);  // writes a killed process never finished
   for (const auto& e : fs::directory_iterator(store->options_.directory)) {
     const fs::path& p = e.path();
-    if (p.extension() == ".tmp") {
-      fs::remove(p, ec);  // a write that never finished
-      continue;
-    }
     if (p.extension() != ".json") continue;
     absl::StatusOr<std::string> text = readFile(p);
     absl::StatusOr<MeshRecord> r = text.ok() ? meshRecordFromJson(*text) : absl::StatusOr<MeshRecord>(text.status());
-    if (!r.ok() || r->id != p.stem().string() || !fs::exists(store->pathFor(r->id, ".mesh"))) continue;
-    store->records_.emplace(r->id, *std::move(r));
+    const std::string stem = p.stem().string();
+    if (!r.ok()) {
+      store->quarantine(stem, std::string(r.status().message()));
+    } else if (r->id != stem) {
+      store->quarantine(stem, absl::StrCat("the record names id ", r->id.substr(0, 64)));
+    } else if (!fs::exists(store->pathFor(r->id, ".mesh"))) {
+      store->quarantine(stem, "its .mesh file is missing");
+    } else {
+      store->records_.emplace(r->id, *std::move(r));
+    }
   }
   return store;
 }
@@ -222,6 +216,14 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
                                                          " such vertices)")
                                           : r.report.first_out_of_range);
   }
+  // Finite coordinates can still overflow what is derived from them (|x| near 1e308); such a record
+  // could not be stored losslessly (JSON has no infinity), so the mesh is refused here.
+  if (!std::isfinite(r.report.total_area) || !r.report.bounding_box.min.allFinite() ||
+      !r.report.bounding_box.max.allFinite() || !std::isfinite(r.report.bounding_box.diagonal())) {
+    return absl::InvalidArgumentError(
+        "the mesh's coordinates are too large: its area or bounding box is not finite in double precision "
+        "(scale the mesh to a moderate size)");
+  }
   const absl::Status strict = geometry::checkForOperators(r.report, geometry::OperatorMode::kStrict);
   if (!strict.ok()) r.operator_problem = std::string(strict.message());
   r.created_at = std::chrono::system_clock::now();
@@ -229,8 +231,8 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
   r.polygons_triangulated = loaded.polygons_triangulated;
   r.vertices_unreferenced = loaded.vertices_unreferenced;
 
-  if (absl::Status s = writeAtomically(pathFor(id, ".mesh"), meshBytes(m)); !s.ok()) return s;
-  if (absl::Status s = writeAtomically(pathFor(id, ".json"), meshRecordToJson(r)); !s.ok()) return s;
+  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".mesh"), meshBytes(m)); !s.ok()) return s;
+  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".json"), meshRecordToJson(r)); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mutex_);
   auto [it, inserted] = records_.emplace(id, r);  // a concurrent identical upload may have won
   rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
@@ -262,9 +264,7 @@ absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> MeshStore::mesh(con
   if (!m.ok()) {
     std::lock_guard<std::mutex> lock(mutex_);
     records_.erase(id);
-    std::error_code ec;
-    fs::remove(pathFor(id, ".mesh"), ec);
-    fs::remove(pathFor(id, ".json"), ec);
+    quarantine(id, std::string(m.status().message()));
     return m.status();
   }
   auto ptr = std::make_shared<const geometry::SurfaceMesh>(*std::move(m));
@@ -310,6 +310,24 @@ absl::Status MeshStore::remove(const std::string& id) {
   fs::remove(pathFor(id, ".json"), ec);
   fs::remove(pathFor(id, ".mesh"), ec);
   return absl::OkStatus();
+}
+
+void MeshStore::quarantine(const std::string& stem, const std::string& why) {
+  const fs::path folder = fs::path(options_.directory) / "quarantine";
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  for (const char* extension : {".json", ".mesh"}) {
+    const fs::path from = pathFor(stem, extension);
+    if (fs::exists(from, ec)) fs::rename(from, folder / from.filename(), ec);
+  }
+  ++quarantined_;
+  std::cerr << "mesh store: moved " << stem.substr(0, 80) << " to " << folder.string() << ": " << why.substr(0, 300)
+            << "\n";
+}
+
+int64_t MeshStore::quarantined() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return quarantined_;
 }
 
 int64_t MeshStore::size() const {

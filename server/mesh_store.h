@@ -4,8 +4,10 @@
 // same surface uploaded twice (even in another format) is stored once. Per mesh the folder holds
 //   <id>.mesh  magic | #V u64 | #F u64 | V (#V x 3 float64) | F (#F x 3 int32) | SHA-256 of all before
 //   <id>.json  the record (name, format, counts, validation report, created_at)
-// both written to a temporary file and renamed, so a crash never leaves a half-written entry; an
-// entry whose checksum fails is reported as DATA_LOSS and removed. Loaded meshes are kept in a
+// both written atomically (worker/storage/atomic_file.h), so a crash never leaves a half-written
+// entry. An entry whose record does not load at open, or whose checksum fails when it is read, is
+// moved to quarantine/ (never deleted: an operator can inspect or restore it), logged and counted;
+// reads of it are DATA_LOSS. Loaded meshes are kept in a
 // memory LRU. Thread safe.
 #pragma once
 
@@ -69,17 +71,22 @@ class MeshStore {
   // NOT_FOUND if absent.
   absl::Status remove(const std::string& id);
   int64_t size() const;
+  // Entries moved to quarantine/ since the store was opened.
+  int64_t quarantined() const;
 
  private:
   explicit MeshStore(MeshStoreOptions options);
   std::string pathFor(const std::string& id, const char* extension) const;
   void rememberLocked(const std::string& id, std::shared_ptr<const geometry::SurfaceMesh> mesh);
+  // Moves the entry's files to quarantine/ and says why on stderr.
+  void quarantine(const std::string& stem, const std::string& why);
 
   MeshStoreOptions options_;
   mutable std::mutex mutex_;
   std::map<std::string, MeshRecord> records_;
   std::list<std::pair<std::string, std::shared_ptr<const geometry::SurfaceMesh>>> loaded_;  // most recent first
   int64_t loaded_bytes_ = 0;
+  int64_t quarantined_ = 0;
 };
 
 // The record as JSON and back (the .json file; also used by the CLI's --json).

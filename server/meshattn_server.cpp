@@ -73,6 +73,13 @@ absl::StatusOr<std::unique_ptr<MeshattnServer>> MeshattnServer::start(const Serv
     absl::StatusOr<std::vector<std::string>> tokens = readTokens(config.auth_tokens_file);
     if (!tokens.ok()) return tokens.status();
     s->auth_ = std::make_unique<BearerAuth>(*tokens);
+    if (s->exposer_) s->exposer_->setAuth(s->auth_.get());  // /metrics takes the same tokens as gRPC
+  }
+  if (s->exposer_) {
+    s->exposer_->setReadiness([raw = s.get()] {
+      std::lock_guard<std::mutex> lock(raw->watchdog_mutex_);
+      return raw->serving_.load() && !raw->stalled_;
+    });
   }
   s->grpc_service_ = std::make_unique<GrpcService>(s->auth_.get(), s->metrics_.get());
 
@@ -95,7 +102,8 @@ absl::StatusOr<std::unique_ptr<MeshattnServer>> MeshattnServer::start(const Serv
             {"tls", !config.tls_cert.empty()},
             {"mtls", !config.tls_client_ca.empty()},
             {"auth", s->auth_ != nullptr},
-            {"metrics", config.metrics_listen}});
+            {"metrics", config.metrics_listen},
+            {"metrics_port", s->exposer_ ? s->exposer_->port() : 0}});
   return s;
 }
 
@@ -127,6 +135,8 @@ absl::Status MeshattnServer::serve(std::unique_ptr<tasks::ModelRegistry> models)
   auto* health = server_->GetHealthCheckService();
   health->SetServingStatus("", true);
   health->SetServingStatus("meshattn.v1.MeshAttn", true);
+  serving_ = true;
+  if (config_.stall_seconds > 0) watchdog_ = std::thread([this] { watch(); });
   logEvent(LogLevel::kInfo, "serving",
            {{"workers", config_.service.workers},
             {"threads_per_worker", service_->threadsPerWorker()},
@@ -136,9 +146,35 @@ absl::Status MeshattnServer::serve(std::unique_ptr<tasks::ModelRegistry> models)
   return absl::OkStatus();
 }
 
+void MeshattnServer::watch() {
+  std::unique_lock<std::mutex> lock(watchdog_mutex_);
+  while (!watchdog_stop_) {
+    watchdog_wake_.wait_for(lock, std::chrono::seconds(1));
+    if (watchdog_stop_) break;
+    const double stall = service_->longestStallSeconds();
+    const bool stalled = stall > config_.stall_seconds;
+    if (stalled == stalled_) continue;
+    stalled_ = stalled;
+    auto* health = server_->GetHealthCheckService();
+    health->SetServingStatus("", !stalled);
+    health->SetServingStatus("meshattn.v1.MeshAttn", !stalled);
+    logEvent(stalled ? LogLevel::kError : LogLevel::kInfo, stalled ? "stalled" : "recovered",
+             {{"seconds_since_check_point", stall}, {"stall_seconds", config_.stall_seconds}});
+  }
+}
+
 void MeshattnServer::stop() {
   if (stopped_ || !server_) return;
   stopped_ = true;
+  serving_ = false;
+  if (watchdog_.joinable()) {
+    {
+      std::lock_guard<std::mutex> lock(watchdog_mutex_);
+      watchdog_stop_ = true;
+    }
+    watchdog_wake_.notify_all();
+    watchdog_.join();
+  }
   auto* health = server_->GetHealthCheckService();
   health->SetServingStatus("", false);
   health->SetServingStatus("meshattn.v1.MeshAttn", false);
@@ -152,7 +188,9 @@ void MeshattnServer::stop() {
   server_->Shutdown(std::chrono::system_clock::now() + grace + std::chrono::seconds(2));
   if (drainer.joinable()) drainer.join();
   server_->Wait();
-  logEvent(LogLevel::kInfo, "stopped", {{"peak_resident_bytes", peakResidentBytes()}});
+  logEvent(
+      LogLevel::kInfo, "stopped",
+      {{"peak_resident_bytes", peakResidentBytes()}, {"abandoned_jobs", service_ ? service_->abandonedJobs() : 0}});
 }
 
 }  // namespace meshattn::server

@@ -10,8 +10,12 @@
 
 #include <grpcpp/server.h>
 
+#include <atomic>
+#include <condition_variable>
 #include <memory>
+#include <mutex>
 #include <string>
+#include <thread>
 
 #include "absl/status/statusor.h"
 #include "server/bearer_auth.h"
@@ -39,6 +43,8 @@ class MeshattnServer {
 
   // Graceful stop (idempotent).
   void stop();
+  // Jobs stop() had to leave running (stuck without check points); see InferenceService::drain.
+  int64_t abandonedJobs() const { return service_ ? service_->abandonedJobs() : 0; }
   void wait() { server_->Wait(); }
 
   int port() const { return port_; }
@@ -53,7 +59,6 @@ class MeshattnServer {
   ServerConfig config_;
   std::shared_ptr<prometheus::Registry> registry_;
   std::unique_ptr<ServiceMetrics> metrics_;
-  std::unique_ptr<MetricsEndpoint> exposer_;
   std::unique_ptr<BearerAuth> auth_;
   std::unique_ptr<GrpcService> grpc_service_;
   std::unique_ptr<grpc::Server> server_;
@@ -61,6 +66,16 @@ class MeshattnServer {
   std::shared_ptr<OperatorCacheCollector> cache_collector_;
   int port_ = 0;
   bool stopped_ = false;
+  std::atomic<bool> serving_{false};  // what /readyz reports
+  // The watchdog: health NOT_SERVING while a job or parse is stalled past stall_seconds.
+  void watch();
+  std::thread watchdog_;
+  std::mutex watchdog_mutex_;
+  std::condition_variable watchdog_wake_;
+  bool watchdog_stop_ = false;
+  bool stalled_ = false;
+  // Last, so it is destroyed first: its connection threads read auth_ and serving_.
+  std::unique_ptr<MetricsEndpoint> exposer_;
 };
 
 }  // namespace meshattn::server

@@ -65,13 +65,20 @@ std::map<std::string, Setter> setters(ServerConfig& c) {
       {"result_memory_bytes", number(&s.result_memory_bytes)},
       {"retry_delay_seconds", number(&s.retry_delay_seconds)},
       {"cache_memory_bytes", number(&s.cache_memory_bytes)},
+      {"cache_disk_bytes", number(&s.cache_disk_bytes)},
       {"mesh_memory_bytes", number(&s.mesh_memory_bytes)},
       {"max_upload_bytes", number(&s.upload.max_upload_bytes)},
+      {"max_concurrent_uploads", number(&s.upload_budget.max_open)},
+      {"max_buffered_upload_bytes", number(&s.upload_budget.max_buffered_bytes)},
+      {"upload_idle_timeout_seconds", number(&s.upload.idle_timeout_seconds)},
+      {"max_name_bytes", number(&s.upload.max_name_bytes)},
       {"max_vertices", number(&s.upload.mesh.max_vertices)},
       {"max_faces", number(&s.upload.mesh.max_faces)},
       {"max_eigenpairs", number(&s.runner.max_eigenpairs)},
+      {"memory_budget_bytes", number(&s.runner.memory_budget_bytes)},
       {"grace_seconds", number(&c.grace_seconds)},
       {"drain_delay_seconds", number(&c.drain_delay_seconds)},
+      {"stall_seconds", number(&c.stall_seconds)},
       {"tls_cert", text(&c.tls_cert)},
       {"tls_key", text(&c.tls_key)},
       {"tls_client_ca", text(&c.tls_client_ca)},
@@ -159,7 +166,11 @@ std::string serverConfigUsage() {
   --workers=1 --threads=0       worker threads; thread budget for all of them (0: cores)
   --queue_capacity=64           queued jobs before RESOURCE_EXHAUSTED
   --max_upload_bytes=536870912 --max_vertices=5000000 --max_faces=10000000
+  --max_concurrent_uploads=16 --max_buffered_upload_bytes=1073741824   uploads in flight
+  --upload_idle_timeout_seconds=30 --max_name_bytes=256
   --grace_seconds=20 --drain_delay_seconds=0
+  --memory_budget_bytes=0       memory of all running tasks (0: 3/4 of the cgroup limit or RAM)
+  --stall_seconds=600           a job or parse that long past its last check point: health NOT_SERVING
   --tls_cert=PEM --tls_key=PEM [--tls_client_ca=PEM]   TLS, and mTLS with a client CA
   --auth_tokens_file=FILE       bearer tokens, one per line
   --log_requests                one JSON log line per RPC

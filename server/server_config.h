@@ -19,6 +19,7 @@ struct ServerConfig {
   InferenceServiceOptions service;              // data_directory, workers, queue, limits ...
   double grace_seconds = 20;                    // SIGTERM: finish in-flight work for this long, then cancel it
   double drain_delay_seconds = 0;               // SIGTERM: NOT_SERVING for this long before draining (probe period)
+  double stall_seconds = 600;                   // a job or parse this long without a check point: NOT_SERVING (0: off)
   // TLS: server certificate and key (PEM files); with client_ca also mTLS (client certificates
   // required and verified against it). Empty: plaintext.
   std::string tls_cert, tls_key, tls_client_ca;

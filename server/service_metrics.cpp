@@ -46,11 +46,18 @@ ServiceMetrics::ServiceMetrics(prometheus::Registry& r)
                           .Help("Mesh bytes received by UploadMesh")
                           .Register(r)
                           .Add({})),
-      meshes_stored_(prometheus::BuildGauge()
-                         .Name("meshattn_meshes_stored")
-                         .Help("Meshes in the mesh store")
-                         .Register(r)
-                         .Add({})) {}
+      meshes_stored_(
+          prometheus::BuildGauge().Name("meshattn_meshes_stored").Help("Meshes in the mesh store").Register(r).Add({})),
+      meshes_quarantined_(prometheus::BuildCounter()
+                              .Name("meshattn_mesh_records_quarantined_total")
+                              .Help("Stored mesh records that failed to load and were moved to quarantine/")
+                              .Register(r)
+                              .Add({})),
+      uploads_open_(prometheus::BuildGauge()
+                        .Name("meshattn_uploads_open")
+                        .Help("Uploads in flight, holding a ticket of the upload budget")
+                        .Register(r)
+                        .Add({})) {}
 
 void ServiceMetrics::recordRequest(const std::string& method, const std::string& code, double seconds) {
   requests_.Add({{"method", method}, {"code", code}}).Increment();
@@ -105,11 +112,17 @@ std::vector<prometheus::MetricFamily> OperatorCacheCollector::Collect() const {
          double(s.disk_bytes_written.load()));
   simple("meshattn_operator_cache_disk_read_bytes_total", "Bytes read from the disk store",
          double(s.disk_bytes_read.load()));
-  auto mem = family("meshattn_operator_cache_memory_bytes", "Bytes held by the memory LRU", T::Gauge);
-  prometheus::ClientMetric g;
-  g.gauge.value = double(s.memory_bytes.load());
-  mem.metric.push_back(g);
-  out.push_back(mem);
+  simple("meshattn_operator_cache_disk_evictions_total", "Disk entries removed for the disk budget",
+         double(s.disk_evictions.load()));
+  auto gauge = [&](const char* name, const char* help, double v) {
+    auto f = family(name, help, T::Gauge);
+    prometheus::ClientMetric g;
+    g.gauge.value = v;
+    f.metric.push_back(g);
+    out.push_back(f);
+  };
+  gauge("meshattn_operator_cache_memory_bytes", "Bytes held by the memory LRU", double(s.memory_bytes.load()));
+  gauge("meshattn_operator_cache_disk_bytes", "Bytes in the on-disk store", double(s.disk_bytes.load()));
   return out;
 }
 

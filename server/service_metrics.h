@@ -44,6 +44,8 @@ class ServiceMetrics {
   void observeModel(const std::string& model, double seconds);
   void addUploadedBytes(int64_t bytes) { uploaded_bytes_.Increment(double(bytes)); }
   void setMeshesStored(int64_t count) { meshes_stored_.Set(double(count)); }
+  void addMeshRecordsQuarantined(int64_t count) { meshes_quarantined_.Increment(double(count)); }
+  void setUploadsOpen(int64_t count) { uploads_open_.Set(double(count)); }
 
  private:
   prometheus::Family<prometheus::Counter>& requests_;
@@ -56,6 +58,8 @@ class ServiceMetrics {
   prometheus::Family<prometheus::Histogram>& model_seconds_;
   prometheus::Counter& uploaded_bytes_;
   prometheus::Gauge& meshes_stored_;
+  prometheus::Counter& meshes_quarantined_;
+  prometheus::Gauge& uploads_open_;
 };
 
 // Exposes OperatorCacheStats at scrape time (the cache keeps plain atomics, no Prometheus types).

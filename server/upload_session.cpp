@@ -24,7 +24,8 @@ const char* toString(UploadFormat format) {
   return "?";
 }
 
-UploadSession::UploadSession(UploadLimits limits) : limits_(limits) {}
+UploadSession::UploadSession(UploadLimits limits, std::unique_ptr<UploadBudget::Ticket> ticket)
+    : limits_(limits), ticket_(std::move(ticket)) {}
 
 absl::Status UploadSession::begin(const UploadSpec& spec) {
   if (begun_) return absl::FailedPreconditionError("the upload already has its metadata");
@@ -33,6 +34,10 @@ absl::Status UploadSession::begin(const UploadSpec& spec) {
     return withField(absl::ResourceExhaustedError(absl::StrCat("the upload declares ", spec.total_bytes,
                                                                " bytes; the limit is ", limits_.max_upload_bytes)),
                      "metadata.total_bytes");
+  }
+  if (int64_t(spec.name.size()) > limits_.max_name_bytes) {
+    return invalidField("metadata.name",
+                        absl::StrCat("is ", spec.name.size(), " bytes; names are at most ", limits_.max_name_bytes));
   }
   if (!(spec.weld_tolerance >= 0.0) || spec.weld_tolerance > 0.1) {
     return invalidField("metadata.weld_tolerance", "must be in [0, 0.1] (relative to the bounding-box diagonal)");
@@ -77,11 +82,14 @@ absl::Status UploadSession::append(std::string_view chunk) {
   if (spec_.total_bytes > 0 && bytesReceived() + int64_t(chunk.size()) > spec_.total_bytes) {
     return invalidField("chunk", absl::StrCat("more bytes arrived than the declared total_bytes ", spec_.total_bytes));
   }
+  if (ticket_) {
+    if (absl::Status s = ticket_->reserve(int64_t(chunk.size())); !s.ok()) return s;
+  }
   bytes_.append(chunk);
   return absl::OkStatus();
 }
 
-absl::StatusOr<geometry::LoadedMesh> UploadSession::finish() {
+absl::StatusOr<geometry::LoadedMesh> UploadSession::finish(const geometry::CheckPoint& check_point) {
   if (!begun_) return invalidField("metadata", "the upload sent no metadata");
   if (bytes_.empty()) return invalidField("chunk", "the upload sent no bytes");
   if (spec_.total_bytes > 0 && bytesReceived() != spec_.total_bytes) {
@@ -93,6 +101,7 @@ absl::StatusOr<geometry::LoadedMesh> UploadSession::finish() {
   o.weld_tolerance = spec_.weld_tolerance;
   o.limits = limits_.mesh;
   o.limits.max_bytes = limits_.max_upload_bytes;
+  o.check_point = check_point;
   absl::StatusOr<geometry::LoadedMesh> m;
   if (spec_.format == UploadFormat::kRaw) {
     const int64_t nv = spec_.raw_vertex_count, nf = spec_.raw_face_count;

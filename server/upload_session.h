@@ -7,10 +7,12 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <string_view>
 
 #include "absl/status/statusor.h"
+#include "server/upload_budget.h"
 #include "worker/geometry/mesh_io.h"
 
 namespace meshattn::server {
@@ -31,19 +33,24 @@ struct UploadSpec {
 struct UploadLimits {
   int64_t max_chunk_bytes = int64_t{1} << 20;     // 1 MiB per chunk
   int64_t max_upload_bytes = int64_t{512} << 20;  // whole upload
+  int64_t max_name_bytes = 256;                   // metadata.name (kept with the mesh for good)
+  double idle_timeout_seconds = 30.0;             // an open upload that sends nothing this long is cancelled
   geometry::MeshLimits mesh;                      // vertices and faces
 };
 
 class UploadSession {
  public:
-  explicit UploadSession(UploadLimits limits = {});
+  // `ticket` (may be null) is this upload's share of the process's UploadBudget: every chunk is
+  // reserved in it before it is buffered, and it is released with the session.
+  explicit UploadSession(UploadLimits limits = {}, std::unique_ptr<UploadBudget::Ticket> ticket = nullptr);
 
   // INVALID_ARGUMENT (with the field) for a bad spec; RESOURCE_EXHAUSTED when total_bytes is over
   // the limit.
   absl::Status begin(const UploadSpec& spec);
   absl::Status append(std::string_view chunk);
-  // Parses what arrived. INVALID_ARGUMENT for an empty, truncated or malformed mesh.
-  absl::StatusOr<geometry::LoadedMesh> finish();
+  // Parses what arrived. INVALID_ARGUMENT for an empty, truncated or malformed mesh; the status of
+  // `check_point` (polled while parsing: cancellation, deadline) when it stops the parse.
+  absl::StatusOr<geometry::LoadedMesh> finish(const geometry::CheckPoint& check_point = {});
 
   const UploadSpec& spec() const { return spec_; }
   int64_t bytesReceived() const { return int64_t(bytes_.size()); }
@@ -51,6 +58,7 @@ class UploadSession {
 
  private:
   UploadLimits limits_;
+  std::unique_ptr<UploadBudget::Ticket> ticket_;
   UploadSpec spec_;
   bool begun_ = false;
   int64_t chunks_ = 0;

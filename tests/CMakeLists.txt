@@ -23,6 +23,7 @@ function(meshattn_add_test name source label)
 endfunction()
 
 meshattn_add_test(mesh_io_test worker/geometry/mesh_io_test.cpp geometry)
+meshattn_add_test(mesh_parsers_test worker/geometry/mesh_parsers_test.cpp geometry)
 meshattn_add_test(mesh_validation_test worker/geometry/mesh_validation_test.cpp geometry)
 meshattn_add_test(laplacian_test worker/geometry/laplacian_test.cpp geometry)
 meshattn_add_test(mass_test worker/geometry/mass_test.cpp geometry)
@@ -59,6 +60,7 @@ meshattn_target_warnings(meshattn_service_fixture)
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)
 meshattn_add_test(mesh_store_test server/mesh_store_test.cpp service meshattn_service_fixture)
 meshattn_add_test(upload_session_test server/upload_session_test.cpp service meshattn_service)
+meshattn_add_test(metrics_endpoint_test server/metrics_endpoint_test.cpp service meshattn_server)
 meshattn_add_test(job_queue_test worker/pool/job_queue_test.cpp service meshattn_worker)
 meshattn_add_test(nearest_neighbors_test worker/tasks/nearest_neighbors_test.cpp service meshattn_worker)
 
@@ -71,6 +73,18 @@ add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_
 add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node $<TARGET_FILE_DIR:meshattn-server>)
 add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli $<TARGET_FILE_DIR:meshattn-server>)
 set_tests_properties(python_client_test node_client_test cli_client_test PROPERTIES LABELS service TIMEOUT 300)
+
+# Hostile clients against a real server process (tests/hostile/), and the committed hostile
+# inputs (tests/data/hostile/, the fuzzers' findings) replayed through every parser.
+add_test(NAME hostile_suite_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run_hostile_suite $<TARGET_FILE_DIR:meshattn-server>)
+set_tests_properties(hostile_suite_test PROPERTIES LABELS hostile TIMEOUT 600)
+meshattn_add_test(hostile_inputs_test hostile/hostile_inputs_test.cpp hostile meshattn_service)
+target_sources(hostile_inputs_test PRIVATE fuzz/upload_session_fuzzer.cpp)
+target_compile_definitions(hostile_inputs_test PRIVATE MESHATTN_HOSTILE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data/hostile")
+# A short fuzzing pass of every parser and the upload session (scripts/fuzz: clang, ASan + UBSan);
+# a failing input it finds is copied to tests/data/hostile/ and fails the run.
+add_test(NAME fuzz_short_test COMMAND ${CMAKE_SOURCE_DIR}/scripts/fuzz --seconds 15)
+set_tests_properties(fuzz_short_test PROPERTIES LABELS fuzz TIMEOUT 900)
 
 # The shipped deployment configuration parses, and the Prometheus files pass promtool.
 add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE_SOURCE_DIR}/deploy/k8s/server.json --check_config)

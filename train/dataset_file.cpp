@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "worker/cache/content_hash.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::train {
 
@@ -15,14 +16,7 @@ bool writeDatasetFile(const std::string& path, std::string_view magic, const std
   bytes.append(reinterpret_cast<const char*>(digest.data()), digest.size());
   std::error_code ec;
   std::filesystem::create_directories(std::filesystem::path(path).parent_path(), ec);
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), std::streamsize(bytes.size()));
-    if (!out) return false;
-  }
-  std::filesystem::rename(tmp, path, ec);
-  return !ec;
+  return storage::writeFileAtomically(path, bytes).ok();
 }
 
 std::optional<std::string> readDatasetFile(const std::string& path, std::string_view magic) {

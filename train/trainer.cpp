@@ -6,11 +6,13 @@
 #include <filesystem>
 #include <numeric>
 #include <random>
+#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "train/skinned_character.h"
 #include "train/training_loss.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::train {
 namespace {
@@ -197,9 +199,9 @@ absl::Status Trainer::saveCheckpoint(const std::string& path) {
     archive.write(
         "config",
         torch::tensor(std::vector<int64_t>{int64_t(std::hash<std::string>{}(nn::modelConfigToJson(config_.model)))}));
-    const std::string tmp = path + ".tmp";
-    archive.save_to(tmp);
-    std::filesystem::rename(tmp, path);
+    std::ostringstream bytes(std::ios::binary);
+    archive.save_to(bytes);
+    if (absl::Status s = storage::writeFileAtomically(path, bytes.str()); !s.ok()) return s;
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrCat("cannot write the checkpoint ", path, ": ", e.what()));
   }

@@ -585,6 +585,26 @@ TEST(GrpcServiceAdmission, AFullQueueIsResourceExhaustedWithARetryDelay) {
   EXPECT_EQ(s.client->getJob(queued->job_id())->state(), v1::JOB_STATE_CANCELLED);
 }
 
+TEST(GrpcServiceAdmission, ATaskOverTheMemoryBudgetIsRefusedUpFrontNamingIt) {
+  const std::string dir = testing::scratchDirectory("memory");
+  server::ServerConfig c = testing::testConfig(dir);
+  c.service.runner.memory_budget_bytes = 20'000'000;
+  RunningServer s = testing::startServer(c);
+  const std::string id = s.client->uploadFile(torusPath())->mesh().mesh_id();
+  v1::ComputeOperatorsRequest small;
+  small.set_mesh_id(id);
+  small.mutable_operators()->set_eigenpairs(16);
+  EXPECT_TRUE(s.client->computeOperators(small).ok());  // 288 vertices fit
+  const std::string big = s.client->uploadBytes(bigSphereObj(), v1::MESH_FORMAT_OBJ, "sphere7")->mesh().mesh_id();
+  v1::ComputeOperatorsRequest request;
+  request.set_mesh_id(big);
+  request.mutable_operators()->set_eigenpairs(128);
+  const absl::Status refused = s.client->computeOperators(request).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(refused.message().find("over the memory budget of 20.0 MB"), std::string::npos) << refused;
+  EXPECT_TRUE(s.client->computeOperators(small).ok());  // and the server goes on
+}
+
 TEST(GrpcServiceAdmission, OldResultArraysAreReleasedBeyondTheMemoryBudget) {
   const std::string dir = testing::scratchDirectory("budget");
   server::ServerConfig c = testing::testConfig(dir);

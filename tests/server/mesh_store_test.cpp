@@ -50,7 +50,7 @@ TEST(MeshStore, SurvivesReopeningAndDetectsCorruption) {
     EXPECT_EQ(r->report.genus, 1);
     EXPECT_EQ((*store->mesh(id))->V, torus.V);
   }
-  // Flip one byte of the data file: the store reports DATA_LOSS and forgets the entry.
+  // Flip one byte of the data file: the store reports DATA_LOSS and moves the entry to quarantine.
   const std::string path = dir + "/" + id + ".mesh";
   std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
   f.seekp(100);
@@ -60,6 +60,39 @@ TEST(MeshStore, SurvivesReopeningAndDetectsCorruption) {
   EXPECT_EQ(store->mesh(id).status().code(), absl::StatusCode::kDataLoss);
   EXPECT_EQ(store->record(id).status().code(), absl::StatusCode::kNotFound);
   EXPECT_FALSE(std::filesystem::exists(path));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/quarantine/" + id + ".mesh"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/quarantine/" + id + ".json"));
+  EXPECT_EQ(store->quarantined(), 1);
+}
+
+TEST(MeshStore, RecordsThatDoNotLoadAreQuarantinedAndTemporariesSwept) {
+  const std::string dir = testing::scratchDirectory("store-quarantine");
+  const geometry::SurfaceMesh torus = testing::testMeshes()[0].mesh;
+  std::string id;
+  {
+    auto store = *MeshStore::open({dir});
+    id = store->put(loaded(torus), "torus", "obj", 1)->record.id;
+  }
+  {
+    std::ofstream(dir + "/" + id + ".json") << "{ not json";
+    std::ofstream(dir + "/x.mesh.tmp.999999999.0") << "left by a killed process";
+  }
+  auto store = *MeshStore::open({dir});
+  EXPECT_EQ(store->size(), 0);
+  EXPECT_EQ(store->quarantined(), 1);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/quarantine/" + id + ".json"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/quarantine/" + id + ".mesh"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/x.mesh.tmp.999999999.0"));
+}
+
+TEST(MeshStore, RefusesMeshesWhoseAreaOverflows) {
+  auto store = *MeshStore::open({testing::scratchDirectory("store-huge")});
+  geometry::SurfaceMesh huge = testing::testMeshes()[0].mesh;
+  huge.V *= 1e306;  // finite coordinates, but an area of about 1e612
+  const absl::Status s = store->put(loaded(huge), "huge", "raw", 1).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("not finite"), std::string::npos) << s;
+  EXPECT_EQ(store->size(), 0);
 }
 
 TEST(MeshStore, RefusesBadIdsAndUnusableMeshes) {

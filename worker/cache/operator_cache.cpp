@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "worker/cache/operator_serialization.h"
 #include "worker/geometry/geometry_error.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::cache {
 namespace fs = std::filesystem;
@@ -42,6 +43,67 @@ OperatorCache::OperatorCache(OperatorCacheOptions options) : options_(std::move(
   if (!options_.directory.empty()) {
     std::error_code ec;
     fs::create_directories(options_.directory, ec);
+    storage::sweepAtomicTemporaries(options_.directory);  // writes a killed process never finished
+    indexDisk();
+  }
+}
+
+void OperatorCache::indexDisk() {
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(options_.directory, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (!it->is_regular_file(ec) || it->path().extension() != ".ops") continue;
+    DiskEntry e;
+    e.bytes = static_cast<int64_t>(it->file_size(ec));
+    e.last_use = it->last_write_time(ec);
+    disk_[it->path().stem().string()] = e;
+    stats_.disk_bytes += e.bytes;
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  evictDiskLocked("");
+}
+
+void OperatorCache::touchDiskLocked(const std::string& hex) {
+  auto it = disk_.find(hex);
+  if (it == disk_.end()) return;
+  it->second.last_use = fs::file_time_type::clock::now();
+  std::error_code ec;
+  fs::last_write_time(fs::path(options_.directory) / hex.substr(0, 2) / (hex + ".ops"), it->second.last_use, ec);
+}
+
+void OperatorCache::evictDiskLocked(const std::string& keep) {
+  if (options_.disk_budget_bytes <= 0) return;
+  while (stats_.disk_bytes > options_.disk_budget_bytes && disk_.size() > (keep.empty() ? 0u : 1u)) {
+    auto victim = disk_.end();
+    for (auto it = disk_.begin(); it != disk_.end(); ++it) {
+      if (it->first != keep && (victim == disk_.end() || it->second.last_use < victim->second.last_use)) victim = it;
+    }
+    if (victim == disk_.end()) return;
+    std::error_code ec;
+    fs::remove(fs::path(options_.directory) / victim->first.substr(0, 2) / (victim->first + ".ops"), ec);
+    stats_.disk_bytes -= victim->second.bytes;
+    ++stats_.disk_evictions;
+    disk_.erase(victim);
+  }
+}
+
+void OperatorCache::forget(const Digest& key) {
+  const std::string hex = toHex(key);
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto it = entries_.find(hex);
+  if (it != entries_.end()) {
+    stats_.memory_bytes -= it->second.bytes;
+    lru_.erase(it->second.position);
+    entries_.erase(it);
+  }
+  auto d = disk_.find(hex);
+  if (d != disk_.end()) {
+    stats_.disk_bytes -= d->second.bytes;
+    disk_.erase(d);
+  }
+  if (!options_.directory.empty()) {
+    std::error_code ec;
+    fs::remove(pathFor(key), ec);
   }
 }
 
@@ -84,7 +146,17 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key) {
     ++stats_.corrupt_entries;
     std::error_code ec;
     fs::remove(path, ec);  // never served; recomputed by the caller
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto d = disk_.find(toHex(key));
+    if (d != disk_.end()) {
+      stats_.disk_bytes -= d->second.bytes;
+      disk_.erase(d);
+    }
     return ops.status();
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    touchDiskLocked(toHex(key));
   }
   return std::make_shared<const geometry::OperatorSet>(std::move(*ops));
 }
@@ -95,24 +167,17 @@ void OperatorCache::writeDisk(const Digest& key, const geometry::OperatorSet& op
   std::error_code ec;
   fs::create_directories(path.parent_path(), ec);
   const std::string bytes = encodeOperatorSet(ops, key);
-  std::ostringstream tmp_name;
-  tmp_name << path.string() << ".tmp." << ::getpid() << '.' << std::this_thread::get_id();
-  const std::string tmp = tmp_name.str();
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
-    if (!out) {
-      fs::remove(tmp, ec);
-      return;  // a cache that cannot write still serves from memory
-    }
-  }
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    return;
+  if (!storage::writeFileAtomically(path.string(), bytes).ok()) {
+    return;  // a cache that cannot write still serves from memory
   }
   stats_.disk_bytes_written += static_cast<int64_t>(bytes.size());
+  const std::string hex = toHex(key);
+  std::lock_guard<std::mutex> lock(mutex_);
+  DiskEntry& e = disk_[hex];
+  stats_.disk_bytes += static_cast<int64_t>(bytes.size()) - e.bytes;
+  e.bytes = static_cast<int64_t>(bytes.size());
+  e.last_use = fs::file_time_type::clock::now();
+  evictDiskLocked(hex);
 }
 
 absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const Digest& key) {

@@ -1,16 +1,19 @@
 // OperatorCache: per-mesh operators computed once, kept in memory and on disk.
 //
 // Key: SHA-256 of (format version, vertex bytes, face bytes, operator options). An in-memory LRU
-// with a byte budget sits in front of an on-disk store with one file per entry, written to a
-// temporary and renamed (atomic), carrying a checksum: a corrupt or truncated entry is detected,
-// deleted and recomputed, never returned. Concurrent requests for one key compute once (single
-// flight); the others wait for that result, see the leader's progress reports and stop waiting when
-// their own request is cancelled. Thread safe.
+// with a byte budget sits in front of an on-disk store with one file per entry, written atomically
+// (worker/storage/atomic_file.h), carrying a checksum: a corrupt or truncated entry is detected,
+// deleted and recomputed, never returned. The disk store has a byte budget too, evicting the
+// least recently used entries (last use is the file's modification time, set on every read, so it
+// survives restarts); temporaries a killed process left are swept when the cache opens. Concurrent requests for one key
+// compute once (single flight); the others wait for that result, see the leader's progress reports and stop waiting
+// when their own request is cancelled. Thread safe.
 #pragma once
 
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <filesystem>
 #include <list>
 #include <map>
 #include <memory>
@@ -27,6 +30,7 @@ namespace meshattn::cache {
 struct OperatorCacheOptions {
   std::string directory;                           // on-disk store; empty: memory only
   int64_t memory_budget_bytes = int64_t{2} << 30;  // LRU budget (an entry larger than it is not kept)
+  int64_t disk_budget_bytes = 0;                   // on-disk store's budget, least recently used evicted; 0: none
 };
 
 // Counters, ready to be exported as metrics.
@@ -40,6 +44,8 @@ struct OperatorCacheStats {
   std::atomic<int64_t> memory_bytes{0};  // bytes held by the LRU now
   std::atomic<int64_t> disk_bytes_written{0};
   std::atomic<int64_t> disk_bytes_read{0};
+  std::atomic<int64_t> disk_bytes{0};      // bytes in the on-disk store now
+  std::atomic<int64_t> disk_evictions{0};  // entries removed for the disk budget
 };
 
 using OperatorSetPtr = std::shared_ptr<const geometry::OperatorSet>;
@@ -63,6 +69,8 @@ class OperatorCache {
 
   // Drops the in-memory copies (the disk store stays); used by tests and on memory pressure.
   void clearMemory();
+  // Removes an entry from memory and disk (the operators of a deleted mesh).
+  void forget(const Digest& key);
 
   const OperatorCacheStats& stats() const { return stats_; }
   std::string pathFor(const Digest& key) const;
@@ -89,6 +97,15 @@ class OperatorCache {
   absl::StatusOr<OperatorSetPtr> waitFor(const std::shared_ptr<Flight>& flight, std::unique_lock<std::mutex>& lock,
                                          const geometry::Progress& progress);
   void writeDisk(const Digest& key, const geometry::OperatorSet& ops);
+  // The disk index: every entry's size and last use, read from the folder when the cache opens.
+  void indexDisk();
+  void touchDiskLocked(const std::string& hex);
+  void evictDiskLocked(const std::string& keep);
+  struct DiskEntry {
+    int64_t bytes = 0;
+    std::filesystem::file_time_type last_use;
+  };
+  std::map<std::string, DiskEntry> disk_;
 
   OperatorCacheOptions options_;
   OperatorCacheStats stats_;

@@ -8,6 +8,7 @@
 #include <random>
 #include <string>
 
+#include "worker/geometry/connected_components.h"
 #include "worker/geometry/dense_eigen.h"
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/scoped_omp_threads.h"
@@ -89,6 +90,69 @@ bool cholQR(Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
   return true;
 }
 
+// Narrow blocks for few eigenpairs: a block Krylov space of m vectors has polynomial degree m/b.
+int blockWidth(int k, const EigenbasisOptions& options) {
+  return std::clamp(k / 4, std::min(4, options.block_size), options.block_size);
+}
+
+// The basis starts at the size most problems need (4k + 4b: 440-472 vectors were used at k = 128
+// on spheres), rounded up to whole blocks.
+int64_t initialBasisColumns(int k, int b) { return (4 * int64_t{k} + 4 * b + b - 1) / b * b; }
+
+// The null space of L: one constant per connected component of L's graph (vertices joined by a
+// nonzero off-diagonal weight). In the mass-symmetrised space its orthonormal basis is
+//   u_c(v) = sqrt(m_v) / sqrt(mass of c)  for v in component c, 0 elsewhere,
+// kept as a label and a weight per vertex rather than as #V x #C columns. Block Lanczos cannot
+// resolve an eigenvalue of multiplicity above its block width (a 151-piece scan has 151 zero
+// modes), so these are deflated: returned exactly, and projected out of every Krylov block.
+struct NullSpace {
+  std::vector<int32_t> component;  // #V
+  Eigen::VectorXd weight;          // #V: u_c(v)
+  std::vector<int32_t> by_mass;    // components, largest mass first (ties: first vertex)
+  int32_t count = 0;
+
+  NullSpace(const SparseMatrix& L, const Eigen::VectorXd& m) : component(m.size()), weight(m.size()) {
+    const int64_t n = m.size();
+    DisjointSets sets(n);
+    for (int64_t col = 0; col < L.outerSize(); ++col)
+      for (SparseMatrix::InnerIterator it(L, col); it; ++it)
+        if (it.row() != col && it.value() != 0.0) sets.unite(it.row(), col);
+    std::vector<int32_t> label_of_root(n, -1);
+    std::vector<double> mass;
+    for (int64_t v = 0; v < n; ++v) {
+      int32_t& label = label_of_root[sets.find(v)];
+      if (label < 0) {
+        label = count++;
+        mass.push_back(0.0);
+      }
+      component[v] = label;
+      mass[label] += m[v];
+    }
+    for (int64_t v = 0; v < n; ++v) weight[v] = std::sqrt(m[v] / mass[component[v]]);
+    by_mass.resize(count);
+    for (int32_t c = 0; c < count; ++c) by_mass[c] = c;
+    std::stable_sort(by_mass.begin(), by_mass.end(), [&](int32_t a, int32_t b) { return mass[a] > mass[b]; });
+  }
+
+  // W -= U (U^T W) for the symmetrised basis U, in O(#V * cols).
+  void projectOut(Eigen::MatrixXd& W) const {
+    Eigen::VectorXd c(count);
+    for (Eigen::Index j = 0; j < W.cols(); ++j) {
+      c.setZero();
+      for (Eigen::Index v = 0; v < W.rows(); ++v) c[component[v]] += weight[v] * W(v, j);
+      for (Eigen::Index v = 0; v < W.rows(); ++v) W(v, j) -= weight[v] * c[component[v]];
+    }
+  }
+
+  // The first `k` zero modes (largest components first) as M-orthonormal columns of X from `first`.
+  void writeZeroModes(Eigen::MatrixXd& X, int k, const Eigen::VectorXd& sqrt_m) const {
+    for (int i = 0; i < k; ++i) {
+      const int32_t c = by_mass[i];
+      for (Eigen::Index v = 0; v < X.rows(); ++v) X(v, i) = component[v] == c ? weight[v] / sqrt_m[v] : 0.0;
+    }
+  }
+};
+
 Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k) {
   const Eigen::VectorXd inv_sqrt = m.array().rsqrt();
   const Eigen::MatrixXd A = inv_sqrt.asDiagonal() * Eigen::MatrixXd(L) * inv_sqrt.asDiagonal();
@@ -99,7 +163,164 @@ Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int 
   return out;
 }
 
+// Block Lanczos for the k smallest pairs; with `deflate`, in the complement of L's null space.
+Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k, const EigenbasisOptions& options,
+                             const Progress& progress, const NullSpace* deflate) {
+  const int64_t n = L.rows();
+  Eigenbasis out;
+  const int b = blockWidth(k, options);
+  int64_t max_basis = options.max_basis > 0 ? options.max_basis : std::max<int64_t>(8 * k, k + 32 * b);
+  max_basis = std::min<int64_t>(max_basis, n - b);
+  const int max_blocks = static_cast<int>(max_basis / b);
+
+  // Shift below the spectrum: sigma = -1e-6 * (average diagonal of M^-1 L), a tiny fraction of
+  // every nonzero eigenvalue yet enough to make L - sigma M positive definite.
+  const double scale = (L.diagonal().array() / m.array()).mean();
+  const double sigma = -1e-6 * scale;
+  SparseMatrix K = L;
+  K.diagonal() -= sigma * m;
+  SparseCholesky factor(K);
+  out.factor_nonzeros = factor.factorNonzeros();
+  const Eigen::VectorXd sqrt_m = m.array().sqrt();
+  progress.check("eigenpairs", 0.05);
+
+  std::mt19937_64 rng(options.seed);
+  // The basis Q and the projection T start at the size most problems need (4k + 4b: 440-472
+  // vectors were used at k = 128 on spheres) and grow by half when a problem needs more; Q lives
+  // in the thread's retained scratch buffer.
+  const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
+  Eigen::Index capacity = std::min<Eigen::Index>(max_columns, initialBasisColumns(k, b));
+  ScratchBuffer storage(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
+  Eigen::Map<Eigen::MatrixXd> Q(storage.data(), n, capacity);
+  Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
+  {
+    Eigen::MatrixXd W = randomBlock(n, b, rng), R;
+    if (deflate) deflate->projectOut(W);
+    if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
+    Q.leftCols(b) = W;
+  }
+  bool converged = false;
+  int blocks = 0;
+  int64_t next_check = 0;
+  int64_t last_check_size = 0;
+  double last_worst = 0.0;
+  bool expect_convergence = false;
+  Eigen::MatrixXd ritz_vectors;
+  Eigen::VectorXd ritz_values;
+  for (int j = 0; j < max_blocks && !converged; ++j) {
+    // W = S Q_j
+    Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
+    if (deflate) deflate->projectOut(W);  // round-off would bring the null space back
+
+    out.solves += b;
+    const auto basis = Q.leftCols((j + 1) * b);
+    T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W, 2 * b);
+
+    Eigen::MatrixXd R;
+    if (!cholQR(W, R)) {
+      // Breakdown (an invariant subspace was found): continue from fresh directions. The
+      // coupling to them is what is left of W, i.e. numerically zero.
+      Eigen::MatrixXd fresh = randomBlock(n, b, rng);
+      if (deflate) deflate->projectOut(fresh);
+      orthogonalize(basis, fresh, 2 * b);
+      if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
+      R = fresh.transpose() * W;
+      W = fresh;
+    }
+    if (capacity < (j + 2) * b) {
+      capacity = std::min<Eigen::Index>(max_columns, (capacity * 3 / 2 + b - 1) / b * b);
+      ScratchBuffer grown(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
+      std::memcpy(grown.data(), storage.data(), sizeof(double) * n * (j + 1) * b);
+      storage.swap(grown);  // the smaller buffer goes back to the thread's slot with `grown`
+      new (&Q) Eigen::Map<Eigen::MatrixXd>(storage.data(), n, capacity);  // Eigen's way to re-point a Map
+      T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity, capacity));
+    }
+    Q.middleCols((j + 1) * b, b) = W;
+    T.block((j + 1) * b, j * b, b, b) = R;
+    blocks = j + 1;
+
+    const int64_t size = static_cast<int64_t>(blocks) * b;
+    progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (3.5 * k)));
+    // Rayleigh-Ritz costs O(m^3): it runs at 3k vectors (k = 128 needed 3.6-4.5k on spheres), then
+    // where the decay of the residual seen so far predicts convergence.
+    if (size < std::min<int64_t>(max_basis, 3 * k) || (size < next_check && j + 1 < max_blocks)) continue;
+
+    // Rayleigh-Ritz on the symmetric projection T_m (m = size). A check that only steers the
+    // schedule computes the kProbePairs slowest pairs (the smallest theta among the wanted ones:
+    // convergence runs from the largest theta down), a third of the cost of all k; the decision
+    // to stop always rests on all k pairs.
+    Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
+    Tm = 0.5 * (Tm + Tm.transpose()).eval();
+    DenseEigenpairs ritz;
+    const auto worstResidual = [&](int64_t count) {
+      {
+        ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
+        ritz = symmetricEigen(Tm, size - k, size - k + count - 1);  // the `count` smallest of the k largest theta
+      }
+      // Residual of pair i: |B_last Y(last block, i)|.
+      const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
+      double worst = 0.0;
+      for (int64_t i = 0; i < count; ++i) worst = std::max(worst, coupling.col(i).norm() / std::abs(ritz.values[i]));
+      return worst;
+    };
+    const bool last = j + 1 == max_blocks;
+    const int64_t probe = std::min<int64_t>(k, kProbePairs);
+    const bool probing = !expect_convergence && !last && probe < k;
+    double worst = probing ? worstResidual(probe) : 0.0;
+    const bool full = !probing || worst <= options.tolerance;
+    if (full) worst = worstResidual(k);
+    out.max_residual = worst;
+
+    if (full && (worst <= options.tolerance || last)) {
+      converged = worst <= options.tolerance;
+      ritz_vectors = ritz.vectors;
+      ritz_values = ritz.values;
+      break;
+    }
+    // The residual falls faster and faster as the basis grows, so extrapolating the last rate
+    // overestimates the vectors still needed: rounded up to a block, the next check lands on the
+    // first converged size or one block after it.
+    const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
+    int64_t step = std::max<int64_t>(b, k / 4);
+    expect_convergence = false;
+    if (last_check_size > 0 && worst < last_worst) {
+      const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
+      const double needed = std::ceil(std::log(worst / options.tolerance) / rate / b) * b;
+      step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
+      expect_convergence = needed <= static_cast<double>(max_step);  // the next check should be the last
+    }
+    last_check_size = size;
+    last_worst = worst;
+    next_check = size + step;
+  }
+  if (!converged) {
+    throw GeometryError(GeometryErrorKind::kNumerical,
+                        "eigenbasis: " + std::to_string(k) + " eigenpairs did not converge within a basis of " +
+                            std::to_string(static_cast<int64_t>(blocks) * b) + " vectors (worst residual " +
+                            std::to_string(out.max_residual) + ")");
+  }
+  out.basis_size = blocks * b;
+  // Ritz vectors, largest theta first = smallest lambda first.
+  const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();
+  out.vectors = Eigen::MatrixXd::Zero(n, k);  // one #V x k allocation, scaled in place
+  addProduct(out.vectors, Q.leftCols(out.basis_size), Y, 1.0);
+  out.vectors.array().colwise() /= sqrt_m.array();
+  // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
+  // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
+  out.values = (sigma + ritz_values.reverse().array().inverse()).matrix();
+  return out;
+}
+
 }  // namespace
+
+int64_t eigenbasisPeakBytes(int64_t n, const EigenbasisOptions& options) {
+  const int k = static_cast<int>(std::min<int64_t>(std::max(options.k, 0), n));
+  if (k == 0) return 0;
+  if (n <= options.dense_below) return 8 * n * n * 3;  // the dense matrix, its eigenvectors, a copy
+  const int b = blockWidth(k, options);
+  const int64_t columns = std::min<int64_t>(n, initialBasisColumns(k, b));
+  return 8 * (n * columns + columns * columns + 6 * n * b + 2 * n * k + 60 * n);
+}
 
 Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, const EigenbasisOptions& options,
                              const Progress& progress) {
@@ -124,144 +345,27 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
   if (n <= options.dense_below || n <= 2 * static_cast<int64_t>(k) + 2 * options.block_size) {
     out = denseEigenbasis(L, m, k);
   } else {
-    // Narrow blocks for few eigenpairs: a block Krylov space of m vectors has polynomial degree m/b.
-    const int b = std::clamp(k / 4, std::min(4, options.block_size), options.block_size);
-    int64_t max_basis = options.max_basis > 0 ? options.max_basis : std::max<int64_t>(8 * k, k + 32 * b);
-    max_basis = std::min<int64_t>(max_basis, n - b);
-    const int max_blocks = static_cast<int>(max_basis / b);
-
-    // Shift below the spectrum: sigma = -1e-6 * (average diagonal of M^-1 L), a tiny fraction of
-    // every nonzero eigenvalue yet enough to make L - sigma M positive definite.
-    const double scale = (L.diagonal().array() / m.array()).mean();
-    const double sigma = -1e-6 * scale;
-    SparseMatrix K = L;
-    K.diagonal() -= sigma * m;
-    SparseCholesky factor(K);
-    out.factor_nonzeros = factor.factorNonzeros();
-    const Eigen::VectorXd sqrt_m = m.array().sqrt();
-    progress.check("eigenpairs", 0.05);
-
-    std::mt19937_64 rng(options.seed);
-    // The basis Q and the projection T start at the size most problems need (4k + 4b: 440-472
-    // vectors were used at k = 128 on spheres) and grow by half when a problem needs more; Q lives
-    // in the thread's retained scratch buffer.
-    const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
-    Eigen::Index capacity = std::min<Eigen::Index>(max_columns, (4 * k + 4 * b + b - 1) / b * b);
-    ScratchBuffer storage(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
-    Eigen::Map<Eigen::MatrixXd> Q(storage.data(), n, capacity);
-    Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
-    {
-      Eigen::MatrixXd W = randomBlock(n, b, rng), R;
-      if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
-      Q.leftCols(b) = W;
+    NullSpace null_space(L, m);
+    if (null_space.count <= 1) {
+      out = lanczosEigenbasis(L, m, k, options, progress, nullptr);
+    } else {
+      // Several components: their zero modes exactly, the rest by Lanczos in their complement. A
+      // mesh with at least k components gets k zero modes, of its largest components.
+      const int zero = std::min<int>(k, null_space.count);
+      Eigenbasis rest;
+      if (k > zero) rest = lanczosEigenbasis(L, m, k - zero, options, progress, &null_space);
+      out.basis_size = rest.basis_size;
+      out.solves = rest.solves;
+      out.max_residual = rest.max_residual;
+      out.factor_nonzeros = rest.factor_nonzeros;
+      out.vectors.resize(n, k);
+      null_space.writeZeroModes(out.vectors, zero, m.array().sqrt().matrix());
+      out.values = Eigen::VectorXd::Zero(k);
+      if (k > zero) {
+        out.vectors.rightCols(k - zero) = rest.vectors;
+        out.values.tail(k - zero) = rest.values;
+      }
     }
-    bool converged = false;
-    int blocks = 0;
-    int64_t next_check = 0;
-    int64_t last_check_size = 0;
-    double last_worst = 0.0;
-    bool expect_convergence = false;
-    Eigen::MatrixXd ritz_vectors;
-    Eigen::VectorXd ritz_values;
-    for (int j = 0; j < max_blocks && !converged; ++j) {
-      // W = S Q_j
-      Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
-
-      out.solves += b;
-      const auto basis = Q.leftCols((j + 1) * b);
-      T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W, 2 * b);
-
-      Eigen::MatrixXd R;
-      if (!cholQR(W, R)) {
-        // Breakdown (an invariant subspace was found): continue from fresh directions. The
-        // coupling to them is what is left of W, i.e. numerically zero.
-        Eigen::MatrixXd fresh = randomBlock(n, b, rng);
-        orthogonalize(basis, fresh, 2 * b);
-        if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
-        R = fresh.transpose() * W;
-        W = fresh;
-      }
-      if (capacity < (j + 2) * b) {
-        capacity = std::min<Eigen::Index>(max_columns, (capacity * 3 / 2 + b - 1) / b * b);
-        ScratchBuffer grown(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
-        std::memcpy(grown.data(), storage.data(), sizeof(double) * n * (j + 1) * b);
-        storage.swap(grown);  // the smaller buffer goes back to the thread's slot with `grown`
-        new (&Q) Eigen::Map<Eigen::MatrixXd>(storage.data(), n, capacity);  // Eigen's way to re-point a Map
-        T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity, capacity));
-      }
-      Q.middleCols((j + 1) * b, b) = W;
-      T.block((j + 1) * b, j * b, b, b) = R;
-      blocks = j + 1;
-
-      const int64_t size = static_cast<int64_t>(blocks) * b;
-      progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (3.5 * k)));
-      // Rayleigh-Ritz costs O(m^3): it runs at 3k vectors (k = 128 needed 3.6-4.5k on spheres), then
-      // where the decay of the residual seen so far predicts convergence.
-      if (size < std::min<int64_t>(max_basis, 3 * k) || (size < next_check && j + 1 < max_blocks)) continue;
-
-      // Rayleigh-Ritz on the symmetric projection T_m (m = size). A check that only steers the
-      // schedule computes the kProbePairs slowest pairs (the smallest theta among the wanted ones:
-      // convergence runs from the largest theta down), a third of the cost of all k; the decision
-      // to stop always rests on all k pairs.
-      Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
-      Tm = 0.5 * (Tm + Tm.transpose()).eval();
-      DenseEigenpairs ritz;
-      const auto worstResidual = [&](int64_t count) {
-        {
-          ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
-          ritz = symmetricEigen(Tm, size - k, size - k + count - 1);  // the `count` smallest of the k largest theta
-        }
-        // Residual of pair i: |B_last Y(last block, i)|.
-        const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
-        double worst = 0.0;
-        for (int64_t i = 0; i < count; ++i) worst = std::max(worst, coupling.col(i).norm() / std::abs(ritz.values[i]));
-        return worst;
-      };
-      const bool last = j + 1 == max_blocks;
-      const int64_t probe = std::min<int64_t>(k, kProbePairs);
-      const bool probing = !expect_convergence && !last && probe < k;
-      double worst = probing ? worstResidual(probe) : 0.0;
-      const bool full = !probing || worst <= options.tolerance;
-      if (full) worst = worstResidual(k);
-      out.max_residual = worst;
-
-      if (full && (worst <= options.tolerance || last)) {
-        converged = worst <= options.tolerance;
-        ritz_vectors = ritz.vectors;
-        ritz_values = ritz.values;
-        break;
-      }
-      // The residual falls faster and faster as the basis grows, so extrapolating the last rate
-      // overestimates the vectors still needed: rounded up to a block, the next check lands on the
-      // first converged size or one block after it.
-      const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
-      int64_t step = std::max<int64_t>(b, k / 4);
-      expect_convergence = false;
-      if (last_check_size > 0 && worst < last_worst) {
-        const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
-        const double needed = std::ceil(std::log(worst / options.tolerance) / rate / b) * b;
-        step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
-        expect_convergence = needed <= static_cast<double>(max_step);  // the next check should be the last
-      }
-      last_check_size = size;
-      last_worst = worst;
-      next_check = size + step;
-    }
-    if (!converged) {
-      throw GeometryError(GeometryErrorKind::kNumerical,
-                          "eigenbasis: " + std::to_string(k) + " eigenpairs did not converge within a basis of " +
-                              std::to_string(static_cast<int64_t>(blocks) * b) + " vectors (worst residual " +
-                              std::to_string(out.max_residual) + ")");
-    }
-    out.basis_size = blocks * b;
-    // Ritz vectors, largest theta first = smallest lambda first.
-    const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();
-    out.vectors = Eigen::MatrixXd::Zero(n, k);  // one #V x k allocation, scaled in place
-    addProduct(out.vectors, Q.leftCols(out.basis_size), Y, 1.0);
-    out.vectors.array().colwise() /= sqrt_m.array();
-    // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
-    // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
-    out.values = (sigma + ritz_values.reverse().array().inverse()).matrix();
   }
   for (Eigen::Index i = 0; i < out.values.size(); ++i) out.values[i] = std::max(out.values[i], 0.0);
   requireFinite(out.values, "eigenvalues");

@@ -10,6 +10,12 @@
 // block-banded projection through LAPACK. The basis grows until the k wanted Ritz pairs meet the
 // residual tolerance; no restarts are needed for k up to a few hundred. Small problems go straight
 // to a dense solver.
+//
+// A mesh of C > 1 connected components (an unwelded scan has hundreds) has a known null space, one
+// constant per component, which block Lanczos could not resolve past its block width: its zero
+// modes (constant on one component, M-normalised, largest components first) are returned exactly
+// and projected out of every Krylov block, and Lanczos finds the k - C others. A mesh with at
+// least k components gets k zero modes and no solve.
 #pragma once
 
 #include <Eigen/Core>
@@ -40,6 +46,11 @@ struct Eigenbasis {
   double max_residual = 0.0;  // largest relative residual of the returned pairs
   int64_t factor_nonzeros = 0;
 };
+
+// The solver's peak memory for #V = n, beyond L and M: the Krylov basis as first allocated (it
+// grows by half in the rare problems that need more), the projection, the blocks, the factor (about
+// 60 nonzeros a row for surface meshes under CHOLMOD's ordering) and the returned vectors twice.
+int64_t eigenbasisPeakBytes(int64_t n, const EigenbasisOptions& options);
 
 // M must be positive (a zero entry is raised to 1e-8 * mean(M), as DiffusionNet does).
 // Throws GeometryError(kNumerical) if the solver does not converge within max_basis.

@@ -1,5 +1,7 @@
 #include "worker/geometry/geometry_error.h"
 
+#include <new>
+
 namespace meshattn::geometry {
 
 const char* toString(GeometryErrorKind kind) {
@@ -36,7 +38,20 @@ absl::Status toStatus(const std::exception& e) {
   if (const auto* g = dynamic_cast<const GeometryError*>(&e)) {
     return absl::Status(statusCode(g->kind()), g->what());
   }
+  if (dynamic_cast<const std::bad_alloc*>(&e) != nullptr) {
+    return absl::ResourceExhaustedError("out of memory: the request needs more memory than the process can allocate");
+  }
   return absl::InternalError(e.what());
+}
+
+absl::Status currentExceptionToStatus() {
+  try {
+    throw;
+  } catch (const std::exception& e) {
+    return toStatus(e);
+  } catch (...) {
+    return absl::InternalError("an exception of unknown type");
+  }
 }
 
 }  // namespace meshattn::geometry

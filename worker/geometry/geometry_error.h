@@ -39,7 +39,12 @@ class GeometryError : public std::runtime_error {
 // a non-finite output, CANCELLED, ...).
 absl::StatusCode statusCode(GeometryErrorKind kind);
 
-// Converts an exception thrown by geometry code into a Status (other std::exception: INTERNAL).
+// Converts an exception thrown by geometry code into a Status: GeometryError by its kind,
+// std::bad_alloc as RESOURCE_EXHAUSTED, any other std::exception as INTERNAL.
 absl::Status toStatus(const std::exception& e);
+
+// The same for the exception being handled; call only inside a catch block (catch (...) too:
+// an exception of no std type is INTERNAL). For threads where nothing may escape.
+absl::Status currentExceptionToStatus();
 
 }  // namespace meshattn::geometry

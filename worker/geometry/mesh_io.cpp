@@ -1,10 +1,5 @@
 #include "worker/geometry/mesh_io.h"
 
-#include <unistd.h>
-
-#include <OpenMesh/Core/IO/IOManager.hh>
-#include <OpenMesh/Core/IO/importer/BaseImporter.hh>
-#include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -13,180 +8,15 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
-#include <mutex>
 #include <sstream>
-#include <unordered_map>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::geometry {
 namespace {
-
-// OpenMesh's readers are process-wide singletons with per-read member state (the PLY reader keeps
-// its header in members), so reads are serialised. Parsing is a small part of an upload's cost.
-std::mutex& openMeshMutex() {
-  static std::mutex mutex;
-  return mutex;
-}
-
-// Collects what OpenMesh's parsers emit as a plain soup: positions and polygons, nothing else.
-class SoupImporter final : public OpenMesh::IO::BaseImporter {
- public:
-  using VH = OpenMesh::VertexHandle;
-  using FH = OpenMesh::FaceHandle;
-  using HH = OpenMesh::HalfedgeHandle;
-  using EH = OpenMesh::EdgeHandle;
-
-  explicit SoupImporter(const MeshLimits& limits) : limits_(limits) {}
-
-  VH add_vertex(const OpenMesh::Vec3f& p) override { return add_vertex(OpenMesh::Vec3d(p)); }
-  VH add_vertex(const OpenMesh::Vec3d& p) override {
-    if (static_cast<int64_t>(points_.size()) >= limits_.max_vertices) {
-      exceeded_ = true;
-      return VH(static_cast<int>(points_.size()));
-    }
-    points_.push_back({p[0], p[1], p[2]});
-    return VH(static_cast<int>(points_.size()) - 1);
-  }
-  VH add_vertex() override { return add_vertex(OpenMesh::Vec3d(0, 0, 0)); }
-  size_t vertexCount() const { return points_.size(); }
-  HH add_edge(VH, VH) override { return HH(); }
-  FH add_face(const VHandles& idx) override {
-    if (idx.size() < 3) {
-      ++short_faces_;
-      return FH();
-    }
-    if (idx.size() > 3) ++polygons_;
-    for (size_t k = 1; k + 1 < idx.size(); ++k) {
-      if (static_cast<int64_t>(tris_.size()) >= limits_.max_faces) {
-        exceeded_ = true;
-        break;
-      }
-      tris_.push_back({idx[0].idx(), idx[k].idx(), idx[k + 1].idx()});
-    }
-    return FH(static_cast<int>(tris_.size()) - 1);
-  }
-  FH add_face(HH) override { return FH(); }
-  void add_face_texcoords(FH, VH, const std::vector<OpenMesh::Vec2f>&) override {}
-  void add_face_texcoords(FH, VH, const std::vector<OpenMesh::Vec3f>&) override {}
-  void set_face_texindex(FH, int) override {}
-  void set_point(VH v, const OpenMesh::Vec3f& p) override {
-    if (v.idx() >= 0 && v.idx() < static_cast<int>(points_.size())) points_[v.idx()] = {p[0], p[1], p[2]};
-  }
-  void set_halfedge(VH, HH) override {}
-  void set_normal(VH, const OpenMesh::Vec3f&) override {}
-  void set_normal(VH, const OpenMesh::Vec3d&) override {}
-  void set_color(VH, const OpenMesh::Vec3uc&) override {}
-  void set_color(VH, const OpenMesh::Vec4uc&) override {}
-  void set_color(VH, const OpenMesh::Vec3f&) override {}
-  void set_color(VH, const OpenMesh::Vec4f&) override {}
-  void set_texcoord(VH, const OpenMesh::Vec2f&) override {}
-  void set_status(VH, const OpenMesh::Attributes::StatusInfo&) override {}
-  void set_next(HH, HH) override {}
-  void set_face(HH, FH) override {}
-  void request_face_texcoords2D() override {}
-  void set_texcoord(HH, const OpenMesh::Vec2f&) override {}
-  void set_texcoord(VH, const OpenMesh::Vec3f&) override {}
-  void set_texcoord(HH, const OpenMesh::Vec3f&) override {}
-  void set_status(HH, const OpenMesh::Attributes::StatusInfo&) override {}
-  void set_color(EH, const OpenMesh::Vec3uc&) override {}
-  void set_color(EH, const OpenMesh::Vec4uc&) override {}
-  void set_color(EH, const OpenMesh::Vec3f&) override {}
-  void set_color(EH, const OpenMesh::Vec4f&) override {}
-  void set_status(EH, const OpenMesh::Attributes::StatusInfo&) override {}
-  void set_normal(FH, const OpenMesh::Vec3f&) override {}
-  void set_normal(FH, const OpenMesh::Vec3d&) override {}
-  void set_color(FH, const OpenMesh::Vec3uc&) override {}
-  void set_color(FH, const OpenMesh::Vec4uc&) override {}
-  void set_color(FH, const OpenMesh::Vec3f&) override {}
-  void set_color(FH, const OpenMesh::Vec4f&) override {}
-  void set_status(FH, const OpenMesh::Attributes::StatusInfo&) override {}
-  void add_texture_information(int, std::string) override {}
-  bool is_triangle_mesh() const override { return false; }
-  size_t n_vertices() const override { return points_.size(); }
-  size_t n_faces() const override { return tris_.size(); }
-  size_t n_edges() const override { return 0; }
-
-  std::vector<std::array<double, 3>> points_;
-  std::vector<std::array<int64_t, 3>> tris_;
-  int64_t polygons_ = 0;
-  int64_t short_faces_ = 0;
-  bool exceeded_ = false;
-
- private:
-  MeshLimits limits_;
-};
-
-std::string extensionOf(MeshFormat format) {
-  switch (format) {
-    case MeshFormat::kObj:
-      return "obj";
-    case MeshFormat::kPly:
-      return "ply";
-    case MeshFormat::kOff:
-      return "off";
-    case MeshFormat::kStl:
-      return "stl";
-    case MeshFormat::kAuto:
-      break;
-  }
-  return "";
-}
-
-// Runs one OpenMesh read under the lock, capturing what the parser prints on omerr.
-template <typename ReadFn>
-bool runOpenMeshRead(ReadFn&& read, std::string* diagnostics) {
-  std::lock_guard<std::mutex> lock(openMeshMutex());
-  std::ostringstream captured;
-  omerr().disconnect(std::cerr);
-  omerr().connect(captured);
-  omlog().disable();
-  bool ok = read();
-  omerr().flush();
-  omerr().disconnect(captured);
-  omerr().connect(std::cerr);
-  *diagnostics = captured.str();
-  while (!diagnostics->empty() && std::isspace(static_cast<unsigned char>(diagnostics->back()))) {
-    diagnostics->pop_back();
-  }
-  return ok;
-}
-
-absl::StatusOr<LoadedMesh> finishSoup(SoupImporter& soup, const std::string& what, const MeshReadOptions& options,
-                                      MeshFormat format) {
-  if (soup.exceeded_) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": exceeds the limits of ", options.limits.max_vertices,
-                                                   " vertices or ", options.limits.max_faces, " faces"));
-  }
-  if (soup.points_.empty()) return absl::InvalidArgumentError(absl::StrCat(what, ": has no vertices"));
-  if (soup.tris_.empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(what, ": has ", soup.points_.size(), " vertices but no faces with at least 3 corners"));
-  }
-  const int64_t nv = static_cast<int64_t>(soup.points_.size());
-  SurfaceMesh mesh;
-  mesh.V.resize(nv, 3);
-  for (int64_t i = 0; i < nv; ++i) {
-    for (int c = 0; c < 3; ++c) mesh.V(i, c) = soup.points_[i][c];
-  }
-  mesh.F.resize(static_cast<int64_t>(soup.tris_.size()), 3);
-  for (size_t f = 0; f < soup.tris_.size(); ++f) {
-    for (int c = 0; c < 3; ++c) {
-      const int64_t idx = soup.tris_[f][c];
-      if (idx < 0 || idx >= nv) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(what, ": face ", f, " references vertex ", idx, " but the mesh has ", nv, " vertices"));
-      }
-      mesh.F(f, c) = static_cast<int32_t>(idx);
-    }
-  }
-  MeshReadOptions clean = options;
-  if (format == MeshFormat::kStl) clean.weld = true;  // STL stores every triangle's corners apart
-  LoadedMesh loaded = cleanMesh(std::move(mesh), clean);
-  loaded.polygons_triangulated = soup.polygons_;
-  return loaded;
-}
 
 absl::Status checkFormatKnown(MeshFormat format) {
   if (format == MeshFormat::kAuto) {
@@ -195,157 +25,90 @@ absl::Status checkFormatKnown(MeshFormat format) {
   return absl::OkStatus();
 }
 
-struct PositionKey {
-  std::array<int64_t, 3> cell;
-  bool operator==(const PositionKey& o) const { return cell == o.cell; }
-};
-struct PositionKeyHash {
-  size_t operator()(const PositionKey& k) const {
-    uint64_t h = 1469598103934665603ull;
-    for (int64_t c : k.cell) {
-      h ^= static_cast<uint64_t>(c) + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2);
-    }
-    return h;
-  }
-};
-
+// The bit pattern of a coordinate, with -0 and +0 the same (they weld).
 int64_t bitsOf(double x) {
-  if (x == 0.0) x = 0.0;  // -0 and +0 weld
+  if (x == 0.0) x = 0.0;
   int64_t bits;
   std::memcpy(&bits, &x, sizeof bits);
   return bits;
 }
 
-// ASCII OFF allows '#' comments anywhere (CGAL writes them before the keyword and between
-// elements); OpenMesh's reader does not, so they are removed with blank lines first.
-std::string stripOffComments(std::string_view bytes) {
-  std::string out;
-  out.reserve(bytes.size());
-  size_t pos = 0;
-  while (pos < bytes.size()) {
-    size_t end = bytes.find('\n', pos);
-    if (end == std::string_view::npos) end = bytes.size();
-    std::string_view line = bytes.substr(pos, end - pos);
-    const size_t hash = line.find('#');
-    if (hash != std::string_view::npos) line = line.substr(0, hash);
-    if (line.find_first_not_of(" \t\r") != std::string_view::npos) {
-      out.append(line.data(), line.size());
-      out.push_back('\n');
-    }
-    pos = end + 1;
+// Exact welding: representative[i] becomes the first vertex at exactly i's position. Sorting the
+// bit patterns takes O(n log n) whatever the coordinates, where a hash table could be made
+// quadratic by crafted ones.
+void weldExact(const Vertices& V, std::vector<int64_t>& representative) {
+  const int64_t nv = V.rows();
+  std::vector<std::array<int64_t, 4>> keys;
+  keys.reserve(static_cast<size_t>(nv));
+  for (int64_t i = 0; i < nv; ++i) {
+    if (!V.row(i).allFinite()) continue;  // non-finite positions are never merged
+    keys.push_back({bitsOf(V(i, 0)), bitsOf(V(i, 1)), bitsOf(V(i, 2)), i});
   }
-  return out;
+  std::sort(keys.begin(), keys.end());
+  for (size_t k = 1; k < keys.size(); ++k) {
+    const auto& a = keys[k - 1];
+    const auto& b = keys[k];
+    if (a[0] == b[0] && a[1] == b[1] && a[2] == b[2]) representative[b[3]] = representative[a[3]];
+  }
 }
 
-// Every "v x y z" line must have given a vertex: compares the count of vertex lines with what the
-// parser kept and names the first line whose coordinates are not finite numbers.
-absl::Status checkObjVertexLines(std::string_view bytes, size_t parsed, const std::string& what) {
-  size_t lines = 0, pos = 0, line_number = 0, first_bad = 0;
-  std::string first_bad_text;
-  while (pos < bytes.size()) {
-    size_t end = bytes.find('\n', pos);
-    if (end == std::string_view::npos) end = bytes.size();
-    ++line_number;
-    std::string_view line = bytes.substr(pos, end - pos);
-    const size_t start = line.find_first_not_of(" \t");
-    if (start != std::string_view::npos && line.size() > start + 1 && line[start] == 'v' &&
-        (line[start + 1] == ' ' || line[start + 1] == '\t')) {
-      ++lines;
-      if (first_bad == 0) {
-        std::istringstream in{std::string(line.substr(start + 2))};
-        double x, y, z;
-        if (!(in >> x >> y >> z) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) {
-          first_bad = line_number;
-          first_bad_text = std::string(line.substr(0, 60));
+// Welding within `tol`: a grid of cell size tol, where a match lies in one of the 27 cells around
+// a point. The cells are kept in absl's hash table, whose hash is salted per process.
+void weldWithin(const Vertices& V, double tol, std::vector<int64_t>& representative) {
+  const int64_t nv = V.rows();
+  absl::flat_hash_map<std::array<int64_t, 3>, int64_t> seen;
+  seen.reserve(static_cast<size_t>(nv));
+  for (int64_t i = 0; i < nv; ++i) {
+    const Eigen::RowVector3d p = V.row(i);
+    std::array<int64_t, 3> cell;
+    bool representable = p.allFinite();
+    for (int c = 0; c < 3 && representable; ++c) {
+      const double q = std::floor(p[c] / tol);
+      representable = std::fabs(q) < 1e15;  // the cell index must fit an integer, with room for +-1
+      cell[c] = representable ? static_cast<int64_t>(q) : 0;
+    }
+    if (!representable) continue;
+    int64_t match = -1;
+    for (int dx = -1; dx <= 1 && match < 0; ++dx)
+      for (int dy = -1; dy <= 1 && match < 0; ++dy)
+        for (int dz = -1; dz <= 1 && match < 0; ++dz) {
+          auto it = seen.find(std::array<int64_t, 3>{cell[0] + dx, cell[1] + dy, cell[2] + dz});
+          if (it != seen.end() && (V.row(it->second) - p).norm() <= tol) match = it->second;
         }
-      }
+    if (match >= 0) {
+      representative[i] = match;
+    } else {
+      seen.emplace(cell, i);
     }
-    pos = end + 1;
   }
-  if (first_bad > 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(what, ": line ", first_bad, " \"", first_bad_text, "\" has non-finite or missing coordinates"));
-  }
-  if (lines != parsed) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(what, ": ", lines, " vertex lines but ", parsed, " vertices parsed"));
-  }
-  return absl::OkStatus();
 }
 
-bool isBinaryOff(std::string_view bytes) {
-  const size_t nl = bytes.find('\n');
-  return bytes.substr(0, std::min<size_t>(nl, 64)).find("BINARY") != std::string_view::npos;
+absl::StatusOr<MeshSoup> parse(std::string_view bytes, const MeshReadOptions& options) {
+  switch (options.format) {
+    case MeshFormat::kObj:
+      return parseObj(bytes, options.limits, options.check_point);
+    case MeshFormat::kPly:
+      return parsePly(bytes, options.limits, options.check_point);
+    case MeshFormat::kOff:
+      return parseOff(bytes, options.limits, options.check_point);
+    case MeshFormat::kStl:
+      return parseStl(bytes, options.limits, options.check_point);
+    case MeshFormat::kAuto:
+      break;
+  }
+  return checkFormatKnown(options.format);
 }
 
-// Header counts checked before OpenMesh sees the data: a file that declares billions of elements
-// (assimp's OutOfMemory.off) would otherwise make the parser allocate or loop for them. Each
-// element takes at least a few bytes, so a count the byte size cannot hold is refused too.
-absl::Status checkDeclaredCounts(std::string_view bytes, MeshFormat format, const MeshLimits& limits,
-                                 const std::string& what) {
-  auto check = [&](int64_t vertices, int64_t faces) -> absl::Status {
-    if (vertices < 0 || faces < 0) {
-      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares a negative element count"));
-    }
-    if (vertices > limits.max_vertices || faces > limits.max_faces) {
-      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares ", vertices, " vertices and ", faces,
-                                                     " faces, over the limits of ", limits.max_vertices, " and ",
-                                                     limits.max_faces));
-    }
-    const int64_t minimum = 3 * vertices + 4 * faces;  // 3 one-byte coordinates, 4-byte face
-    if (minimum > static_cast<int64_t>(bytes.size())) {
-      return absl::InvalidArgumentError(absl::StrCat(what, ": header declares ", vertices, " vertices and ", faces,
-                                                     " faces but the data has only ", bytes.size(), " bytes"));
-    }
-    return absl::OkStatus();
-  };
-  if (format == MeshFormat::kOff) {
-    std::istringstream in{std::string(bytes.substr(0, 4096))};
-    std::string token;
-    in >> token;                                                          // OFF, COFF, NOFF, ...
-    if (token.find("OFF") == std::string::npos) return absl::OkStatus();  // let the parser report it
-    std::string line;
-    int64_t counts[3] = {0, 0, 0};
-    int found = 0;
-    std::getline(in, line);
-    // Counts may follow the keyword on its line; comment lines start with '#'.
-    std::istringstream rest(line);
-    while (found < 3 && rest >> counts[found]) ++found;
-    while (found < 2 && std::getline(in, line)) {
-      if (line.empty() || line[0] == '#') continue;
-      std::istringstream ls(line);
-      while (found < 3 && ls >> counts[found]) ++found;
-      if (found == 0) break;
-    }
-    if (found >= 2) return check(counts[0], counts[1]);
-    return absl::OkStatus();
-  }
-  if (format == MeshFormat::kPly) {
-    const size_t end = bytes.find("end_header");
-    std::istringstream in{std::string(bytes.substr(0, std::min<size_t>(end, 65536)))};
-    std::string line;
-    int64_t vertices = 0, faces = 0;
-    while (std::getline(in, line)) {
-      std::istringstream ls(line);
-      std::string keyword, element;
-      int64_t count = 0;
-      if (ls >> keyword >> element >> count && keyword == "element") {
-        if (element == "vertex") vertices = count;
-        if (element == "face") faces = count;
-      }
-    }
-    return check(vertices, faces);
-  }
-  if (format == MeshFormat::kStl && bytes.size() >= 84 && bytes.substr(0, 5) != "solid") {
-    uint32_t count = 0;
-    std::memcpy(&count, bytes.data() + 80, 4);
-    if (84 + 50 * static_cast<uint64_t>(count) > bytes.size()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(what, ": binary STL declares ", count, " triangles but has only ", bytes.size(), " bytes"));
-    }
-    return check(0, count);
-  }
-  return absl::OkStatus();
+// A soup whose indices are in range, as a SurfaceMesh, then cleaned.
+LoadedMesh fromCheckedArrays(const std::vector<double>& positions, const std::vector<int64_t>& triangles,
+                             const MeshReadOptions& options) {
+  const int64_t nv = static_cast<int64_t>(positions.size() / 3);
+  const int64_t nf = static_cast<int64_t>(triangles.size() / 3);
+  SurfaceMesh mesh;
+  mesh.V = Eigen::Map<const Vertices>(positions.data(), nv, 3);
+  mesh.F.resize(nf, 3);
+  for (int64_t k = 0; k < 3 * nf; ++k) mesh.F.data()[k] = static_cast<int32_t>(triangles[k]);
+  return cleanMesh(std::move(mesh), options);
 }
 
 }  // namespace
@@ -397,32 +160,10 @@ LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options) {
   for (int64_t i = 0; i < nv; ++i) representative[i] = i;
   if (options.weld) {
     const double tol = options.weld_tolerance * boundingBox(soup.V).diagonal();
-    std::unordered_map<PositionKey, int64_t, PositionKeyHash> seen;
-    seen.reserve(static_cast<size_t>(nv));
-    for (int64_t i = 0; i < nv; ++i) {
-      const Eigen::RowVector3d p = soup.V.row(i);
-      if (!p.allFinite()) continue;  // non-finite positions are never merged; validation names them
-      if (tol <= 0.0) {
-        PositionKey key{{bitsOf(p[0]), bitsOf(p[1]), bitsOf(p[2])}};
-        auto [it, inserted] = seen.emplace(key, i);
-        if (!inserted) representative[i] = it->second;
-        continue;
-      }
-      // Grid of cell size tol: a match within tol lies in one of the 27 neighbouring cells.
-      std::array<int64_t, 3> cell;
-      for (int c = 0; c < 3; ++c) cell[c] = static_cast<int64_t>(std::floor(p[c] / tol));
-      int64_t match = -1;
-      for (int dx = -1; dx <= 1 && match < 0; ++dx)
-        for (int dy = -1; dy <= 1 && match < 0; ++dy)
-          for (int dz = -1; dz <= 1 && match < 0; ++dz) {
-            auto it = seen.find(PositionKey{{cell[0] + dx, cell[1] + dy, cell[2] + dz}});
-            if (it != seen.end() && (soup.V.row(it->second) - p).norm() <= tol) match = it->second;
-          }
-      if (match >= 0) {
-        representative[i] = match;
-      } else {
-        seen.emplace(PositionKey{cell}, i);
-      }
+    if (tol > 0.0 && std::isfinite(tol)) {
+      weldWithin(soup.V, tol, representative);
+    } else {
+      weldExact(soup.V, representative);
     }
   }
 
@@ -504,43 +245,16 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
         absl::StrCat(what, " has ", bytes.size(), " bytes, over the limit of ", options.limits.max_bytes));
   }
   if (bytes.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " is empty"));
-  std::string stripped;
-  if (options.format == MeshFormat::kOff && !isBinaryOff(bytes)) {
-    stripped = stripOffComments(bytes);
-    bytes = stripped;
-    if (bytes.empty()) return absl::InvalidArgumentError(absl::StrCat(what, " has only comments"));
+  absl::StatusOr<MeshSoup> soup = parse(bytes, options);
+  if (!soup.ok()) {
+    if (soup.status().code() != absl::StatusCode::kInvalidArgument) return soup.status();  // a check point's
+    return absl::InvalidArgumentError(absl::StrCat(what, ": ", soup.status().message()));
   }
-  if (absl::Status s = checkDeclaredCounts(bytes, options.format, options.limits, what); !s.ok()) return s;
-  SoupImporter soup(options.limits);
-  std::string diagnostics;
-  const std::string ext = extensionOf(options.format);
-  const bool ok = runOpenMeshRead(
-      [&] {
-        std::istringstream stream{std::string(bytes), std::ios::in | std::ios::binary};
-        OpenMesh::IO::Options opt;
-        if (options.format == MeshFormat::kStl || options.format == MeshFormat::kPly) {
-          // OpenMesh's stream readers need to be told about binary content; they check the header.
-          const bool ascii_stl = bytes.substr(0, 5) == "solid" && bytes.find("facet", 0) != std::string_view::npos;
-          const bool ascii_ply = bytes.find("format ascii") != std::string_view::npos &&
-                                 bytes.find("format ascii") < bytes.find("end_header");
-          if ((options.format == MeshFormat::kStl && !ascii_stl) ||
-              (options.format == MeshFormat::kPly && !ascii_ply)) {
-            opt += OpenMesh::IO::Options::Binary;
-          }
-        }
-        return OpenMesh::IO::IOManager().read(stream, ext, soup, opt);
-      },
-      &diagnostics);
-  if (!ok) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": not a valid ", toString(options.format), " file",
-                                                   diagnostics.empty() ? "" : absl::StrCat(" (", diagnostics, ")")));
-  }
-  if (options.format == MeshFormat::kObj && !soup.exceeded_) {
-    // OpenMesh skips a "v" line whose coordinates do not parse ("v nan 0 0"); every later index
-    // would then point one vertex off. Refuse instead, naming the line.
-    if (absl::Status s = checkObjVertexLines(bytes, soup.vertexCount(), what); !s.ok()) return s;
-  }
-  return finishSoup(soup, what, options, options.format);
+  MeshReadOptions clean = options;
+  if (options.format == MeshFormat::kStl) clean.weld = true;  // STL stores every triangle's corners apart
+  LoadedMesh loaded = fromCheckedArrays(soup->positions, soup->triangles, clean);
+  loaded.polygons_triangulated = soup->polygons_triangulated;
+  return loaded;
 }
 
 absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions, const std::vector<int64_t>& triangles,
@@ -564,9 +278,6 @@ absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions, 
     return absl::InvalidArgumentError(
         absl::StrCat("the mesh has ", nf, " faces, over the limit of ", options.limits.max_faces));
   }
-  SurfaceMesh mesh;
-  mesh.V = Eigen::Map<const Vertices>(positions.data(), nv, 3);
-  mesh.F.resize(nf, 3);
   for (int64_t f = 0; f < nf; ++f) {
     for (int c = 0; c < 3; ++c) {
       const int64_t idx = triangles[3 * f + c];
@@ -574,10 +285,9 @@ absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions, 
         return absl::InvalidArgumentError(
             absl::StrCat("face ", f, " references vertex ", idx, " but the mesh has ", nv, " vertices"));
       }
-      mesh.F(f, c) = static_cast<int32_t>(idx);
     }
   }
-  return cleanMesh(std::move(mesh), options);
+  return fromCheckedArrays(positions, triangles, options);
 }
 
 // --- writing ---------------------------------------------------------------------------------
@@ -661,18 +371,7 @@ absl::Status writeMesh(const std::string& path, const SurfaceMesh& mesh, const M
   }
   absl::StatusOr<std::string> bytes = writeMeshToString(mesh, resolved);
   if (!bytes.ok()) return bytes.status();
-  // Write to a sibling temporary and rename, so a reader never sees half a file.
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write '", tmp, "'"));
-    out.write(bytes->data(), static_cast<std::streamsize>(bytes->size()));
-    if (!out) return absl::DataLossError(absl::StrCat("short write to '", tmp, "'"));
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return absl::PermissionDeniedError(absl::StrCat("cannot rename to '", path, "': ", ec.message()));
-  return absl::OkStatus();
+  return storage::writeFileAtomically(path, *bytes);
 }
 
 }  // namespace meshattn::geometry

@@ -1,10 +1,11 @@
 // Mesh I/O: OBJ, PLY (ASCII and binary), OFF (also COFF), STL (ASCII and binary) and raw arrays
 // in; OBJ and PLY (optionally with per-vertex scalars or colours) out.
 //
-// Reading goes through OpenMesh's parsers into a plain triangle soup (no half-edge structure), so
-// non-manifold input is kept as it is and reported by mesh_validation.h instead of being dropped
-// silently. Polygons are fan-triangulated. Every error is an absl::Status whose message names the
-// file, the format and the offending element.
+// Reading goes through the hardened parsers of mesh_parsers.h (bounded, linear time, no file
+// access) into a plain triangle soup (no half-edge structure), so non-manifold input is kept as it
+// is and reported by mesh_validation.h instead of being dropped silently. Polygons are
+// fan-triangulated. Every error is an absl::Status whose message names the file, the format and
+// the offending element.
 #pragma once
 
 #include <cstdint>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "worker/geometry/mesh_parsers.h"
 #include "worker/geometry/surface_mesh.h"
 
 namespace meshattn::geometry {
@@ -25,20 +27,13 @@ absl::StatusOr<MeshFormat> parseMeshFormat(std::string_view name);
 // The format named by a path's extension; INVALID_ARGUMENT for an unknown extension.
 absl::StatusOr<MeshFormat> formatFromPath(std::string_view path);
 
-// Limits that protect the service from oversized uploads; exceeding one is INVALID_ARGUMENT
-// (RESOURCE_EXHAUSTED for bytes).
-struct MeshLimits {
-  int64_t max_vertices = 5'000'000;     // vertices in the file, before welding
-  int64_t max_faces = 10'000'000;       // triangles after fan triangulation
-  int64_t max_bytes = int64_t{1} << 30;  // size of the file or byte buffer
-};
-
 struct MeshReadOptions {
   MeshFormat format = MeshFormat::kAuto;  // kAuto: from the path's extension
   bool weld = false;            // merge vertices at the same position (always done for STL)
   double weld_tolerance = 0.0;  // relative to the bounding-box diagonal; 0 merges equal positions
   bool drop_unreferenced = true;  // remove vertices that no face uses
   MeshLimits limits;
+  CheckPoint check_point;  // polled while parsing (cancellation, deadline); empty: none
 };
 
 // What the reader did on the way from the file to `mesh`.

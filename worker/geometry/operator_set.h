@@ -31,6 +31,13 @@ struct OperatorOptions {
   EigenbasisOptions eigen;       // eigen.k = 0 skips the eigenpairs
 };
 
+// The peak memory computeOperators needs for a mesh of `vertices` and `faces` with `options`,
+// beyond the mesh itself: the sparse operators, frames and gradients, and the eigensolver's peak
+// (eigenbasisPeakBytes). An upper estimate, checked against measured peaks by
+// `meshattn-bench operators`; the service reserves it from its memory budget while the operators
+// are computed and refuses a request whose estimate exceeds the whole budget.
+int64_t estimateOperatorPeakBytes(int64_t vertices, int64_t faces, const OperatorOptions& options);
+
 // Seconds spent per stage.
 struct OperatorTimings {
   double laplacian = 0;         // edge lengths, mollification, cotangents, L

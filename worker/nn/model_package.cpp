@@ -1,7 +1,6 @@
 #include "worker/nn/model_package.h"
 
 #include <torch/torch.h>
-#include <unistd.h>
 
 #include <cstring>
 #include <filesystem>
@@ -9,6 +8,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "worker/storage/atomic_file.h"
 
 namespace meshattn::nn {
 namespace {
@@ -26,22 +26,14 @@ absl::Status saveModel(const std::string& path, MeshModel& model) {
     return absl::InternalError(absl::StrCat("cannot serialise the model: ", e.what_without_backtrace()));
   }
   const std::string config = modelConfigToJson(model->config);
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write '", tmp, "'"));
-    const uint32_t version = kModelFormatVersion;
-    const uint64_t length = config.size();
-    out.write(kMagic, kMagicSize);
-    out.write(reinterpret_cast<const char*>(&version), sizeof version);
-    out.write(reinterpret_cast<const char*>(&length), sizeof length);
-    out << config << weights.str();
-    if (!out) return absl::DataLossError(absl::StrCat("short write to '", tmp, "'"));
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return absl::PermissionDeniedError(absl::StrCat("cannot rename to '", path, "': ", ec.message()));
-  return absl::OkStatus();
+  const uint32_t version = kModelFormatVersion;
+  const uint64_t length = config.size();
+  std::string bytes(kMagic, kMagicSize);
+  bytes.append(reinterpret_cast<const char*>(&version), sizeof version);
+  bytes.append(reinterpret_cast<const char*>(&length), sizeof length);
+  bytes += config;
+  bytes += weights.str();
+  return storage::writeFileAtomically(path, bytes);
 }
 
 absl::StatusOr<MeshModel> loadModel(const std::string& path) {

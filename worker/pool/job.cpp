@@ -46,6 +46,7 @@ void Job::markRunning() {
     std::lock_guard<std::mutex> lock(mutex_);
     if (isTerminal(state_.state)) return;
     started_ = Clock::now();
+    beat();
     state_.state = JobState::kRunning;
     state_.stage = "started";
     state_.fraction = 0;
@@ -57,6 +58,7 @@ void Job::markRunning() {
 }
 
 void Job::setProgress(std::string_view stage, double fraction) {
+  beat();
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (isTerminal(state_.state)) return;
@@ -105,7 +107,10 @@ void Job::finish(absl::StatusOr<tasks::TaskResult> result) {
 geometry::Progress Job::progress() {
   geometry::Progress p;
   p.report = [this](std::string_view stage, double fraction) { setProgress(stage, fraction); };
-  p.is_cancelled = [this] { return cancel_requested_.load() || deadlinePassed(); };
+  p.is_cancelled = [this] {
+    beat();
+    return cancel_requested_.load() || deadlinePassed();
+  };
   return p;
 }
 

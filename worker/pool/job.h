@@ -66,8 +66,11 @@ class Job {
   // Ends the job: result -> succeeded; CANCELLED -> cancelled (expired if the deadline passed);
   // DEADLINE_EXCEEDED -> expired; anything else -> failed. Only the first call has an effect.
   void finish(absl::StatusOr<tasks::TaskResult> result);
-  // The check points' view: reports progress, stops on cancellation or a passed deadline.
+  // The check points' view: reports progress, stops on cancellation or a passed deadline. Every
+  // check point is also a heartbeat.
   geometry::Progress progress();
+  // When the job last passed a check point (or started); for the watchdog.
+  Clock::time_point lastHeartbeat() const { return Clock::time_point(Clock::duration(heartbeat_.load())); }
 
   JobSnapshot snapshot() const;
 
@@ -91,6 +94,8 @@ class Job {
   const Clock::time_point submitted_;
   const WallClock::time_point submitted_wall_;
   std::atomic<bool> cancel_requested_{false};
+  std::atomic<Clock::rep> heartbeat_{0};
+  void beat() { heartbeat_ = Clock::now().time_since_epoch().count(); }
 
   mutable std::mutex mutex_;
   JobSnapshot state_;

@@ -6,7 +6,10 @@
 #pragma once
 
 #include <atomic>
+#include <condition_variable>
+#include <cstdint>
 #include <functional>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -22,11 +25,17 @@ class JobExecutor {
   // Called once on each worker thread before its first job.
   virtual void prepareThread(int threads) = 0;
   virtual absl::StatusOr<tasks::TaskResult> execute(Job& job) = 0;
+  // The memory the job is estimated to need while it runs (0: none counted).
+  virtual int64_t reservationBytes(const Job&) { return 0; }
 };
 
 struct WorkerPoolOptions {
   int workers = 1;        // worker threads
   int thread_budget = 0;  // threads for all workers together; 0: the number of cores
+  // Memory all running jobs may reserve together (JobExecutor::reservationBytes); a job that does
+  // not fit beside the running ones waits for them (it runs alone when it exceeds the budget, which
+  // admission should have refused). 0: no limit.
+  int64_t memory_budget_bytes = 0;
 };
 
 class WorkerPool {
@@ -38,6 +47,10 @@ class WorkerPool {
   int workers() const { return int(threads_.size()); }
   int threadsPerWorker() const { return threads_per_worker_; }
   int64_t running() const { return running_.load(); }
+  int64_t reservedBytes() const;
+  // How long the running job that least recently passed a check point has gone without one
+  // (zero when none runs): a job past the watchdog's stall time is stuck.
+  double longestStallSeconds() const;
   // Called when a job starts and ends (metrics, logs).
   std::function<void(const Job&)> on_start;
   // With the outcome, before the job ends (so whatever it records is in place when clients see
@@ -52,6 +65,15 @@ class WorkerPool {
   JobExecutor& executor_;
   int threads_per_worker_ = 1;
   std::atomic<int64_t> running_{0};
+  // Blocks until `bytes` fit the memory budget beside the running jobs' reservations.
+  void reserve(int64_t bytes);
+  void release(int64_t bytes);
+
+  int64_t memory_budget_ = 0;
+  mutable std::mutex current_mutex_;
+  std::condition_variable memory_freed_;
+  std::vector<JobPtr> current_;  // the jobs running now
+  int64_t reserved_ = 0;         // bytes the running jobs reserved
   std::vector<std::thread> threads_;
 };
 

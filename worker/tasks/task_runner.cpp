@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/heat_kernel_signature.h"
+#include "worker/runtime/memory_limit.h"
 #include "worker/tasks/model_inputs.h"
 #include "worker/tasks/nearest_neighbors.h"
 
@@ -85,7 +86,73 @@ geometry::OperatorOptions operatorOptions(const OperatorRequest& request) {
 }
 
 TaskRunner::TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models, TaskRunnerOptions options)
-    : cache_(cache), models_(models), options_(options) {}
+    : cache_(cache),
+      models_(models),
+      options_(options),
+      memory_budget_(options.memory_budget_bytes > 0 ? options.memory_budget_bytes
+                                                     : runtime::defaultMemoryBudgetBytes()) {}
+
+int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
+  const OperatorRequest& request =
+      std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
+  const geometry::OperatorOptions o = operatorOptions(request);
+  auto meshBytes = [&](const MeshRef& m) -> int64_t {
+    if (!m.mesh) return 0;
+    const int64_t n = m.mesh->numVertices(), f = m.mesh->numFaces();
+    // Operators, then a network's activations (up to 256 float32 channels, a dozen live at once)
+    // and the result arrays.
+    return geometry::estimateOperatorPeakBytes(n, f, o) + n * 256 * 4 * 12;
+  };
+  auto keptBytes = [&](const MeshRef& m) -> int64_t {  // a finished operator set and its features
+    if (!m.mesh) return 0;
+    const int64_t n = m.mesh->numVertices();
+    return n * (8 * std::max(request.eigenpairs, 0) + 400 + 4 * 256);
+  };
+  if (const auto* t = std::get_if<CorrespondTask>(&spec)) {
+    // The two meshes' operators are computed one after the other; the first's stay while the
+    // second's are computed, then the search runs over both meshes' features.
+    const int64_t references = t->source.mesh ? t->source.mesh->numVertices() : 0;
+    return std::max(meshBytes(t->source), keptBytes(t->source) + meshBytes(t->target)) +
+           nearestNeighborScratchBytes(references);
+  }
+  return std::visit(
+      [&](const auto& t) -> int64_t {
+        using T = std::decay_t<decltype(t)>;
+        if constexpr (std::is_same_v<T, CorrespondTask>) {
+          return 0;
+        } else {
+          return meshBytes(t.mesh);
+        }
+      },
+      spec);
+}
+
+int64_t TaskRunner::reservationBytes(const pool::Job& job) { return estimatePeakBytes(job.spec()); }
+
+void TaskRunner::forgetMesh(const std::string& mesh_id) {
+  std::set<cache::Digest> keys;
+  {
+    std::lock_guard<std::mutex> lock(keys_mutex_);
+    auto it = cache_keys_.find(mesh_id);
+    if (it == cache_keys_.end()) return;
+    keys = std::move(it->second);
+    cache_keys_.erase(it);
+  }
+  for (const cache::Digest& key : keys) cache_.forget(key);
+}
+
+absl::Status TaskRunner::validate(const TaskSpec& spec) const {
+  if (absl::Status s = validateFields(spec); !s.ok()) return s;
+  const int64_t need = estimatePeakBytes(spec);
+  if (need > memory_budget_) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the task needs about ", runtime::formatBytes(need), " of memory (its meshes' operators with ",
+                     std::visit([](const auto& t) { return t.operators.eigenpairs; }, spec),
+                     " eigenpairs and the network), over the memory budget of ", runtime::formatBytes(memory_budget_),
+                     " (memory_budget_bytes): use fewer eigenpairs or a smaller mesh"));
+  }
+  return absl::OkStatus();
+}
 
 absl::StatusOr<TaskResult> TaskRunner::execute(pool::Job& job) { return run(job.spec(), job.progress()); }
 
@@ -94,7 +161,7 @@ void TaskRunner::prepareThread(int threads) {
   omp_set_num_threads(std::max(1, threads));
 }
 
-absl::Status TaskRunner::validate(const TaskSpec& spec) const {
+absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
   const OperatorRequest& ops = std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
   if (ops.eigenpairs < 0 || ops.eigenpairs > options_.max_eigenpairs) {
     return absl::InvalidArgumentError(
@@ -186,8 +253,8 @@ absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry:
     return geometry::toStatus(e);
   } catch (const c10::Error& e) {
     return absl::InternalError(absl::StrCat("model: ", e.what_without_backtrace()));
-  } catch (const std::exception& e) {
-    return absl::InternalError(e.what());
+  } catch (...) {
+    return geometry::currentExceptionToStatus();  // bad_alloc: RESOURCE_EXHAUSTED
   }
 }
 
@@ -198,6 +265,10 @@ TaskRunner::Prepared TaskRunner::operators(const MeshRef& mesh, const OperatorRe
   Prepared p;
   const cache::Digest key = cache::operatorKey(*mesh.mesh, options);
   p.key = cache::toHex(key);
+  {
+    std::lock_guard<std::mutex> lock(keys_mutex_);
+    cache_keys_[mesh.id].insert(key);
+  }
   absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(key);
   if (hit.ok()) {
     p.ops = *hit;
@@ -342,7 +413,7 @@ TaskResult TaskRunner::correspond(const CorrespondTask& task, const geometry::Pr
   }
   progress.check("correspond", 0.0);
   const auto start = std::chrono::steady_clock::now();
-  const NearestNeighbors nn = nearestNeighbors(normalizeRows(ft), normalizeRows(fs));
+  const NearestNeighbors nn = nearestNeighbors(normalizeRows(ft), normalizeRows(fs), {}, progress);
   r.arrays.push_back(indexArray("source_vertex", nn.index));
   r.arrays.push_back(floatArray("distance", nn.distance.unsqueeze(1)));
   r.scalars["mean_distance"] = nn.distance.mean().item<double>();

@@ -8,8 +8,10 @@
 #pragma once
 
 #include <list>
+#include <map>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -28,8 +30,19 @@ class TaskRunner : public pool::JobExecutor {
   TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models, TaskRunnerOptions options = {});
 
   // Checks what can be checked before queueing: models exist and fit the task, pose length,
-  // option ranges. INVALID_ARGUMENT (with the field) or NOT_FOUND.
+  // option ranges (INVALID_ARGUMENT with the field, or NOT_FOUND), and that the task's estimated
+  // peak memory fits the memory budget (RESOURCE_EXHAUSTED naming the estimate and the budget).
   absl::Status validate(const TaskSpec& spec) const;
+
+  // The peak memory a task is estimated to need while it runs (its meshes must be resolved):
+  // operators (geometry::estimateOperatorPeakBytes), network activations, the search's block.
+  int64_t estimatePeakBytes(const TaskSpec& spec) const;
+  int64_t memoryBudgetBytes() const { return memory_budget_; }
+  // JobExecutor: what the pool reserves from the budget while the job runs.
+  int64_t reservationBytes(const pool::Job& job) override;
+  // Removes from the cache (memory and disk) the operators this process computed or used for a
+  // mesh, once the mesh is deleted.
+  void forgetMesh(const std::string& mesh_id);
 
   // Runs a task. Errors: INVALID_ARGUMENT for a mesh the operators refuse, CANCELLED when
   // `progress` reports cancellation, INTERNAL for a bug.
@@ -41,6 +54,8 @@ class TaskRunner : public pool::JobExecutor {
   absl::StatusOr<TaskResult> execute(pool::Job& job) override;
 
  private:
+  absl::Status validateFields(const TaskSpec& spec) const;
+
   struct Prepared {
     std::string key;  // operator cache key (hex)
     cache::OperatorSetPtr ops;
@@ -59,6 +74,9 @@ class TaskRunner : public pool::JobExecutor {
   cache::OperatorCache& cache_;
   const ModelRegistry& models_;
   TaskRunnerOptions options_;
+  int64_t memory_budget_;  // options_.memory_budget_bytes, or the default
+  std::mutex keys_mutex_;
+  std::map<std::string, std::set<cache::Digest>> cache_keys_;  // mesh id -> its operator cache keys
   std::mutex tensors_mutex_;
   std::list<std::pair<std::string, std::shared_ptr<const nn::MeshTensors>>> tensors_;  // most recent first
 };

@@ -2,12 +2,18 @@
 // service's configuration can name them without pulling in LibTorch.
 #pragma once
 
+#include <cstdint>
+
 namespace meshattn::tasks {
 
 struct TaskRunnerOptions {
   int mesh_tensor_entries = 16;  // meshes whose tensors stay prepared
   int max_eigenpairs = 512;      // upper limit on OperatorRequest::eigenpairs
   int max_hks_times = 256;
+  // What all running tasks may use together; a task whose estimated peak exceeds it is refused
+  // (RESOURCE_EXHAUSTED), one that does not fit beside the running ones waits. 0: three quarters
+  // of the cgroup limit or of physical memory (worker/runtime/memory_limit.h).
+  int64_t memory_budget_bytes = 0;
 };
 
 }  // namespace meshattn::tasks

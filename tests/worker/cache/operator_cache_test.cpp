@@ -269,6 +269,47 @@ TEST_F(OperatorCacheTest, LruRespectsTheByteBudget) {
   EXPECT_EQ(cache.stats().misses, 3);  // evicted and memory-only: recomputed
 }
 
+TEST_F(OperatorCacheTest, TheDiskStoreKeepsItsBudgetByLeastRecentUseAcrossRestarts) {
+  // Three meshes of one size (the sphere scaled), so their entries are the same size.
+  geometry::SurfaceMesh a = mesh_, b = mesh_, c = mesh_;
+  b.V *= 2.0;
+  c.V *= 3.0;
+  int64_t entry = 0;
+  {
+    OperatorCache probe(OperatorCacheOptions{dir_ + "_probe", int64_t{1} << 30});
+    ASSERT_TRUE(probe.get(a, options_).ok());
+    entry = probe.stats().disk_bytes.load();
+    ASSERT_GT(entry, 0);
+  }
+  fs::remove_all(dir_ + "_probe");
+  // Room for two entries: the third evicts the least recently used.
+  OperatorCacheOptions o{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
+  {
+    OperatorCache cache(o);
+    ASSERT_TRUE(cache.get(a, options_).ok());
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_TRUE(cache.get(b, options_).ok());
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    cache.clearMemory();
+    ASSERT_TRUE(cache.lookup(operatorKey(a, options_)).ok());  // a disk read makes `a` the most recent
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_TRUE(cache.get(c, options_).ok());
+    EXPECT_EQ(cache.stats().disk_evictions.load(), 1);
+    EXPECT_LE(cache.stats().disk_bytes.load(), o.disk_budget_bytes);
+    EXPECT_TRUE(fs::exists(cache.pathFor(operatorKey(a, options_))));
+    EXPECT_FALSE(fs::exists(cache.pathFor(operatorKey(b, options_))));
+    EXPECT_TRUE(fs::exists(cache.pathFor(operatorKey(c, options_))));
+  }
+  // After a restart the index is read back from the folder and the budget applies to it.
+  o.disk_budget_bytes = entry + entry / 2;
+  OperatorCache reopened(o);
+  EXPECT_EQ(reopened.stats().disk_bytes.load(), entry);
+  EXPECT_TRUE(fs::exists(reopened.pathFor(operatorKey(c, options_))));  // the most recent stays
+  reopened.forget(operatorKey(c, options_));
+  EXPECT_FALSE(fs::exists(reopened.pathFor(operatorKey(c, options_))));
+  EXPECT_EQ(reopened.stats().disk_bytes.load(), 0);
+}
+
 TEST_F(OperatorCacheTest, ErrorsAreStatusesAndNotCached) {
   OperatorCache cache({dir_, int64_t{1} << 30});
   geometry::SurfaceMesh bad = mesh_;

@@ -1,13 +1,16 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/eigenbasis.h"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "tests/test_meshes.h"
 #include "worker/geometry/dense_eigen.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/icosphere.h"
+#include "worker/geometry/mesh_io.h"
 #include "worker/geometry/operator_set.h"
 
 namespace meshattn::geometry {
@@ -79,6 +82,78 @@ TEST(Eigenbasis, OneZeroEigenvaluePerComponent) {
   EXPECT_NEAR(ops.eigenbasis.values[0], 0.0, 1e-9);
   EXPECT_NEAR(ops.eigenbasis.values[1], 0.0, 1e-9);
   EXPECT_GT(ops.eigenbasis.values[2], 0.1);
+}
+
+// `copies` disjoint copies of `piece`, translated apart, copy c scaled by scale(c).
+template <typename Scale>
+SurfaceMesh disjointCopies(const SurfaceMesh& piece, int copies, Scale scale) {
+  SurfaceMesh out;
+  out.V.resize(piece.numVertices() * copies, 3);
+  out.F.resize(piece.numFaces() * copies, 3);
+  for (int c = 0; c < copies; ++c) {
+    out.V.middleRows(c * piece.numVertices(), piece.numVertices()) =
+        (piece.V * scale(c)).rowwise() + Eigen::RowVector3d(3.0 * c, 0, 0);
+    out.F.middleRows(c * piece.numFaces(), piece.numFaces()) =
+        piece.F.array() + static_cast<int32_t>(c * piece.numVertices());
+  }
+  return out;
+}
+
+void expectEigenpairs(const OperatorSet& ops, int k) {
+  const Eigen::MatrixXd& phi = ops.eigenbasis.vectors;
+  ASSERT_EQ(phi.cols(), k);
+  const Eigen::MatrixXd gram = phi.transpose() * ops.M.asDiagonal() * phi;
+  EXPECT_LT((gram - Eigen::MatrixXd::Identity(k, k)).cwiseAbs().maxCoeff(), 1e-8);
+  const Eigen::MatrixXd residual = ops.L * phi - ops.M.asDiagonal() * phi * ops.eigenbasis.values.asDiagonal();
+  EXPECT_LT(residual.cwiseAbs().maxCoeff(), 1e-6 * std::max(1.0, ops.eigenbasis.values.maxCoeff()));
+  for (int i = 1; i < k; ++i) EXPECT_LE(ops.eigenbasis.values[i - 1], ops.eigenbasis.values[i]);
+}
+
+TEST(Eigenbasis, ManyComponentsAreDeflatedNotSearchedFor) {
+  // 12 spheres of different sizes: a zero eigenvalue of multiplicity 12, above the Lanczos block
+  // width of 8, then the union of the spheres' spectra (eigenvalues scale with 1 / size^2).
+  const SurfaceMesh sphere = icosphere(2);  // 162 vertices each, 1,944 in all: the Lanczos path
+  auto scale = [](int c) { return 1.0 + 0.05 * c; };
+  const SurfaceMesh many = disjointCopies(sphere, 12, scale);
+  const OperatorSet one = operators(sphere, 16, /*dense_below=*/0);
+  std::vector<double> expected;
+  for (int c = 0; c < 12; ++c)
+    for (int i = 0; i < 16; ++i) expected.push_back(one.eigenbasis.values[i] / (scale(c) * scale(c)));
+  std::sort(expected.begin(), expected.end());
+  const OperatorSet ops = operators(many, 60);
+  EXPECT_GT(ops.eigenbasis.basis_size, 0);  // not the dense solver
+  expectEigenpairs(ops, 60);
+  for (int i = 0; i < 12; ++i) EXPECT_EQ(ops.eigenbasis.values[i], 0.0);
+  for (int i = 12; i < 60; ++i) EXPECT_NEAR(ops.eigenbasis.values[i], expected[i], 1e-7 * expected[i]) << i;
+}
+
+TEST(Eigenbasis, MoreComponentsThanPairsGivesExactlyTheirZeroModes) {
+  const SurfaceMesh many = disjointCopies(icosphere(1), 40, [](int) { return 1.0; });  // 42 vertices each, 1,680 in all
+  const OperatorSet ops = operators(many, 16);
+  expectEigenpairs(ops, 16);
+  EXPECT_EQ(ops.eigenbasis.values, Eigen::VectorXd::Zero(16));
+  EXPECT_EQ(ops.eigenbasis.solves, 0);  // nothing left to search for
+  // Each mode is constant on one component and zero elsewhere.
+  const Eigen::VectorXd& mode = ops.eigenbasis.vectors.col(3);
+  int nonzero_pieces = 0;
+  for (int c = 0; c < 40; ++c) {
+    const Eigen::VectorXd piece = mode.segment(42 * c, 42);
+    if (piece.cwiseAbs().maxCoeff() == 0.0) continue;
+    ++nonzero_pieces;
+    EXPECT_LT(piece.maxCoeff() - piece.minCoeff(), 1e-12);
+  }
+  EXPECT_EQ(nonzero_pieces, 1);
+}
+
+TEST(Eigenbasis, CommittedMeshOfThreeHundredComponentsInRobustMode) {
+  absl::StatusOr<LoadedMesh> loaded = readMesh(testing::testDataPath("many_components.obj"));
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  OperatorOptions o;
+  o.mode = OperatorMode::kRobust;
+  o.eigen.k = 128;
+  const OperatorSet ops = computeOperators(loaded->mesh, o);
+  expectEigenpairs(ops, 128);
+  EXPECT_EQ(ops.eigenbasis.values, Eigen::VectorXd::Zero(128));  // 320 components > k
 }
 
 TEST(Eigenbasis, RigidMotionAndTriangulationInvariance) {

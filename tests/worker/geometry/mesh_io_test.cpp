@@ -59,8 +59,8 @@ TEST_P(RoundTrip, WriteThenReadGivesTheSameMesh) {
   ASSERT_TRUE(writeMesh(path, sphere, write).ok());
   absl::StatusOr<LoadedMesh> back = readMesh(path);
   ASSERT_TRUE(back.ok()) << back.status();
-  // OpenMesh parses coordinates in single precision.
-  expectSameMesh(sphere, back->mesh, 1e-6);
+  // Coordinates are written with 17 significant digits or in binary and parsed as doubles: exact.
+  expectSameMesh(sphere, back->mesh, 0.0);
   std::filesystem::remove(path);
 }
 
@@ -136,9 +136,9 @@ TEST(MeshIo, OutOfRangeIndexNamesFaceAndVertex) {
   o.format = MeshFormat::kOff;
   const std::string off = "OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 1 7\n";
   absl::StatusOr<LoadedMesh> m = readMeshFromBytes(off, o);
-  // OpenMesh's OFF reader may refuse the face itself; either way the error is INVALID_ARGUMENT.
   ASSERT_FALSE(m.ok());
   EXPECT_EQ(m.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(m.status().message(), "OFF data: face 1 references vertex 7 but the mesh has 3 vertices");
 
   absl::StatusOr<LoadedMesh> raw = meshFromArrays({0, 0, 0, 1, 0, 0, 0, 1, 0}, {0, 1, 2, 0, 1, 99999});
   ASSERT_FALSE(raw.ok());
@@ -162,7 +162,7 @@ TEST(MeshIo, BadInputGivesClearErrors) {
 }
 
 TEST(MeshIo, ObjVertexLinesThatDoNotParseAreRefusedNotSkipped) {
-  // OpenMesh drops "v nan ..." silently, which would shift every later index by one.
+  // Skipping "v nan ..." silently would shift every later index by one.
   MeshReadOptions o;
   o.format = MeshFormat::kObj;
   const std::string obj = "v 0 0 0\nv nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 4\n";

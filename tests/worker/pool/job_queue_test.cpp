@@ -123,5 +123,73 @@ TEST(WorkerPool, RunsEveryJobWithinTheThreadBudget) {
   }
 }
 
+// Jobs that each reserve 60 of a budget of 100: never two at once, though two workers are free.
+class ReservingExecutor : public JobExecutor {
+ public:
+  void prepareThread(int) override {}
+  int64_t reservationBytes(const Job&) override { return 60; }
+  absl::StatusOr<tasks::TaskResult> execute(Job&) override {
+    const int now = ++concurrent;
+    int seen = most.load();
+    while (now > seen && !most.compare_exchange_weak(seen, now)) {
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    --concurrent;
+    return tasks::TaskResult{};
+  }
+  std::atomic<int> concurrent{0};
+  std::atomic<int> most{0};
+};
+
+TEST(WorkerPool, JobsWaitForTheMemoryTheRunningOnesReserved) {
+  JobQueue q;
+  ReservingExecutor e;
+  WorkerPoolOptions o{2, 2};
+  o.memory_budget_bytes = 100;
+  {
+    WorkerPool pool(q, e, o);
+    for (int i = 0; i < 6; ++i) ASSERT_TRUE(q.push(job(std::to_string(i), 0)).ok());
+    q.close(false);
+    pool.join();
+    EXPECT_EQ(pool.reservedBytes(), 0);
+  }
+  EXPECT_EQ(e.most.load(), 1);
+  o.memory_budget_bytes = 120;  // two fit
+  JobQueue q2;
+  ReservingExecutor e2;
+  {
+    WorkerPool pool(q2, e2, o);
+    for (int i = 0; i < 6; ++i) ASSERT_TRUE(q2.push(job(std::to_string(i), 0)).ok());
+    q2.close(false);
+    pool.join();
+  }
+  EXPECT_EQ(e2.most.load(), 2);
+}
+
+TEST(WorkerPool, ALongestStallIsTheTimeSinceARunningJobsLastCheckPoint) {
+  JobQueue q;
+  class Sleeper : public JobExecutor {
+   public:
+    void prepareThread(int) override {}
+    absl::StatusOr<tasks::TaskResult> execute(Job& job) override {
+      job.progress().check("a", 0.0);
+      started = true;
+      while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));  // no check points
+      return tasks::TaskResult{};
+    }
+    std::atomic<bool> started{false}, release{false};
+  } e;
+  WorkerPool pool(q, e, WorkerPoolOptions{1, 1});
+  EXPECT_EQ(pool.longestStallSeconds(), 0.0);
+  ASSERT_TRUE(q.push(job("stuck", 0)).ok());
+  while (!e.started) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  EXPECT_GE(pool.longestStallSeconds(), 0.2);
+  e.release = true;
+  q.close(false);
+  pool.join();
+  EXPECT_EQ(pool.longestStallSeconds(), 0.0);
+}
+
 }  // namespace
 }  // namespace meshattn::pool
