@@ -21,50 +21,87 @@ spec:
         prometheus.io/path: /metrics
     spec:
       terminationGracePeriodSeconds: 40
+      automountServiceAccountToken: false  # the server never talks to the Kubernetes API
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
+        runAsGroup: 10001
         fsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
       containers:
         - name: meshattn-server
           image: meshattn
           args: ["--config", "/etc/meshattn/server.json"]
+          securityContext:
+            readOnlyRootFilesystem: true
+            allowPrivilegeEscalation: false
+            capabilities:
+              drop: ["ALL"]
           ports:
             - name: grpc
               containerPort: 50051
             - name: metrics
               containerPort: 9464
+          # gRPC is served with TLS, which the kubelet's gRPC probe cannot speak: the probes use
+          # the plain HTTP endpoints of the metrics port (/readyz follows the gRPC health status).
           readinessProbe:
-            grpc:
-              port: 50051
-              service: meshattn.v1.MeshAttn
+            httpGet:
+              path: /readyz
+              port: metrics
             periodSeconds: 5
           livenessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /healthz
+              port: metrics
             initialDelaySeconds: 30
             periodSeconds: 10
             failureThreshold: 6
           startupProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /readyz
+              port: metrics
             periodSeconds: 2
             failureThreshold: 60
           resources:
             requests:
               cpu: "2"
               memory: 3Gi
+              ephemeral-storage: 2Gi
             limits:
               memory: 6Gi
+              ephemeral-storage: 24Gi  # the data volume's 20Gi, /tmp and logs
           volumeMounts:
             - name: config
               mountPath: /etc/meshattn
+              readOnly: true
+            - name: tls
+              mountPath: /etc/meshattn/tls
+              readOnly: true
+            - name: auth
+              mountPath: /etc/meshattn/auth
+              readOnly: true
             - name: data
               mountPath: /var/lib/meshattn
+            - name: tmp
+              mountPath: /tmp
       volumes:
         - name: config
           configMap:
             name: meshattn-config
+        # Created by the operator, see deploy/README.md: a kubernetes.io/tls secret and a file of
+        # bearer tokens, one per line.
+        - name: tls
+          secret:
+            secretName: meshattn-tls
+            defaultMode: 0440
+        - name: auth
+          secret:
+            secretName: meshattn-auth
+            defaultMode: 0440
         - name: data
           emptyDir:
             sizeLimit: 20Gi
+        - name: tmp
+          emptyDir:
+            sizeLimit: 1Gi

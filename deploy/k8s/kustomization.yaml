@@ -10,6 +10,7 @@ resources:
   - deployment.yaml
   - service.yaml
   - pdb.yaml
+  - networkpolicy.yaml
 configMapGenerator:
   - name: meshattn-config
     files:
