@@ -1,7 +1,13 @@
 // meshattn-operators: load a mesh, validate it, compute its operators through the cache and print
 // a summary (text or --json). The operator pipeline of the service, run locally.
 //
-//   meshattn-operators MESH [--k 128] [--robust] [--cache DIR] [--json] [--hks OUT.ply]
+//   meshattn-operators MESH [--k 128] [--robust] [--no-weld] [--cache DIR] [--json] [--hks OUT.ply]
+//
+// --json adds the eigensolver's largest relative residual and basis size, the estimated peak
+// memory (geometry::estimateOperatorPeakBytes, what the service reserves) and the measured peak
+// resident size of the process, so the estimate can be checked against the measurement.
+
+#include <sys/resource.h>
 
 #include <iostream>
 #include <string>
@@ -15,8 +21,15 @@
 
 namespace {
 
+int64_t peakResidentBytes() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return int64_t{u.ru_maxrss} * 1024;
+}
+
 int usage() {
-  std::cerr << "usage: meshattn-operators MESH [--k 128] [--robust] [--cache DIR] [--json] [--hks OUT.ply]\n";
+  std::cerr
+      << "usage: meshattn-operators MESH [--k 128] [--robust] [--no-weld] [--cache DIR] [--json] [--hks OUT.ply]\n";
   return 2;
 }
 
@@ -27,10 +40,13 @@ int main(int argc, char** argv) {
   std::string path, cache_dir, hks_out;
   geometry::OperatorOptions options;
   bool json = false;
+  bool weld = true;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--k" && i + 1 < argc) {
       options.eigen.k = std::stoi(argv[++i]);
+    } else if (a == "--no-weld") {
+      weld = false;  // as an upload without metadata.weld: the mesh's pieces stay apart
     } else if (a == "--robust") {
       options.mode = geometry::OperatorMode::kRobust;
     } else if (a == "--cache" && i + 1 < argc) {
@@ -49,7 +65,7 @@ int main(int argc, char** argv) {
   runtime::configureProcess();
 
   geometry::MeshReadOptions read;
-  read.weld = true;
+  read.weld = weld;
   absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(path, read);
   if (!loaded.ok()) {
     std::cerr << "meshattn-operators: " << loaded.status().message() << "\n";
@@ -85,11 +101,14 @@ int main(int argc, char** argv) {
     }
   }
   if (json) {
-    std::cout << "{\"mesh\":\"" << path << "\",\"vertices\":" << report.num_vertices << ",\"faces\":" << report.num_faces
-              << ",\"components\":" << report.connected_components << ",\"genus\":" << report.genus
-              << ",\"boundary_loops\":" << report.boundary_loops << ",\"area\":" << report.total_area
-              << ",\"from_cache\":" << (cached ? "true" : "false") << ",\"seconds\":" << o.timings.total()
-              << ",\"eigenvalues\":[";
+    std::cout << "{\"mesh\":\"" << path << "\",\"vertices\":" << report.num_vertices
+              << ",\"faces\":" << report.num_faces << ",\"components\":" << report.connected_components
+              << ",\"genus\":" << report.genus << ",\"boundary_loops\":" << report.boundary_loops
+              << ",\"area\":" << report.total_area << ",\"from_cache\":" << (cached ? "true" : "false")
+              << ",\"seconds\":" << o.timings.total() << ",\"max_residual\":" << o.eigenbasis.max_residual
+              << ",\"basis_size\":" << o.eigenbasis.basis_size << ",\"estimated_peak_bytes\":"
+              << geometry::estimateOperatorPeakBytes(report.num_vertices, report.num_faces, options)
+              << ",\"peak_resident_bytes\":" << peakResidentBytes() << ",\"eigenvalues\":[";
     for (int i = 0; i < std::min<int>(10, o.eigenbasis.values.size()); ++i) std::cout << (i ? "," : "") << o.eigenbasis.values[i];
     std::cout << "]}\n";
     return 0;

@@ -24,6 +24,14 @@ int64_t readLimit(const char* path) {
   }
 }
 
+// The process's virtual size now (/proc/self/statm, first field, in pages).
+int64_t mappedBytes() {
+  std::ifstream in("/proc/self/statm");
+  int64_t pages = 0;
+  if (!(in >> pages)) return 0;
+  return pages * ::sysconf(_SC_PAGESIZE);
+}
+
 }  // namespace
 
 int64_t memoryLimitBytes() {
@@ -33,11 +41,11 @@ int64_t memoryLimitBytes() {
     const int64_t cgroup = readLimit(path);
     if (cgroup > 0) limit = std::min(limit, cgroup);  // v1 reports a huge number when unlimited
   }
-  // An address-space cap (ulimit -v) bounds what can be allocated too; the process's own mappings
-  // (code, thread stacks, LibTorch) take about 1 GB of it before any request.
+  // An address-space cap (ulimit -v) bounds what can be allocated too, less what the process has
+  // mapped already (code, thread stacks and arenas, LibTorch: gigabytes before any request).
   rlimit as{};
   if (::getrlimit(RLIMIT_AS, &as) == 0 && as.rlim_cur != RLIM_INFINITY) {
-    limit = std::min<int64_t>(limit, std::max<int64_t>(static_cast<int64_t>(as.rlim_cur) - (int64_t{1} << 30), 0));
+    limit = std::min<int64_t>(limit, std::max<int64_t>(static_cast<int64_t>(as.rlim_cur) - mappedBytes(), 0));
   }
   return limit;
 }

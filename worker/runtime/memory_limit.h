@@ -1,8 +1,9 @@
 // The memory the process may use: the cgroup's limit when it runs under one (a container's
 // memory limit; cgroup v2 memory.max, or v1 memory.limit_in_bytes), otherwise the machine's
-// physical memory; less under an address-space cap (RLIMIT_AS, less 1 GB for the process's own
-// mappings). The default memory budget of the service is a fraction of it, leaving room for
-// what no estimate counts (code, LibTorch's pools, the allocator's slack).
+// physical memory; under an address-space cap (RLIMIT_AS), at most what the cap leaves beside the
+// process's mappings at the time of the call (call it once the models are loaded). The default memory budget of the
+// service is a fraction of it, leaving room for what no estimate counts (code, LibTorch's pools, the allocator's
+// slack).
 #pragma once
 
 #include <cstdint>

@@ -96,21 +96,26 @@ int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
   const OperatorRequest& request =
       std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
   const geometry::OperatorOptions o = operatorOptions(request);
+  // Whether a network runs (every task but operators, exact HKS and HKS correspondence).
+  bool model = true;
+  if (std::holds_alternative<ComputeOperatorsTask>(spec)) model = false;
+  if (const auto* t = std::get_if<DescribeTask>(&spec)) model = t->kind != DescriptorKind::kExactHks;
+  if (const auto* t = std::get_if<CorrespondTask>(&spec)) model = !t->use_hks;
+  // A finished operator set (eigenvectors, sparse operators, frames) and its inputs and outputs.
+  auto keptBytes = [&](const MeshRef& m) -> int64_t {
+    return m.mesh ? m.mesh->numVertices() * (8 * std::max(request.eigenpairs, 0) + 600) : 0;
+  };
+  // The operators are computed first (the eigensolver's peak), then the network runs over the kept
+  // set: 128 float32 channels with about 8 tensors of them alive at once (attention is chunked).
   auto meshBytes = [&](const MeshRef& m) -> int64_t {
     if (!m.mesh) return 0;
     const int64_t n = m.mesh->numVertices(), f = m.mesh->numFaces();
-    // Operators, then a network's activations (up to 256 float32 channels, a dozen live at once)
-    // and the result arrays.
-    return geometry::estimateOperatorPeakBytes(n, f, o) + n * 256 * 4 * 12;
-  };
-  auto keptBytes = [&](const MeshRef& m) -> int64_t {  // a finished operator set and its features
-    if (!m.mesh) return 0;
-    const int64_t n = m.mesh->numVertices();
-    return n * (8 * std::max(request.eigenpairs, 0) + 400 + 4 * 256);
+    const int64_t network = model ? n * 128 * 4 * 8 : 0;
+    return std::max(geometry::estimateOperatorPeakBytes(n, f, o), keptBytes(m) + network);
   };
   if (const auto* t = std::get_if<CorrespondTask>(&spec)) {
-    // The two meshes' operators are computed one after the other; the first's stay while the
-    // second's are computed, then the search runs over both meshes' features.
+    // One mesh after the other; the first's operators stay while the second's are computed, then
+    // the search runs over both meshes' features.
     const int64_t references = t->source.mesh ? t->source.mesh->numVertices() : 0;
     return std::max(meshBytes(t->source), keptBytes(t->source) + meshBytes(t->target)) +
            nearestNeighborScratchBytes(references);
