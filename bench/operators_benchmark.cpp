@@ -1,4 +1,3 @@
-#include "bench/stopwatch.h"
 #include "bench/operators_benchmark.h"
 
 #include <omp.h>
@@ -8,13 +7,16 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <random>
 #include <sstream>
 
 #include "bench/mesh_spec.h"
-#include "worker/geometry/icosphere.h"
+#include "bench/peak_memory.h"
+#include "bench/stopwatch.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/heat_kernel_signature.h"
+#include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
 #include "worker/geometry/poisson_solver.h"
 
@@ -80,12 +82,17 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     // first computation in a process also pays first-touch page faults (about 7 us per 4 KiB page
     // on this virtual machine). total_seconds and the stages are the best of three computations,
     // first_total_seconds is the first.
+    // The first computation's allocation peak (it also grows the thread's retained Krylov basis)
+    // is compared with the estimate the service reserves (geometry::estimateOperatorPeakBytes).
     geometry::OperatorSet ops;
-    double total = 1e30, first_total = 0;
+    double total = 1e30, first_total = 0, peak_mib = 0;
     for (int r = 0; r < 3; ++r) {
       const auto t_ops = Clock::now();
+      std::optional<PeakMemory> memory;
+      if (r == 0) memory.emplace();
       geometry::OperatorSet computed = geometry::computeOperators(mesh, options);
       const double seconds = since(t_ops);
+      if (r == 0) peak_mib = memory->stopMegabytes();
       if (r == 0) first_total = seconds;
       if (seconds < total) {
         total = seconds;
@@ -126,20 +133,25 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     }
     std::filesystem::remove_all(dir);
 
+    const double estimated_mib =
+        geometry::estimateOperatorPeakBytes(mesh.numVertices(), mesh.numFaces(), options) / double(1 << 20);
     std::ostringstream out;
     out.precision(6);
     out << "{\"mesh\":\"" << spec << "\",\"vertices\":" << mesh.numVertices() << ",\"faces\":" << mesh.numFaces()
-        << ",\"k\":" << k << ",\"threads\":" << omp_get_max_threads() << ",\"seconds\":{\"laplacian\":" << ops.timings.laplacian
-        << ",\"mass\":" << ops.timings.mass << ",\"face_gradient\":" << ops.timings.face_gradient
+        << ",\"k\":" << k << ",\"threads\":" << omp_get_max_threads()
+        << ",\"seconds\":{\"laplacian\":" << ops.timings.laplacian << ",\"mass\":" << ops.timings.mass
+        << ",\"face_gradient\":" << ops.timings.face_gradient
         << ",\"frames_gradients\":" << ops.timings.frames_gradients << ",\"factorization\":" << factor_seconds
-        << ",\"eigenpairs\":" << ops.timings.eigenpairs << ",\"hks\":" << hks_seconds << ",\"solve_128\":" << solve_seconds
-        << "},\"total_seconds\":" << total << ",\"first_total_seconds\":" << first_total
-        << ",\"cache_hit_seconds\":" << hit_seconds
+        << ",\"eigenpairs\":" << ops.timings.eigenpairs << ",\"hks\":" << hks_seconds
+        << ",\"solve_128\":" << solve_seconds << "},\"total_seconds\":" << total
+        << ",\"first_total_seconds\":" << first_total << ",\"cache_hit_seconds\":" << hit_seconds
         << ",\"cache_disk_hit_seconds\":" << disk_hit_seconds << ",\"cache_hit_fraction\":" << hit_seconds / total
         << ",\"factor_nonzeros\":" << poisson.factor().factorNonzeros() << ",\"solve_gflops\":" << solve_gflops
         << ",\"gemm_gflops\":" << gemm << ",\"solve_vs_gemm\":" << solve_gflops / gemm
-        << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual
-        << ",\"eigenvalues\":[";
+        << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
+        << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << peak_mib
+        << ",\"estimated_peak_mib\":" << estimated_mib
+        << ",\"estimate_over_peak\":" << estimated_mib / std::max(peak_mib, 1e-9) << ",\"eigenvalues\":[";
     for (int i = 0; i < std::min<int>(10, ops.eigenbasis.values.size()); ++i) out << (i ? "," : "") << ops.eigenbasis.values[i];
     out << "]}";
     if (json) {

@@ -147,9 +147,11 @@ absl::Status MeshattnServer::serve(std::unique_ptr<tasks::ModelRegistry> models)
 }
 
 void MeshattnServer::watch() {
+  // Sampled four times per stall time (at most once a second), so a stall is seen within 1.25x.
+  const auto period = std::chrono::duration<double>(std::min(1.0, config_.stall_seconds / 4));
   std::unique_lock<std::mutex> lock(watchdog_mutex_);
   while (!watchdog_stop_) {
-    watchdog_wake_.wait_for(lock, std::chrono::seconds(1));
+    watchdog_wake_.wait_for(lock, period);
     if (watchdog_stop_) break;
     const double stall = service_->longestStallSeconds();
     const bool stalled = stall > config_.stall_seconds;

@@ -216,6 +216,30 @@ def main():
         return None if len(values) == 128 and max(values) == 0.0 else f"eigenvalues {values[:4]}..."
     case("320 components: operators with k = 128 are their zero modes", many_components)
 
+    def operators_end_cleanly(data, fmt, mode):
+        """Upload (refusal is fine) and ask for operators: a result or a clear status, never a crash."""
+        try:
+            mesh_id = upload(data, fmt).mesh.mesh_id
+        except grpc.RpcError as e:
+            return None if e.code().name == "INVALID_ARGUMENT" else f"upload: {e.code().name}"
+        try:
+            list(stub.ComputeOperators(pb.ComputeOperatorsRequest(
+                mesh_id=mesh_id, operators=pb.OperatorOptions(mode=mode, eigenpairs=16)), timeout=60))
+        except grpc.RpcError as e:
+            if e.code().name not in ("INVALID_ARGUMENT", "FAILED_PRECONDITION") or not e.details():
+                return f"operators: {e.code().name}: {(e.details() or '')[:200]}"
+        return None
+    fan = "v 0 0 0\nv 1 0 0\n" + "".join(f"v 0.5 {0.1 * i} {1 + 0.01 * i}\n" for i in range(1000)) + \
+          "".join(f"f 1 2 {i + 3}\n" for i in range(1000))
+    point = "".join("v 1 1 1\n" for _ in range(50)) + "".join(f"f {i + 1} {i + 2} {i + 3}\n" for i in range(48))
+    duplicates = small + small[small.index(b"f"):] * 20
+    for label, data in [("1000 triangles on one edge (non-manifold)", fan.encode()),
+                        ("every vertex at one point", point.encode()),
+                        ("each face repeated 21 times", duplicates)]:
+        for mode, mode_name in [(pb.OPERATOR_MODE_STRICT, "strict"), (pb.OPERATOR_MODE_ROBUST, "robust")]:
+            case(f"{label}: {mode_name} operators end cleanly",
+                 lambda data=data, mode=mode: operators_end_cleanly(data, "obj", mode))
+
     # --- slow, idle and concurrent clients ---------------------------------------------------
     def idle_upload():
         gate = threading.Event()

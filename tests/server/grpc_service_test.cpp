@@ -605,6 +605,36 @@ TEST(GrpcServiceAdmission, ATaskOverTheMemoryBudgetIsRefusedUpFrontNamingIt) {
   EXPECT_TRUE(s.client->computeOperators(small).ok());  // and the server goes on
 }
 
+TEST(GrpcServiceLifecycle, HealthIsNotServingWhileAJobPassesNoCheckPointForTheStallTime) {
+  const std::string dir = testing::scratchDirectory("stall");
+  server::ServerConfig c = testing::testConfig(dir);
+  c.stall_seconds = 0.05;  // shorter than the factorization of a 163k-vertex Laplacian, which has no check point
+  RunningServer s = testing::startServer(c);
+  const std::string big = s.client->uploadBytes(bigSphereObj(), v1::MESH_FORMAT_OBJ, "sphere7")->mesh().mesh_id();
+  v1::SubmitJobRequest job;
+  job.mutable_compute_operators()->set_mesh_id(big);
+  job.mutable_compute_operators()->mutable_operators()->set_eigenpairs(16);
+  const std::string id = s.client->submitJob(job)->job_id();
+  bool seen_not_serving = false;
+  for (int i = 0; i < 12000; ++i) {  // at most two minutes
+    absl::StatusOr<bool> serving = s.client->health();
+    seen_not_serving |= serving.ok() && !*serving;
+    const v1::JobState state = s.client->getJob(id)->state();
+    if (state != v1::JOB_STATE_QUEUED && state != v1::JOB_STATE_RUNNING) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(s.client->getJob(id)->state(), v1::JOB_STATE_SUCCEEDED);
+  EXPECT_TRUE(seen_not_serving);
+  // Nothing runs now: the watchdog turns health back to SERVING.
+  bool serving_again = false;
+  for (int i = 0; i < 200 && !serving_again; ++i) {
+    absl::StatusOr<bool> serving = s.client->health();
+    serving_again = serving.ok() && *serving;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_TRUE(serving_again);
+}
+
 TEST(GrpcServiceAdmission, OldResultArraysAreReleasedBeyondTheMemoryBudget) {
   const std::string dir = testing::scratchDirectory("budget");
   server::ServerConfig c = testing::testConfig(dir);

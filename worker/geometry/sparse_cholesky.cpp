@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/parallel_exceptions.h"
 #include "worker/geometry/scoped_omp_threads.h"
 #include "worker/geometry/supernodal_solve.h"
 
@@ -141,17 +142,10 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
     for (int64_t c = 0; c < chunks; ++c) solveChunk(c);
     return X;
   }
-  std::exception_ptr error;  // an allocation failure must not escape the parallel region
+  ParallelExceptions errors;  // an allocation failure must not escape the parallel region
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
-  for (int64_t c = 0; c < chunks; ++c) {
-    try {
-      solveChunk(c);
-    } catch (...) {
-#pragma omp critical
-      error = std::current_exception();
-    }
-  }
-  if (error) std::rethrow_exception(error);
+  for (int64_t c = 0; c < chunks; ++c) errors.run([&] { solveChunk(c); });
+  errors.rethrow();
   return X;
 }
 

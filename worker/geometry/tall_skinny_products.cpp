@@ -178,11 +178,11 @@ Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const
   const int64_t vector_rows = n - n % kLanes;
   const int threads = threadsFor(static_cast<double>(n) * p * b);
   std::vector<std::vector<double>> parts(threads);  // per thread: p x b lane groups
+  for (auto& part : parts) part.assign(static_cast<size_t>(p * b * kLanes), 0.0);  // outside the region: may throw
 #pragma omp parallel num_threads(threads)
   {
     const int t = omp_get_thread_num();
     const int64_t groups = vector_rows / kLanes;
-    parts[t].assign(static_cast<size_t>(p * b * kLanes), 0.0);
     transposeTimesRows(Q.data(), Q.outerStride(), p, W.data(), W.outerStride(), b,
                        shareBegin(groups, kLanes, t, threads), shareBegin(groups, kLanes, t + 1, threads),
                        reinterpret_cast<Lanes*>(parts[t].data()));

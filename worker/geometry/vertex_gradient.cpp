@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <vector>
 
+#include "worker/geometry/parallel_exceptions.h"
+
 namespace meshattn::geometry {
 namespace {
 
@@ -59,40 +61,44 @@ VertexGradient vertexGradient(const Vertices& V, const Faces& F, const TangentFr
   gy.resizeNonZeros(nnz);
   std::copy(outer.begin(), outer.end(), gx.outerIndexPtr());
   std::copy(outer.begin(), outer.end(), gy.outerIndexPtr());
+  ParallelExceptions errors;  // the per-vertex matrices allocate: nothing may escape the region
 #pragma omp parallel for schedule(dynamic, 256)
   for (int64_t i = 0; i < nv; ++i) {
-    const int64_t begin = adj.offset[i], degree = adj.offset[i + 1] - begin;
-    const int64_t row = outer[i];
-    // Column indices sorted: neighbours below i, then i, then above.
-    Eigen::MatrixX2d E(degree, 2);
-    const Eigen::RowVector3d p = V.row(i), x = frames.basis_x.row(i), y = frames.basis_y.row(i);
-    for (int64_t k = 0; k < degree; ++k) {
-      const Eigen::RowVector3d e = V.row(adj.neighbor[begin + k]) - p;
-      E(k, 0) = e.dot(x);
-      E(k, 1) = e.dot(y);
-    }
-    Eigen::Matrix2d normal = E.transpose() * E + options.regularization * Eigen::Matrix2d::Identity();
-    const Eigen::Matrix<double, 2, Eigen::Dynamic> W = normal.inverse() * E.transpose();  // 2 x degree
-    int64_t slot = row;
-    bool diagonal_written = false;
-    for (int64_t k = 0; k <= degree; ++k) {
-      const bool write_diagonal = !diagonal_written && (k == degree || adj.neighbor[begin + k] > i);
-      if (write_diagonal) {
-        gx.innerIndexPtr()[slot] = static_cast<int>(i);
-        gx.valuePtr()[slot] = -W.row(0).sum();
-        gy.innerIndexPtr()[slot] = static_cast<int>(i);
-        gy.valuePtr()[slot] = -W.row(1).sum();
-        ++slot;
-        diagonal_written = true;
+    errors.run([&] {
+      const int64_t begin = adj.offset[i], degree = adj.offset[i + 1] - begin;
+      const int64_t row = outer[i];
+      // Column indices sorted: neighbours below i, then i, then above.
+      Eigen::MatrixX2d E(degree, 2);
+      const Eigen::RowVector3d p = V.row(i), x = frames.basis_x.row(i), y = frames.basis_y.row(i);
+      for (int64_t k = 0; k < degree; ++k) {
+        const Eigen::RowVector3d e = V.row(adj.neighbor[begin + k]) - p;
+        E(k, 0) = e.dot(x);
+        E(k, 1) = e.dot(y);
       }
-      if (k == degree) break;
-      gx.innerIndexPtr()[slot] = adj.neighbor[begin + k];
-      gx.valuePtr()[slot] = W(0, k);
-      gy.innerIndexPtr()[slot] = adj.neighbor[begin + k];
-      gy.valuePtr()[slot] = W(1, k);
-      ++slot;
-    }
+      Eigen::Matrix2d normal = E.transpose() * E + options.regularization * Eigen::Matrix2d::Identity();
+      const Eigen::Matrix<double, 2, Eigen::Dynamic> W = normal.inverse() * E.transpose();  // 2 x degree
+      int64_t slot = row;
+      bool diagonal_written = false;
+      for (int64_t k = 0; k <= degree; ++k) {
+        const bool write_diagonal = !diagonal_written && (k == degree || adj.neighbor[begin + k] > i);
+        if (write_diagonal) {
+          gx.innerIndexPtr()[slot] = static_cast<int>(i);
+          gx.valuePtr()[slot] = -W.row(0).sum();
+          gy.innerIndexPtr()[slot] = static_cast<int>(i);
+          gy.valuePtr()[slot] = -W.row(1).sum();
+          ++slot;
+          diagonal_written = true;
+        }
+        if (k == degree) break;
+        gx.innerIndexPtr()[slot] = adj.neighbor[begin + k];
+        gx.valuePtr()[slot] = W(0, k);
+        gy.innerIndexPtr()[slot] = adj.neighbor[begin + k];
+        gy.valuePtr()[slot] = W(1, k);
+        ++slot;
+      }
+    });
   }
+  errors.rethrow();
   VertexGradient out{SparseMatrix(gx), SparseMatrix(gy)};
   requireFinite(out.grad_x, "vertex gradient x");
   requireFinite(out.grad_y, "vertex gradient y");
