@@ -38,6 +38,7 @@ meshattn_add_test(heat_kernel_signature_test worker/geometry/heat_kernel_signatu
 meshattn_add_test(poisson_solver_test worker/geometry/poisson_solver_test.cpp geometry)
 meshattn_add_test(heat_geodesics_test worker/geometry/heat_geodesics_test.cpp geometry)
 meshattn_add_test(operator_set_test worker/geometry/operator_set_test.cpp geometry)
+target_sources(operator_set_test PRIVATE ${CMAKE_SOURCE_DIR}/bench/peak_memory.cpp)
 meshattn_add_test(real_meshes_test worker/geometry/real_meshes_test.cpp geometry)
 meshattn_add_test(operator_cache_test worker/cache/operator_cache_test.cpp geometry meshattn_cache)
 

@@ -318,8 +318,9 @@ int64_t eigenbasisPeakBytes(int64_t n, const EigenbasisOptions& options) {
   if (k == 0) return 0;
   if (n <= options.dense_below) return 8 * n * n * 3;  // the dense matrix, its eigenvectors, a copy
   const int b = blockWidth(k, options);
-  const int64_t columns = std::min<int64_t>(n, initialBasisColumns(k, b));
-  return 8 * (n * columns + columns * columns + 6 * n * b + 2 * n * k + 60 * n);
+  // The basis as grown once by half (as problems that need more than the first size do).
+  const int64_t columns = std::min<int64_t>(n, initialBasisColumns(k, b) * 3 / 2);
+  return 8 * (n * columns + columns * columns + 6 * n * b + 2 * n * k + 120 * n + 64 * n);
 }
 
 Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, const EigenbasisOptions& options,

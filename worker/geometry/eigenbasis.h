@@ -47,9 +47,10 @@ struct Eigenbasis {
   int64_t factor_nonzeros = 0;
 };
 
-// The solver's peak memory for #V = n, beyond L and M: the Krylov basis as first allocated (it
-// grows by half in the rare problems that need more), the projection, the blocks, the factor (about
-// 60 nonzeros a row for surface meshes under CHOLMOD's ordering) and the returned vectors twice.
+// The solver's peak memory for #V = n, beyond L and M: the Krylov basis grown once by half, the
+// projection, the blocks, the factor (up to about 120 nonzeros a row for surface meshes under
+// CHOLMOD's ordering), the solve's workspace (64 columns) and the returned vectors twice. An upper estimate, checked
+// against measured allocation peaks by operator_set_test and `meshattn-bench operators`.
 int64_t eigenbasisPeakBytes(int64_t n, const EigenbasisOptions& options);
 
 // M must be positive (a zero entry is raised to 1e-8 * mean(M), as DiffusionNet does).

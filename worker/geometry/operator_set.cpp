@@ -66,11 +66,11 @@ int64_t OperatorSet::bytes() const {
 }
 
 int64_t estimateOperatorPeakBytes(int64_t vertices, int64_t faces, const OperatorOptions& options) {
-  // Cotan Laplacian and its pattern (~7 entries a row, 12 bytes each, twice while assembled), mass,
-  // edge lengths and face gradients (~3F x V, 2 entries a row per coordinate) and, for
-  // DiffusionNet, normals, frames and the complex vertex gradients (~7 entries a row, 16 bytes).
-  int64_t bytes = 2 * 7 * 12 * vertices + 8 * vertices + 3 * 8 * faces + 3 * 2 * 12 * faces + 3 * 12 * faces;
-  if (options.vertex_operators) bytes += 9 * 8 * vertices + 2 * 7 * 16 * vertices;
+  // The sparse operators, their triplets while assembled, edge lengths and face gradients (about
+  // 1,000 bytes a vertex with the faces of a closed mesh, 2 per vertex), and for DiffusionNet the
+  // normals, frames and complex vertex gradients (about 500 more); both upper estimates.
+  int64_t bytes = 200 * vertices + 400 * faces;
+  if (options.vertex_operators) bytes += 500 * vertices;
   return bytes + eigenbasisPeakBytes(vertices, options.eigen);
 }
 

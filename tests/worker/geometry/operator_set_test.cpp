@@ -1,9 +1,10 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/operator_set.h"
 
 #include <gtest/gtest.h>
 
+#include "bench/peak_memory.h"
 #include "tests/test_meshes.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/icosphere.h"
 
 namespace meshattn::geometry {
@@ -42,6 +43,24 @@ TEST(OperatorSet, RefusesBrokenMeshesWithNamedElements) {
   m = icosphere(1);
   m.V(2, 0) = std::numeric_limits<double>::infinity();
   EXPECT_THROW(computeOperators(m), GeometryError);
+}
+
+// The estimate the service reserves bounds what a computation allocates, and is not so loose that
+// it would refuse what fits: measured with the allocator's statistics (bench/peak_memory.h).
+TEST(OperatorSet, PeakMemoryEstimateBoundsTheMeasuredPeak) {
+  for (const auto& [level, k] : {std::pair{5, 64}, std::pair{5, 128}, std::pair{6, 32}}) {
+    const SurfaceMesh sphere = icosphere(level);
+    OperatorOptions o;
+    o.eigen.k = k;
+    bench::PeakMemory memory;
+    const OperatorSet ops = computeOperators(sphere, o);
+    const double measured = memory.stopMegabytes() * (1 << 20);
+    const double estimate = static_cast<double>(estimateOperatorPeakBytes(sphere.numVertices(), sphere.numFaces(), o));
+    SCOPED_TRACE(::testing::Message() << sphere.numVertices() << " vertices, k = " << k << ": measured " << measured
+                                      << ", estimated " << estimate);
+    EXPECT_GE(estimate, measured);
+    EXPECT_LE(estimate, 4 * measured);
+  }
 }
 
 TEST(OperatorSet, ProgressIsReportedPerStage) {
