@@ -43,6 +43,7 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   MeshStoreOptions mo;
   mo.directory = (std::filesystem::path(s->options_.data_directory) / "meshes").string();
   mo.memory_budget_bytes = s->options_.mesh_memory_bytes;
+  mo.disk_budget_bytes = s->options_.mesh_store_bytes;
   absl::StatusOr<std::unique_ptr<MeshStore>> store = MeshStore::open(mo);
   if (!store.ok()) return store.status();
   s->meshes_ = *std::move(store);
@@ -135,7 +136,8 @@ absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService
   const int size = page_size <= 0 || page_size > 1000 ? 1000 : page_size;
   int64_t start = 0;
   if (!token.empty() && (!absl::SimpleAtoi(token, &start) || start < 0)) {
-    return invalidField("page_token", absl::StrCat("\"", token, "\" is not a page token from ListMeshes"));
+    return invalidField("page_token",
+                        absl::StrCat(geometry::quoteInput(token, 80), " is not a page token from ListMeshes"));
   }
   std::vector<MeshRecord> all = meshes_->list();
   std::vector<MeshRecord> page;
@@ -233,7 +235,9 @@ void InferenceService::recordOutcome(const pool::Job& job, const absl::StatusOr<
 absl::StatusOr<pool::JobPtr> InferenceService::job(const std::string& id) const {
   std::lock_guard<std::mutex> lock(jobs_mutex_);
   auto it = jobs_.find(id);
-  if (it == jobs_.end()) return withField(absl::NotFoundError(absl::StrCat("no job with id \"", id, "\"")), "job_id");
+  if (it == jobs_.end()) {
+    return withField(absl::NotFoundError(absl::StrCat("no job with id ", geometry::quoteInput(id, 80))), "job_id");
+  }
   return it->second;
 }
 

@@ -49,6 +49,7 @@ struct InferenceServiceOptions {
   int64_t cache_memory_bytes = int64_t{2} << 30;  // operator LRU
   int64_t cache_disk_bytes = int64_t{10} << 30;   // on-disk operator store, least recently used evicted (0: no limit)
   int64_t mesh_memory_bytes = int64_t{1} << 30;   // parsed meshes kept in memory
+  int64_t mesh_store_bytes = int64_t{10} << 30;   // stored meshes on disk; past it uploads are refused (0: no limit)
   tasks::TaskRunnerOptions runner;
 };
 

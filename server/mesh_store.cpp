@@ -164,6 +164,10 @@ absl::StatusOr<std::unique_ptr<MeshStore>> MeshStore::open(MeshStoreOptions opti
     } else if (!fs::exists(store->pathFor(r->id, ".mesh"))) {
       store->quarantine(stem, "its .mesh file is missing");
     } else {
+      const int64_t bytes =
+          static_cast<int64_t>(fs::file_size(store->pathFor(r->id, ".mesh"), ec) + fs::file_size(p, ec));
+      store->entry_bytes_[r->id] = bytes;
+      store->stored_bytes_ += bytes;
       store->records_.emplace(r->id, *std::move(r));
     }
   }
@@ -231,10 +235,24 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
   r.polygons_triangulated = loaded.polygons_triangulated;
   r.vertices_unreferenced = loaded.vertices_unreferenced;
 
-  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".mesh"), meshBytes(m)); !s.ok()) return s;
-  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".json"), meshRecordToJson(r)); !s.ok()) return s;
+  const std::string data = meshBytes(m), record = meshRecordToJson(r);
+  const int64_t bytes = static_cast<int64_t>(data.size() + record.size());
+  if (options_.disk_budget_bytes > 0) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stored_bytes_ + bytes > options_.disk_budget_bytes) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("the mesh store holds ", stored_bytes_, " bytes of its budget of ", options_.disk_budget_bytes,
+                       "; this mesh needs ", bytes, " more: delete meshes (DeleteMesh) or raise mesh_store_bytes"));
+    }
+  }
+  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".mesh"), data); !s.ok()) return s;
+  if (absl::Status s = storage::writeFileAtomically(pathFor(id, ".json"), record); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mutex_);
   auto [it, inserted] = records_.emplace(id, r);  // a concurrent identical upload may have won
+  if (inserted) {
+    entry_bytes_[id] = bytes;
+    stored_bytes_ += bytes;
+  }
   rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
   return PutResult{it->second, inserted};
 }
@@ -264,6 +282,7 @@ absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> MeshStore::mesh(con
   if (!m.ok()) {
     std::lock_guard<std::mutex> lock(mutex_);
     records_.erase(id);
+    forgetBytesLocked(id);
     quarantine(id, std::string(m.status().message()));
     return m.status();
   }
@@ -299,6 +318,7 @@ absl::Status MeshStore::remove(const std::string& id) {
   if (absl::Status s = checkId(id); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mutex_);
   if (records_.erase(id) == 0) return absl::NotFoundError(absl::StrCat("no mesh with id ", id));
+  forgetBytesLocked(id);
   for (auto it = loaded_.begin(); it != loaded_.end(); ++it) {
     if (it->first == id) {
       loaded_bytes_ -= meshBytesInMemory(*it->second);
@@ -323,6 +343,18 @@ void MeshStore::quarantine(const std::string& stem, const std::string& why) {
   ++quarantined_;
   std::cerr << "mesh store: moved " << stem.substr(0, 80) << " to " << folder.string() << ": " << why.substr(0, 300)
             << "\n";
+}
+
+void MeshStore::forgetBytesLocked(const std::string& id) {
+  auto it = entry_bytes_.find(id);
+  if (it == entry_bytes_.end()) return;
+  stored_bytes_ -= it->second;
+  entry_bytes_.erase(it);
+}
+
+int64_t MeshStore::storedBytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return stored_bytes_;
 }
 
 int64_t MeshStore::quarantined() const {

@@ -44,6 +44,9 @@ struct MeshRecord {
 struct MeshStoreOptions {
   std::string directory;                           // required
   int64_t memory_budget_bytes = int64_t{1} << 30;  // loaded meshes kept in memory
+  // Bytes of stored meshes on disk; a new mesh that would pass it is refused (RESOURCE_EXHAUSTED)
+  // rather than evicting a stored one. 0: no limit.
+  int64_t disk_budget_bytes = 0;
 };
 
 class MeshStore {
@@ -60,7 +63,8 @@ class MeshStore {
     MeshRecord record;
     bool created = false;  // false: already stored (idempotent re-upload)
   };
-  // Stores a parsed mesh (validating it) and returns its record.
+  // Stores a parsed mesh (validating it) and returns its record. RESOURCE_EXHAUSTED when the disk
+  // budget cannot hold it.
   absl::StatusOr<PutResult> put(const geometry::LoadedMesh& loaded, const std::string& name, const std::string& format,
                                 int64_t uploaded_bytes);
 
@@ -73,11 +77,14 @@ class MeshStore {
   int64_t size() const;
   // Entries moved to quarantine/ since the store was opened.
   int64_t quarantined() const;
+  // Bytes of the stored entries on disk.
+  int64_t storedBytes() const;
 
  private:
   explicit MeshStore(MeshStoreOptions options);
   std::string pathFor(const std::string& id, const char* extension) const;
   void rememberLocked(const std::string& id, std::shared_ptr<const geometry::SurfaceMesh> mesh);
+  void forgetBytesLocked(const std::string& id);
   // Moves the entry's files to quarantine/ and says why on stderr.
   void quarantine(const std::string& stem, const std::string& why);
 
@@ -87,6 +94,8 @@ class MeshStore {
   std::list<std::pair<std::string, std::shared_ptr<const geometry::SurfaceMesh>>> loaded_;  // most recent first
   int64_t loaded_bytes_ = 0;
   int64_t quarantined_ = 0;
+  int64_t stored_bytes_ = 0;
+  std::map<std::string, int64_t> entry_bytes_;  // id -> bytes of its .mesh and .json
 };
 
 // The record as JSON and back (the .json file; also used by the CLI's --json).

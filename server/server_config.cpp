@@ -67,6 +67,7 @@ std::map<std::string, Setter> setters(ServerConfig& c) {
       {"cache_memory_bytes", number(&s.cache_memory_bytes)},
       {"cache_disk_bytes", number(&s.cache_disk_bytes)},
       {"mesh_memory_bytes", number(&s.mesh_memory_bytes)},
+      {"mesh_store_bytes", number(&s.mesh_store_bytes)},
       {"max_upload_bytes", number(&s.upload.max_upload_bytes)},
       {"max_concurrent_uploads", number(&s.upload_budget.max_open)},
       {"max_buffered_upload_bytes", number(&s.upload_budget.max_buffered_bytes)},

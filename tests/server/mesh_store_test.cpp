@@ -85,6 +85,33 @@ TEST(MeshStore, RecordsThatDoNotLoadAreQuarantinedAndTemporariesSwept) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/x.mesh.tmp.999999999.0"));
 }
 
+TEST(MeshStore, ANewMeshPastTheDiskBudgetIsRefusedAndNothingStoredIsLost) {
+  const std::string dir = testing::scratchDirectory("store-budget");
+  const geometry::SurfaceMesh torus = testing::testMeshes()[0].mesh;
+  geometry::SurfaceMesh bigger = torus;
+  bigger.V *= 2.0;
+  int64_t one = 0;
+  std::string id;
+  {
+    auto store = *MeshStore::open({dir});
+    id = store->put(loaded(torus), "torus", "obj", 1)->record.id;
+    one = store->storedBytes();
+    ASSERT_GT(one, 0);
+  }
+  MeshStoreOptions o{dir};
+  o.disk_budget_bytes = one + one / 2;  // room for one entry: the stored one, counted at open
+  auto store = *MeshStore::open(o);
+  EXPECT_EQ(store->storedBytes(), one);
+  const absl::Status full = store->put(loaded(bigger), "bigger", "obj", 1).status();
+  EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_NE(full.message().find("mesh_store_bytes"), std::string::npos) << full;
+  EXPECT_TRUE(store->record(id).ok());
+  EXPECT_TRUE(store->put(loaded(torus), "again", "obj", 1).ok());  // an identical re-upload needs nothing
+  ASSERT_TRUE(store->remove(id).ok());
+  EXPECT_EQ(store->storedBytes(), 0);
+  EXPECT_TRUE(store->put(loaded(bigger), "bigger", "obj", 1).ok());
+}
+
 TEST(MeshStore, RefusesMeshesWhoseAreaOverflows) {
   auto store = *MeshStore::open({testing::scratchDirectory("store-huge")});
   geometry::SurfaceMesh huge = testing::testMeshes()[0].mesh;

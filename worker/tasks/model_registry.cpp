@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "worker/geometry/mesh_parsers.h"
 #include "worker/nn/model_package.h"
 
 namespace meshattn::tasks {
@@ -152,7 +153,7 @@ absl::StatusOr<std::shared_ptr<const ServedModel>> ModelRegistry::find(const std
   }
   std::vector<std::string> names;
   for (const auto& m : models_) names.push_back(m->card.name);
-  return absl::NotFoundError(absl::StrCat("unknown model \"", name, "\"; the server has ",
+  return absl::NotFoundError(absl::StrCat("unknown model ", geometry::quoteInput(name, 80), "; the server has ",
                                           names.empty() ? "no models" : absl::StrJoin(names, ", ")));
 }
 
