@@ -113,6 +113,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
 
   void finish(const absl::Status& s) {
     owner_.idleUploads().forget(this);
+    session_.reset();  // the budget ticket is back before the client sees the status
     const grpc::Status g = toGrpcStatus(s);
     owner_.record("UploadMesh", g, start_);
     Finish(g);
