@@ -79,8 +79,7 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     options.eigen.k = k;
     if (block > 0) options.eigen.block_size = block;
     // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
-    // first computation in a process also pays first-touch page faults (about 7 us per 4 KiB page
-    // on this virtual machine). total_seconds and the stages are the best of three computations,
+    // first computation in a process also pays first-touch page faults. total_seconds and the stages are the best of three computations,
     // first_total_seconds is the first.
     // The first computation's allocation peak (it also grows the thread's retained Krylov basis)
     // is compared with the estimate the service reserves (geometry::estimateOperatorPeakBytes).

@@ -1,4 +1,4 @@
-// Service fixture: small models built in the test (until bundled models exist), a server started
+// Service fixture: small models built in the test (fast to load, independent of the bundled ones), a server started
 // in-process on a loopback port with a temporary data folder, and a C++ client connected to it.
 #pragma once
 

@@ -1,4 +1,4 @@
-// meshattn-eval: the seed's tables measured on meshattn's held-out test data, for bundled models.
+// meshattn-eval: the paper's tables measured on meshattn's held-out test data, for bundled models.
 //
 //   meshattn-eval robustness|signals|deform|hks|correspondence --model NAME [--model NAME ...]
 //                 [--models models/] [--data data/] [--cache data/cache/] [--json]
@@ -205,7 +205,7 @@ train::ResultsTable perModel(Evaluator& ev, const Options& o) {
   t.title = deform            ? "Pose-conditioned deformation on held-out poses and shapes (unit-area units)"
             : o.task == "hks" ? "Heat kernel signatures on held-out meshes"
                               : "Canonical signals (64 eigenfunctions) on held-out poses and shapes";
-  // Signals: PSNR per quarter of the eigenfunctions too, where the seed's "high frequency" shows.
+  // Signals: PSNR per quarter of the eigenfunctions too, where the paper's "high frequency" shows.
   constexpr int kBands = 4;
   const bool banded = o.task == "signals";
   t.columns = deform ? std::vector<std::string>{"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"}
@@ -357,7 +357,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
       }
       return a;
     };
-    // Each cut with the name of its dumps: "partial" is the seed's protocol.
+    // Each cut with the name of its dumps: "partial" is the paper's protocol.
     for (const auto& [cut, kind] : {std::pair<train::PartialCut, std::string>{train::PartialCut::kNone, "full"},
                                     {train::PartialCut::kRandomFaces, "partial"},
                                     {train::PartialCut::kPatches, "patches"}}) {
@@ -425,7 +425,7 @@ train::ResultsTable correspondence(Evaluator& ev, const Options& o) {
   t.notes.push_back(
       "Pairs of held-out posed, shape-varied, randomly re-triangulated instances. The query B is whole in the first "
       "row and partial in the others, 0 to 30% of its faces removed and its largest component kept: \"random faces\" "
-      "removes a uniform random sample of the faces (the seed's protocol: many small holes), \"patches\" removes "
+      "removes a uniform random sample of the faces (the paper's protocol: many small holes), \"patches\" removes "
       "geodesic balls (whole regions missing, a harder case). Error: geodesic distance on A's full surface from the "
       "true point, divided by sqrt(area). Time: both forward passes and the search.");
   return t;

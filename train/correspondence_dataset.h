@@ -23,7 +23,7 @@ namespace meshattn::train {
 // How B is made partial.
 enum class PartialCut {
   kNone,         // B is whole
-  kRandomFaces,  // a uniform random sample of the faces removed (the seed's protocol): many small holes
+  kRandomFaces,  // a uniform random sample of the faces removed (the paper's protocol): many small holes
   kPatches,      // random geodesic-ball patches removed: whole regions (a fingertip, a side) missing
 };
 const char* toString(PartialCut cut);

@@ -1,4 +1,4 @@
-// The evaluation metrics of the seed's tables, on plain arrays.
+// The evaluation metrics of the paper's tables, on plain arrays.
 //
 // - meanSquaredError: mean over all entries of (prediction - truth)^2;
 // - psnr: 10 log10(peak^2 / MSE), peak the truth's range (max - min over all entries), so a

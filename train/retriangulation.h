@@ -11,7 +11,7 @@
 // - removePatches: random geodesic-ball patches removed up to a fraction of the faces, the
 //   largest remaining component kept (partial shapes with whole regions missing);
 // - removeRandomFaces: a uniform random sample of the faces removed, the largest remaining
-//   component (by shared vertices) kept (the seed's partial shapes: many small holes).
+//   component (by shared vertices) kept (the paper's partial shapes: many small holes).
 // All are deterministic from their seed. Inputs must be edge-manifold (coarsen, flips).
 #pragma once
 

@@ -1,6 +1,6 @@
 // The canonical-signals dataset: the first `signals` M-orthonormal Laplacian eigenfunctions of a
 // character's rest-pose template, carried by correspondence to posed, shape-varied and
-// re-triangulated instances (the seed's high-frequency intrinsic-signal task).
+// re-triangulated instances (the paper's high-frequency intrinsic-signal task).
 //
 // Instances are drawn as instance_sampling.h says, so the splits never share a pose or a shape. Posed instances keep
 // the template's connectivity and so its signals exactly; re-triangulated instances interpolate them at their vertices'

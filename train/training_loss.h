@@ -1,4 +1,4 @@
-// The training losses of the seed, per example:
+// The training losses of the paper, per example:
 // - signals, hks: MSE over every vertex and channel;
 // - deform (NJF): vertex MSE (mean squared distance to the target positions) + jacobian_weight x
 //   the MSE of the predicted Jacobians against the target's face gradients + finger_weight x the

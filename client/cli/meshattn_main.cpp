@@ -11,7 +11,7 @@
 //   deform MESH (--pose a,b,c,... | --pose-file F) [--model M] [--out FILE.obj|.ply]
 //   correspond SOURCE TARGET [--model M] [--hks] [--out FILE.ply]
 //   jobs [--limit N] | jobs get ID | jobs watch ID | jobs cancel ID
-//   jobs submit describe|operators MESH [--kind ...] [--priority P] [--timeout-job S]
+//   jobs submit describe|operators MESH [--kind ...] [--priority P] [--job-timeout S]
 //   models [NAME]
 // MESH is a mesh id or a mesh file; a file is uploaded first (idempotent), and --out needs one
 // (its faces are read locally with the server's own parser, so vertex order matches).

@@ -19,8 +19,8 @@
 namespace meshattn::geometry {
 namespace {
 
-// Krylov bases up to this size stay with their thread between calls (scratch_buffer.h): 37 MB at
-// 10k vertices took 0.06-0.1 s of first-touch page faults per call when allocated anew.
+// Krylov bases up to this size stay with their thread between calls (scratch_buffer.h), so a
+// worker's steady-state eigensolves fault in no new pages.
 constexpr size_t kRetainedBasisBytes = size_t{512} << 20;
 
 // Ritz pairs computed by a Rayleigh-Ritz check that only steers the schedule.

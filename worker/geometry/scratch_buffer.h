@@ -1,8 +1,9 @@
 // ScratchBuffer: a large scratch array that the calling thread keeps from call to call.
 //
 // The eigensolver's Krylov basis (37 MB at 10k vertices) and the supernodal solve's workspace are
-// written fresh on every call. On this virtual machine a first touch costs about 7 us per 4 KiB page,
-// so allocating them anew cost 0.06-0.1 s per eigenbasis at 10k vertices, a quarter of the solver.
+// written fresh on every call; allocated anew, every one of their pages is faulted in again on its
+// first touch (`meshattn-bench operators` shows the cost as first_total_seconds against
+// total_seconds).
 // A ScratchBuffer takes the thread's retained buffer for its slot when that is large enough,
 // returns it on destruction (kept up to `retain_bytes`), and asks for 2 MiB pages for large
 // buffers. Worker threads are long-lived, so steady-state calls touch no new pages.

@@ -15,8 +15,8 @@
 namespace meshattn::geometry {
 
 struct SparseCholeskyOptions {
-  // BLAS threads during the numeric factorization. 1 is fastest for mesh Laplacians on 2 cores
-  // (small supernodes; measured 0.30 s on 1 thread vs 0.81 s on 2 at 41k vertices).
+  // BLAS threads during the numeric factorization. Mesh Laplacians have small supernodes, too small
+  // for a threaded BLAS to pay off, so one thread is the default.
   int factor_threads = 1;
   // Threads that solve column chunks in parallel (0: the OpenMP default).
   int solve_threads = 0;

@@ -2,8 +2,8 @@
 // blocks of right-hand sides.
 //
 // CHOLMOD's own solve calls BLAS once per supernode and right-hand-side block. Mesh Laplacians have
-// thousands of small supernodes, so for the narrow blocks of a block Lanczos (8 columns) that ran
-// at 8 GFLOP/s, bound by call overhead. This solve keeps the right-hand sides row-major, one row
+// thousands of small supernodes, so for the narrow blocks of a block Lanczos (8 columns) that is
+// bound by call overhead. This solve keeps the right-hand sides row-major, one row
 // of up to 64 doubles per unknown, and walks the factor once forwards and once backwards: every
 // stored entry of L is one broadcast and one fused multiply-add per 8 columns. It is built for
 // AVX-512, AVX2 and baseline x86-64 and picks the best at run time.

@@ -4,9 +4,9 @@
 //   gemm(a, b, c)  a b + c    c: [m, n], [1, n] or [n] (a bias row), broadcast to [m, n]
 //
 // oneDNN (the libdnnl that LibTorch links) compiles its kernels at run time for the CPU's widest
-// vector unit; LibTorch's own mm goes through OpenBLAS, whose kernel choice this machine pins to an
-// older core type (OPENBLAS_CORETYPE). On the 2-core AVX-512 machine here that is 330-370 GFLOP/s
-// against 115-180 for the shapes of the networks ([V, 128] x [128, 384] and the like).
+// vector unit; LibTorch's own mm goes through OpenBLAS, whose kernel choice may be pinned to an
+// older core type (OPENBLAS_CORETYPE), so at the shapes of the networks ([V, 128] x [128, 384] and
+// the like) oneDNN's sgemm is the faster of the two.
 // a and b may be transposed or row-strided views (no copy); anything else is made contiguous first.
 // Differentiable in a, b and c; other dtypes and devices fall back to torch::mm / torch::addmm.
 // Threads: OpenMP, the process's one thread budget.

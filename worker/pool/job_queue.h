@@ -1,7 +1,7 @@
 // JobQueue: the bounded priority queue between admission and the workers.
 //
 // Higher priority first, FIFO within a priority. `push` never blocks: a full queue is
-// RESOURCE_EXHAUSTED (admission control; the caller attaches a retry delay). `pop` blocks until a
+// RESOURCE_EXHAUSTED (admission control; the caller attaches a retry delay). `next` blocks until a
 // job is available or the queue is closed, and finishes (without running) jobs that were
 // cancelled or whose deadline passed while they waited. This is the interface a remote worker
 // would pull from; the in-process pool is one consumer.
@@ -48,7 +48,7 @@ class JobQueue : public JobSource {
   int64_t capacity() const { return options_.capacity; }
   // 0-based position of a queued job (0: next), -1 if not queued.
   int64_t position(const Job& job) const;
-  // Called with (queue depth) after every push and pop; and with the wait of each job taken.
+  // Called with (queue depth) after every push and next(); and with the wait of each job taken.
   std::function<void(int64_t depth)> on_depth;
   std::function<void(const Job& job, double wait_seconds)> on_taken;
   // Called for each job the queue ends without running it (cancelled, expired, shut down).
