@@ -90,7 +90,8 @@ InferenceService::InferenceService(InferenceServiceOptions options, std::unique_
 
 InferenceService::~InferenceService() {
   drain(std::chrono::milliseconds(0));
-  if (abandoned_ > 0) pool_.release();  // its threads are stuck in a job; they end with the process
+  // Threads still stuck in an abandoned job end with the process; joining them would never return.
+  if (abandoned_ > 0 && pool_->running() > 0) pool_.release();
 }
 
 absl::StatusOr<UploadSession> InferenceService::newUpload() {

@@ -104,6 +104,7 @@ class InferenceService {
   void drain(std::chrono::milliseconds grace, std::chrono::milliseconds cancel_grace = std::chrono::milliseconds(5000));
   bool draining() const { return draining_.load(); }
   int64_t abandonedJobs() const { return abandoned_.load(); }
+  int64_t runningJobs() const { return pool_ ? pool_->running() : 0; }
 
   // How long the worker or the upload parse that least recently passed a check point has gone
   // without one (zero when nothing runs); the watchdog compares it with its stall time.

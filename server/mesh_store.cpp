@@ -10,6 +10,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "worker/cache/content_hash.h"
+#include "worker/cache/operator_cache.h"
 #include "worker/storage/atomic_file.h"
 
 namespace meshattn::server {
@@ -174,14 +175,7 @@ absl::StatusOr<std::unique_ptr<MeshStore>> MeshStore::open(MeshStoreOptions opti
   return store;
 }
 
-std::string MeshStore::meshId(const geometry::SurfaceMesh& mesh) {
-  cache::Sha256 h;
-  const int64_t nv = mesh.V.rows(), nf = mesh.F.rows();
-  h.updateValue(nv).updateValue(nf);
-  h.update(mesh.V.data(), mesh.V.size() * sizeof(double));
-  h.update(mesh.F.data(), mesh.F.size() * sizeof(int32_t));
-  return cache::toHex(h.finish());
-}
+std::string MeshStore::meshId(const geometry::SurfaceMesh& mesh) { return cache::toHex(cache::meshDigest(mesh)); }
 
 absl::Status MeshStore::checkId(const std::string& id) {
   if (id.empty()) return absl::InvalidArgumentError("mesh id is empty");

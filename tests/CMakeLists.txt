@@ -60,6 +60,7 @@ meshattn_target_warnings(meshattn_service_fixture)
 
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)
 meshattn_add_test(mesh_store_test server/mesh_store_test.cpp service meshattn_service_fixture)
+meshattn_add_test(inference_service_test server/inference_service_test.cpp service meshattn_service)
 meshattn_add_test(upload_session_test server/upload_session_test.cpp service meshattn_service)
 meshattn_add_test(metrics_endpoint_test server/metrics_endpoint_test.cpp service meshattn_server)
 meshattn_add_test(job_queue_test worker/pool/job_queue_test.cpp service meshattn_worker)

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <thread>
 
@@ -103,7 +104,15 @@ TEST_F(GrpcService, GetListDeleteMeshes) {
   bool found = false;
   for (const auto& m : *list) found |= m.mesh_id() == disk->mesh().mesh_id();
   EXPECT_TRUE(found);
+  // Its operators are cached on disk, in the folder named by its id; deleting the mesh removes them.
+  v1::ComputeOperatorsRequest ops;
+  ops.set_mesh_id(disk->mesh().mesh_id());
+  ops.mutable_operators()->set_eigenpairs(8);
+  ASSERT_TRUE(c().computeOperators(ops).ok());
+  const std::filesystem::path folder = std::filesystem::path(*dir_) / "data" / "operators" / disk->mesh().mesh_id();
+  EXPECT_TRUE(std::filesystem::is_directory(folder));
   EXPECT_TRUE(*c().deleteMesh(disk->mesh().mesh_id()));
+  EXPECT_FALSE(std::filesystem::exists(folder));
   EXPECT_FALSE(*c().deleteMesh(disk->mesh().mesh_id()));
   EXPECT_EQ(c().getMesh(disk->mesh().mesh_id()).status().code(), absl::StatusCode::kNotFound);
 }

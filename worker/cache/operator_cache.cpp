@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 #include <thread>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "worker/cache/operator_serialization.h"
@@ -39,6 +40,14 @@ Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOp
   return h.finish();
 }
 
+Digest meshDigest(const geometry::SurfaceMesh& mesh) {
+  Sha256 h;
+  h.updateValue<int64_t>(mesh.V.rows()).updateValue<int64_t>(mesh.F.rows());
+  h.update(mesh.V.data(), sizeof(double) * static_cast<size_t>(mesh.V.size()));
+  h.update(mesh.F.data(), sizeof(int32_t) * static_cast<size_t>(mesh.F.size()));
+  return h.finish();
+}
+
 OperatorCache::OperatorCache(OperatorCacheOptions options) : options_(std::move(options)) {
   if (!options_.directory.empty()) {
     std::error_code ec;
@@ -54,6 +63,11 @@ void OperatorCache::indexDisk() {
        !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (!it->is_regular_file(ec) || it->path().extension() != ".ops") continue;
     DiskEntry e;
+    e.mesh = it->path().parent_path().filename().string();
+    if (e.mesh.size() != 64) {  // an older layout (folders by key prefix): never looked up again
+      fs::remove(it->path(), ec);
+      continue;
+    }
     e.bytes = static_cast<int64_t>(it->file_size(ec));
     e.last_use = it->last_write_time(ec);
     disk_[it->path().stem().string()] = e;
@@ -68,7 +82,18 @@ void OperatorCache::touchDiskLocked(const std::string& hex) {
   if (it == disk_.end()) return;
   it->second.last_use = fs::file_time_type::clock::now();
   std::error_code ec;
-  fs::last_write_time(fs::path(options_.directory) / hex.substr(0, 2) / (hex + ".ops"), it->second.last_use, ec);
+  fs::last_write_time(entryPath(it->second.mesh, hex), it->second.last_use, ec);
+}
+
+void OperatorCache::eraseDiskLocked(const std::string& hex) {
+  auto it = disk_.find(hex);
+  if (it == disk_.end()) return;
+  std::error_code ec;
+  const fs::path path = entryPath(it->second.mesh, hex);
+  fs::remove(path, ec);
+  fs::remove(path.parent_path(), ec);  // only when it was the mesh's last entry
+  stats_.disk_bytes -= it->second.bytes;
+  disk_.erase(it);
 }
 
 void OperatorCache::evictDiskLocked(const std::string& keep) {
@@ -79,37 +104,35 @@ void OperatorCache::evictDiskLocked(const std::string& keep) {
       if (it->first != keep && (victim == disk_.end() || it->second.last_use < victim->second.last_use)) victim = it;
     }
     if (victim == disk_.end()) return;
-    std::error_code ec;
-    fs::remove(fs::path(options_.directory) / victim->first.substr(0, 2) / (victim->first + ".ops"), ec);
-    stats_.disk_bytes -= victim->second.bytes;
     ++stats_.disk_evictions;
-    disk_.erase(victim);
+    eraseDiskLocked(victim->first);
   }
 }
 
-void OperatorCache::forget(const Digest& key) {
-  const std::string hex = toHex(key);
+void OperatorCache::forgetMesh(const std::string& mesh_hex) {
   std::lock_guard<std::mutex> lock(mutex_);
-  auto it = entries_.find(hex);
-  if (it != entries_.end()) {
+  for (auto it = entries_.begin(); it != entries_.end();) {
+    if (it->second.mesh != mesh_hex) {
+      ++it;
+      continue;
+    }
     stats_.memory_bytes -= it->second.bytes;
     lru_.erase(it->second.position);
-    entries_.erase(it);
+    it = entries_.erase(it);
   }
-  auto d = disk_.find(hex);
-  if (d != disk_.end()) {
-    stats_.disk_bytes -= d->second.bytes;
-    disk_.erase(d);
+  std::vector<std::string> keys;
+  for (const auto& [hex, e] : disk_) {
+    if (e.mesh == mesh_hex) keys.push_back(hex);
   }
-  if (!options_.directory.empty()) {
-    std::error_code ec;
-    fs::remove(pathFor(key), ec);
-  }
+  for (const std::string& hex : keys) eraseDiskLocked(hex);
 }
 
-std::string OperatorCache::pathFor(const Digest& key) const {
-  const std::string hex = toHex(key);
-  return (fs::path(options_.directory) / hex.substr(0, 2) / (hex + ".ops")).string();
+std::string OperatorCache::entryPath(const std::string& mesh, const std::string& hex) const {
+  return (fs::path(options_.directory) / mesh / (hex + ".ops")).string();
+}
+
+std::string OperatorCache::pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options) const {
+  return entryPath(toHex(meshDigest(mesh)), toHex(operatorKey(mesh, options)));
 }
 
 OperatorSetPtr OperatorCache::memoryLookupLocked(const std::string& hex) {
@@ -119,11 +142,11 @@ OperatorSetPtr OperatorCache::memoryLookupLocked(const std::string& hex) {
   return it->second.ops;
 }
 
-void OperatorCache::insertLocked(const std::string& hex, OperatorSetPtr ops) {
+void OperatorCache::insertLocked(const std::string& hex, const std::string& mesh, OperatorSetPtr ops) {
   const int64_t bytes = ops->bytes();
   if (bytes > options_.memory_budget_bytes || entries_.count(hex)) return;
   lru_.push_front(hex);
-  entries_[hex] = Entry{std::move(ops), bytes, lru_.begin()};
+  entries_[hex] = Entry{std::move(ops), mesh, bytes, lru_.begin()};
   stats_.memory_bytes += bytes;
   while (stats_.memory_bytes > options_.memory_budget_bytes && !lru_.empty()) {
     auto victim = entries_.find(lru_.back());
@@ -134,9 +157,10 @@ void OperatorCache::insertLocked(const std::string& hex, OperatorSetPtr ops) {
   }
 }
 
-absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key) {
+absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key, const std::string& mesh) {
   if (options_.directory.empty()) return absl::NotFoundError("no disk store");
-  const std::string path = pathFor(key);
+  const std::string hex = toHex(key);
+  const std::string path = entryPath(mesh, hex);
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat("no cache entry at ", path));
   std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -147,23 +171,20 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key) {
     std::error_code ec;
     fs::remove(path, ec);  // never served; recomputed by the caller
     std::lock_guard<std::mutex> lock(mutex_);
-    auto d = disk_.find(toHex(key));
-    if (d != disk_.end()) {
-      stats_.disk_bytes -= d->second.bytes;
-      disk_.erase(d);
-    }
+    eraseDiskLocked(hex);
     return ops.status();
   }
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    touchDiskLocked(toHex(key));
+    touchDiskLocked(hex);
   }
   return std::make_shared<const geometry::OperatorSet>(std::move(*ops));
 }
 
-void OperatorCache::writeDisk(const Digest& key, const geometry::OperatorSet& ops) {
+void OperatorCache::writeDisk(const Digest& key, const std::string& mesh, const geometry::OperatorSet& ops) {
   if (options_.directory.empty()) return;
-  const fs::path path = pathFor(key);
+  const std::string hex = toHex(key);
+  const fs::path path = entryPath(mesh, hex);
   std::error_code ec;
   fs::create_directories(path.parent_path(), ec);
   const std::string bytes = encodeOperatorSet(ops, key);
@@ -171,17 +192,19 @@ void OperatorCache::writeDisk(const Digest& key, const geometry::OperatorSet& op
     return;  // a cache that cannot write still serves from memory
   }
   stats_.disk_bytes_written += static_cast<int64_t>(bytes.size());
-  const std::string hex = toHex(key);
   std::lock_guard<std::mutex> lock(mutex_);
   DiskEntry& e = disk_[hex];
+  e.mesh = mesh;
   stats_.disk_bytes += static_cast<int64_t>(bytes.size()) - e.bytes;
   e.bytes = static_cast<int64_t>(bytes.size());
   e.last_use = fs::file_time_type::clock::now();
   evictDiskLocked(hex);
 }
 
-absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const Digest& key) {
-  const std::string hex = toHex(key);
+absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const geometry::SurfaceMesh& mesh,
+                                                     const geometry::OperatorOptions& options) {
+  const Digest key = operatorKey(mesh, options);
+  const std::string hex = toHex(key), mesh_hex = toHex(meshDigest(mesh));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (OperatorSetPtr ops = memoryLookupLocked(hex)) {
@@ -189,11 +212,11 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const Digest& key) {
       return ops;
     }
   }
-  absl::StatusOr<OperatorSetPtr> disk = readDisk(key);
+  absl::StatusOr<OperatorSetPtr> disk = readDisk(key, mesh_hex);
   if (disk.ok()) {
     ++stats_.disk_hits;
     std::lock_guard<std::mutex> lock(mutex_);
-    insertLocked(hex, *disk);
+    insertLocked(hex, mesh_hex, *disk);
   }
   return disk;
 }
@@ -202,7 +225,7 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
                                                   const geometry::OperatorOptions& options,
                                                   const geometry::Progress& progress) {
   const Digest key = operatorKey(mesh, options);
-  const std::string hex = toHex(key);
+  const std::string hex = toHex(key), mesh_hex = toHex(meshDigest(mesh));
   for (;;) {
     std::shared_ptr<Flight> flight;
     {
@@ -236,14 +259,14 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
       flight_done_.notify_all();
       if (progress.report) progress.report(stage, fraction);
     };
-    absl::StatusOr<OperatorSetPtr> result = readDisk(key);
+    absl::StatusOr<OperatorSetPtr> result = readDisk(key, mesh_hex);
     if (result.ok()) {
       ++stats_.disk_hits;
     } else {
       try {
         auto ops = std::make_shared<const geometry::OperatorSet>(geometry::computeOperators(mesh, options, leader));
         ++stats_.misses;
-        writeDisk(key, *ops);
+        writeDisk(key, mesh_hex, *ops);
         result = OperatorSetPtr(ops);
       } catch (const std::exception& e) {
         result = geometry::toStatus(e);
@@ -251,7 +274,7 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
     }
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (result.ok()) insertLocked(hex, *result);
+      if (result.ok()) insertLocked(hex, mesh_hex, *result);
       flight->result = result;
       flight->done = true;
       flights_.erase(hex);

@@ -1,7 +1,9 @@
 // OperatorCache: per-mesh operators computed once, kept in memory and on disk.
 //
 // Key: SHA-256 of (format version, vertex bytes, face bytes, operator options). An in-memory LRU
-// with a byte budget sits in front of an on-disk store with one file per entry, written atomically
+// with a byte budget sits in front of an on-disk store with one file per entry, in a folder per mesh
+// (named by the mesh's content digest, which is also its id in the mesh store, so a deleted mesh's
+// operators are found on disk by any process), written atomically
 // (worker/storage/atomic_file.h), carrying a checksum: a corrupt or truncated entry is detected,
 // deleted and recomputed, never returned. The disk store has a byte budget too, evicting the
 // least recently used entries (last use is the file's modification time, set on every read, so it
@@ -52,6 +54,9 @@ using OperatorSetPtr = std::shared_ptr<const geometry::OperatorSet>;
 
 // The cache key of a mesh under options.
 Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options);
+// The content digest of a mesh (its vertex and face counts and bytes): the mesh store's id of it
+// and, in hex, the folder of its operators on disk.
+Digest meshDigest(const geometry::SurfaceMesh& mesh);
 
 class OperatorCache {
  public:
@@ -65,15 +70,17 @@ class OperatorCache {
                                      const geometry::Progress& progress = {});
 
   // Memory or disk lookup only; NOT_FOUND when absent.
-  absl::StatusOr<OperatorSetPtr> lookup(const Digest& key);
+  absl::StatusOr<OperatorSetPtr> lookup(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options);
 
   // Drops the in-memory copies (the disk store stays); used by tests and on memory pressure.
   void clearMemory();
-  // Removes an entry from memory and disk (the operators of a deleted mesh).
-  void forget(const Digest& key);
+  // Removes every entry of a mesh from memory and disk, whoever computed it (the operators of a
+  // deleted mesh). `mesh_hex`: toHex(meshDigest(mesh)); anything else removes nothing.
+  void forgetMesh(const std::string& mesh_hex);
 
   const OperatorCacheStats& stats() const { return stats_; }
-  std::string pathFor(const Digest& key) const;
+  // Where the entry of (mesh, options) is stored on disk.
+  std::string pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options) const;
 
  private:
   struct Flight {
@@ -86,22 +93,26 @@ class OperatorCache {
   };
   struct Entry {
     OperatorSetPtr ops;
+    std::string mesh;  // hex content digest of the mesh
     int64_t bytes = 0;
     std::list<std::string>::iterator position;
   };
 
   OperatorSetPtr memoryLookupLocked(const std::string& hex);
-  void insertLocked(const std::string& hex, OperatorSetPtr ops);
-  absl::StatusOr<OperatorSetPtr> readDisk(const Digest& key);
+  void insertLocked(const std::string& hex, const std::string& mesh, OperatorSetPtr ops);
+  std::string entryPath(const std::string& mesh, const std::string& hex) const;
+  absl::StatusOr<OperatorSetPtr> readDisk(const Digest& key, const std::string& mesh);
   // Waits (lock held on entry and exit) until `flight` is done or `progress` is cancelled.
   absl::StatusOr<OperatorSetPtr> waitFor(const std::shared_ptr<Flight>& flight, std::unique_lock<std::mutex>& lock,
                                          const geometry::Progress& progress);
-  void writeDisk(const Digest& key, const geometry::OperatorSet& ops);
+  void writeDisk(const Digest& key, const std::string& mesh, const geometry::OperatorSet& ops);
+  void eraseDiskLocked(const std::string& hex);  // the entry's file and its index record
   // The disk index: every entry's size and last use, read from the folder when the cache opens.
   void indexDisk();
   void touchDiskLocked(const std::string& hex);
   void evictDiskLocked(const std::string& keep);
   struct DiskEntry {
+    std::string mesh;  // the folder: hex content digest of the mesh
     int64_t bytes = 0;
     std::filesystem::file_time_type last_use;
   };

@@ -134,17 +134,7 @@ int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
 
 int64_t TaskRunner::reservationBytes(const pool::Job& job) { return estimatePeakBytes(job.spec()); }
 
-void TaskRunner::forgetMesh(const std::string& mesh_id) {
-  std::set<cache::Digest> keys;
-  {
-    std::lock_guard<std::mutex> lock(keys_mutex_);
-    auto it = cache_keys_.find(mesh_id);
-    if (it == cache_keys_.end()) return;
-    keys = std::move(it->second);
-    cache_keys_.erase(it);
-  }
-  for (const cache::Digest& key : keys) cache_.forget(key);
-}
+void TaskRunner::forgetMesh(const std::string& mesh_id) { cache_.forgetMesh(mesh_id); }
 
 absl::Status TaskRunner::validate(const TaskSpec& spec) const {
   if (absl::Status s = validateFields(spec); !s.ok()) return s;
@@ -159,7 +149,10 @@ absl::Status TaskRunner::validate(const TaskSpec& spec) const {
   return absl::OkStatus();
 }
 
-absl::StatusOr<TaskResult> TaskRunner::execute(pool::Job& job) { return run(job.spec(), job.progress()); }
+absl::StatusOr<TaskResult> TaskRunner::execute(pool::Job& job) {
+  if (options_.before_task) options_.before_task();
+  return run(job.spec(), job.progress());
+}
 
 void TaskRunner::prepareThread(int threads) {
   at::get_num_threads();  // LibTorch's per-thread lazy init first, so it does not override ours
@@ -268,13 +261,8 @@ TaskRunner::Prepared TaskRunner::operators(const MeshRef& mesh, const OperatorRe
   const auto start = std::chrono::steady_clock::now();
   const geometry::OperatorOptions options = operatorOptions(request);
   Prepared p;
-  const cache::Digest key = cache::operatorKey(*mesh.mesh, options);
-  p.key = cache::toHex(key);
-  {
-    std::lock_guard<std::mutex> lock(keys_mutex_);
-    cache_keys_[mesh.id].insert(key);
-  }
-  absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(key);
+  p.key = cache::toHex(cache::operatorKey(*mesh.mesh, options));
+  absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(*mesh.mesh, options);
   if (hit.ok()) {
     p.ops = *hit;
   } else {

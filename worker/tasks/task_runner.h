@@ -11,7 +11,6 @@
 #include <map>
 #include <memory>
 #include <mutex>
-#include <set>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -40,8 +39,8 @@ class TaskRunner : public pool::JobExecutor {
   int64_t memoryBudgetBytes() const { return memory_budget_; }
   // JobExecutor: what the pool reserves from the budget while the job runs.
   int64_t reservationBytes(const pool::Job& job) override;
-  // Removes from the cache (memory and disk) the operators this process computed or used for a
-  // mesh, once the mesh is deleted.
+  // Removes from the cache (memory and disk) every operator set of a mesh, once the mesh is deleted
+  // (the mesh id is its content digest, the cache's folder for it).
   void forgetMesh(const std::string& mesh_id);
 
   // Runs a task. Errors: INVALID_ARGUMENT for a mesh the operators refuse, CANCELLED when
@@ -75,8 +74,6 @@ class TaskRunner : public pool::JobExecutor {
   const ModelRegistry& models_;
   TaskRunnerOptions options_;
   int64_t memory_budget_;  // options_.memory_budget_bytes, or the default
-  std::mutex keys_mutex_;
-  std::map<std::string, std::set<cache::Digest>> cache_keys_;  // mesh id -> its operator cache keys
   std::mutex tensors_mutex_;
   std::list<std::pair<std::string, std::shared_ptr<const nn::MeshTensors>>> tensors_;  // most recent first
 };

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 
 namespace meshattn::tasks {
 
@@ -14,6 +15,9 @@ struct TaskRunnerOptions {
   // (RESOURCE_EXHAUSTED), one that does not fit beside the running ones waits. 0: three quarters
   // of the cgroup limit or of physical memory (worker/runtime/memory_limit.h).
   int64_t memory_budget_bytes = 0;
+  // Runs on the worker thread before each queued task, outside every check point: tests hold a
+  // job in it to make a job that no cancellation reaches. Empty in production.
+  std::function<void()> before_task;
 };
 
 }  // namespace meshattn::tasks

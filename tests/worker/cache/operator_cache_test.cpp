@@ -86,7 +86,7 @@ TEST_F(OperatorCacheTest, CorruptAndTruncatedEntriesAreRecomputed) {
     OperatorCache cache({dir_, int64_t{1} << 30});
     ASSERT_TRUE(cache.get(mesh_, options_).ok());
   }
-  const std::string path = OperatorCache({dir_, 0}).pathFor(operatorKey(mesh_, options_));
+  const std::string path = OperatorCache({dir_, 0}).pathFor(mesh_, options_);
   ASSERT_TRUE(fs::exists(path));
   const auto size = fs::file_size(path);
   {  // flip one payload byte
@@ -291,23 +291,62 @@ TEST_F(OperatorCacheTest, TheDiskStoreKeepsItsBudgetByLeastRecentUseAcrossRestar
     ASSERT_TRUE(cache.get(b, options_).ok());
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     cache.clearMemory();
-    ASSERT_TRUE(cache.lookup(operatorKey(a, options_)).ok());  // a disk read makes `a` the most recent
+    ASSERT_TRUE(cache.lookup(a, options_).ok());  // a disk read makes `a` the most recent
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     ASSERT_TRUE(cache.get(c, options_).ok());
     EXPECT_EQ(cache.stats().disk_evictions.load(), 1);
     EXPECT_LE(cache.stats().disk_bytes.load(), o.disk_budget_bytes);
-    EXPECT_TRUE(fs::exists(cache.pathFor(operatorKey(a, options_))));
-    EXPECT_FALSE(fs::exists(cache.pathFor(operatorKey(b, options_))));
-    EXPECT_TRUE(fs::exists(cache.pathFor(operatorKey(c, options_))));
+    EXPECT_TRUE(fs::exists(cache.pathFor(a, options_)));
+    EXPECT_FALSE(fs::exists(cache.pathFor(b, options_)));
+    EXPECT_TRUE(fs::exists(cache.pathFor(c, options_)));
   }
   // After a restart the index is read back from the folder and the budget applies to it.
   o.disk_budget_bytes = entry + entry / 2;
   OperatorCache reopened(o);
   EXPECT_EQ(reopened.stats().disk_bytes.load(), entry);
-  EXPECT_TRUE(fs::exists(reopened.pathFor(operatorKey(c, options_))));  // the most recent stays
-  reopened.forget(operatorKey(c, options_));
-  EXPECT_FALSE(fs::exists(reopened.pathFor(operatorKey(c, options_))));
+  EXPECT_TRUE(fs::exists(reopened.pathFor(c, options_)));  // the most recent stays
+  reopened.forgetMesh(toHex(meshDigest(c)));
+  EXPECT_FALSE(fs::exists(reopened.pathFor(c, options_)));
   EXPECT_EQ(reopened.stats().disk_bytes.load(), 0);
+}
+
+// A deleted mesh's operators are removed under every option set, by a process that never computed
+// them (another replica, or this one after a restart), and other meshes' entries stay.
+TEST_F(OperatorCacheTest, ForgetMeshRemovesEveryEntryOfTheMeshOnly) {
+  geometry::SurfaceMesh other = mesh_;
+  other.V *= 2.0;
+  geometry::OperatorOptions more = options_;
+  more.eigen.k = options_.eigen.k + 4;
+  {
+    OperatorCache cache({dir_, int64_t{1} << 30});
+    ASSERT_TRUE(cache.get(mesh_, options_).ok());
+    ASSERT_TRUE(cache.get(mesh_, more).ok());
+    ASSERT_TRUE(cache.get(other, options_).ok());
+  }
+  OperatorCache fresh({dir_, int64_t{1} << 30});
+  ASSERT_TRUE(fresh.lookup(mesh_, options_).ok());  // one of them in memory too
+  const int64_t other_bytes = static_cast<int64_t>(fs::file_size(fresh.pathFor(other, options_)));
+  fresh.forgetMesh(toHex(meshDigest(mesh_)));
+  EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, options_)));
+  EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, more)));
+  EXPECT_FALSE(fs::exists(fs::path(fresh.pathFor(mesh_, more)).parent_path()));
+  EXPECT_TRUE(fs::exists(fresh.pathFor(other, options_)));
+  EXPECT_EQ(fresh.stats().disk_bytes.load(), other_bytes);
+  EXPECT_EQ(fresh.stats().memory_bytes.load(), 0);
+  EXPECT_EQ(fresh.lookup(mesh_, options_).status().code(), absl::StatusCode::kNotFound);
+  fresh.forgetMesh("not a digest");  // removes nothing
+  EXPECT_TRUE(fs::exists(fresh.pathFor(other, options_)));
+}
+
+// The mesh folder is the mesh store's id: the digest is the content, not the object.
+TEST_F(OperatorCacheTest, MeshDigestDependsOnContentOnly) {
+  EXPECT_EQ(meshDigest(mesh_), meshDigest(geometry::SurfaceMesh(mesh_)));
+  geometry::SurfaceMesh moved = mesh_;
+  moved.V(0, 0) += 1e-12;
+  EXPECT_NE(meshDigest(mesh_), meshDigest(moved));
+  geometry::SurfaceMesh flipped = mesh_;
+  std::swap(flipped.F(0, 1), flipped.F(0, 2));
+  EXPECT_NE(meshDigest(mesh_), meshDigest(flipped));
 }
 
 TEST_F(OperatorCacheTest, ErrorsAreStatusesAndNotCached) {
