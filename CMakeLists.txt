@@ -118,7 +118,8 @@ add_library(meshattn_nn
 )
 target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
-target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json PRIVATE DNNL::dnnl)
+target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json PRIVATE
+  DNNL::dnnl)
 meshattn_target_warnings(meshattn_nn)
 
 # --- proto: the gRPC API (proto/meshattn/v1) and the standard error details ------------------
@@ -170,7 +171,8 @@ add_library(meshattn_service
   server/service_metrics.cpp
   server/inference_service.cpp
 )
-target_link_libraries(meshattn_service PUBLIC meshattn_worker prometheus-cpp::core absl::strings PRIVATE OpenSSL::Crypto)
+target_link_libraries(meshattn_service PUBLIC meshattn_worker prometheus-cpp::core absl::strings PRIVATE
+  OpenSSL::Crypto)
 meshattn_target_warnings(meshattn_service)
 
 add_library(meshattn_server
@@ -224,7 +226,8 @@ target_include_directories(meshattn_progress_bar PUBLIC ${CMAKE_CURRENT_SOURCE_D
 meshattn_target_warnings(meshattn_progress_bar)
 
 add_executable(meshattn client/cli/meshattn_main.cpp client/cli/colormap.cpp)
-target_link_libraries(meshattn PRIVATE meshattn_client meshattn_geometry meshattn_progress_bar nlohmann_json::nlohmann_json)
+target_link_libraries(meshattn PRIVATE meshattn_client meshattn_geometry meshattn_progress_bar
+  nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn)
 
 add_executable(meshattn-load bench/meshattn_load_main.cpp)
@@ -236,7 +239,9 @@ target_link_libraries(meshattn-server PRIVATE meshattn_server meshattn_runtime)
 meshattn_target_warnings(meshattn-server)
 
 # --- executables -------------------------------------------------------------------------
-add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp bench/diffusionnet_reference.cpp)
+add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp
+  bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp
+  bench/diffusionnet_reference.cpp)
 target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
 meshattn_target_warnings(meshattn-bench)
 

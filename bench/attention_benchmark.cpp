@@ -1,4 +1,3 @@
-#include "bench/stopwatch.h"
 #include "bench/attention_benchmark.h"
 
 #include <torch/torch.h>
@@ -10,11 +9,11 @@
 #include <sstream>
 
 #include "bench/peak_memory.h"
+#include "bench/stopwatch.h"
 #include "worker/nn/attention_kernel.h"
 
 namespace meshattn::bench {
 namespace {
-
 
 // Best-of-5 GFLOP/s of torch::mm on the attention tiles' shape, into a preallocated output (so
 // that neither side pays for first-touch page faults).
@@ -82,7 +81,8 @@ int runAttentionBenchmark(const std::vector<std::string>& args) {
   // Phase 2: forward+backward and the dense reference.
   for (size_t c = 0; c < sizes.size(); ++c) {
     const int64_t n = sizes[c], d = channels / heads;
-    const auto q = torch::randn({heads, n, d}, torch::requires_grad()), k = torch::randn({heads, n, d}, torch::requires_grad()),
+    const auto q = torch::randn({heads, n, d}, torch::requires_grad()),
+               k = torch::randn({heads, n, d}, torch::requires_grad()),
                v = torch::randn({heads, n, d}, torch::requires_grad());
     const auto bias = nn::massBias(torch::rand({n}) / n);
     const double scale = 1.0 / std::sqrt(double(d));

@@ -3,11 +3,11 @@
 //   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]
 //   meshattn-bench models --mesh MESH... [--json]
 
+#include <ATen/Parallel.h>
+
 #include <iostream>
 #include <string>
 #include <vector>
-
-#include <ATen/Parallel.h>
 
 #include "bench/attention_benchmark.h"
 #include "bench/models_benchmark.h"

@@ -23,7 +23,6 @@
 namespace meshattn::bench {
 namespace {
 
-
 // Best-of-3 rate of C = A B with A: n x 512, B: 512 x 128 (the shape of a 128-column solve's
 // output), in GFLOP/s.
 double gemmGflops(int64_t n) {
@@ -79,10 +78,10 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     options.eigen.k = k;
     if (block > 0) options.eigen.block_size = block;
     // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
-    // first computation in a process also pays first-touch page faults. total_seconds and the stages are the best of three computations,
-    // first_total_seconds is the first.
-    // The first computation's allocation peak (it also grows the thread's retained Krylov basis)
-    // is compared with the estimate the service reserves (geometry::estimateOperatorPeakBytes).
+    // first computation in a process also pays first-touch page faults. total_seconds and the stages are the best of
+    // three computations, first_total_seconds is the first. The first computation's allocation peak (it also grows the
+    // thread's retained Krylov basis) is compared with the estimate the service reserves
+    // (geometry::estimateOperatorPeakBytes).
     geometry::OperatorSet ops;
     double total = 1e30, first_total = 0, peak_mib = 0;
     for (int r = 0; r < 3; ++r) {
@@ -100,7 +99,8 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     }
 
     auto t = Clock::now();
-    const Eigen::MatrixXd hks = geometry::heatKernelSignature(ops.eigenbasis, geometry::hksTimes(ops.eigenbasis.values, 16));
+    const Eigen::MatrixXd hks =
+        geometry::heatKernelSignature(ops.eigenbasis, geometry::hksTimes(ops.eigenbasis.values, 16));
     const double hks_seconds = since(t);
 
     t = Clock::now();
@@ -117,7 +117,8 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
     const double gemm = gemmGflops(mesh.numVertices());
 
     // Cache: compute once into a fresh store, then time a memory hit and a disk hit.
-    const std::string dir = (std::filesystem::temp_directory_path() / ("meshattn-bench-cache-" + std::to_string(::getpid()))).string();
+    const std::string dir =
+        (std::filesystem::temp_directory_path() / ("meshattn-bench-cache-" + std::to_string(::getpid()))).string();
     double hit_seconds = 0, disk_hit_seconds = 0;
     {
       cache::OperatorCache cache({dir, int64_t{4} << 30});
@@ -151,14 +152,15 @@ int runOperatorsBenchmark(const std::vector<std::string>& args) {
         << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << peak_mib
         << ",\"estimated_peak_mib\":" << estimated_mib
         << ",\"estimate_over_peak\":" << estimated_mib / std::max(peak_mib, 1e-9) << ",\"eigenvalues\":[";
-    for (int i = 0; i < std::min<int>(10, ops.eigenbasis.values.size()); ++i) out << (i ? "," : "") << ops.eigenbasis.values[i];
+    for (int i = 0; i < std::min<int>(10, ops.eigenbasis.values.size()); ++i)
+      out << (i ? "," : "") << ops.eigenbasis.values[i];
     out << "]}";
     if (json) {
       std::cout << out.str() << std::endl;
     } else {
-      std::cout << spec << ": " << mesh.numVertices() << " vertices, total " << total << " s (first run "
-                << first_total << " s; eigenpairs "
-                << ops.timings.eigenpairs << " s), solve " << solve_gflops << " GFLOP/s vs GEMM " << gemm << " GFLOP/s\n"
+      std::cout << spec << ": " << mesh.numVertices() << " vertices, total " << total << " s (first run " << first_total
+                << " s; eigenpairs " << ops.timings.eigenpairs << " s), solve " << solve_gflops << " GFLOP/s vs GEMM "
+                << gemm << " GFLOP/s\n"
                 << out.str() << "\n";
     }
   }

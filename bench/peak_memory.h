@@ -14,7 +14,7 @@ double allocatedMegabytes();
 
 class PeakMemory {
  public:
-  PeakMemory();   // starts sampling
+  PeakMemory();  // starts sampling
   ~PeakMemory();
   double stopMegabytes();  // peak minus the starting allocation, in MiB
 

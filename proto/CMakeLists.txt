@@ -17,7 +17,8 @@ foreach(rel grpc/health/v1/health grpc/reflection/v1alpha/reflection)
   add_custom_command(
     OUTPUT ${outs}
     COMMAND protobuf::protoc --proto_path=/usr/share/grpc-proto --cpp_out=${MESHATTN_PROTO_OUT}
-            --grpc_out=${MESHATTN_PROTO_OUT} --plugin=protoc-gen-grpc=${MESHATTN_GRPC_PLUGIN} ${MESHATTN_SYSTEM_PROTO_${rel}}
+            --grpc_out=${MESHATTN_PROTO_OUT} --plugin=protoc-gen-grpc=${MESHATTN_GRPC_PLUGIN}
+            ${MESHATTN_SYSTEM_PROTO_${rel}}
     DEPENDS ${MESHATTN_SYSTEM_PROTO_${rel}} protobuf::protoc
     COMMENT "protoc ${rel}.proto")
   list(APPEND MESHATTN_SYSTEM_PROTO_SRCS ${outs})
@@ -35,7 +36,8 @@ foreach(proto ${MESHATTN_PROTOS})
   endif()
   add_custom_command(
     OUTPUT ${outs}
-    COMMAND protobuf::protoc --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --cpp_out=${MESHATTN_PROTO_OUT} ${grpc_args} ${proto}
+    COMMAND protobuf::protoc --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --cpp_out=${MESHATTN_PROTO_OUT} ${grpc_args}
+      ${proto}
     DEPENDS ${proto} protobuf::protoc
     COMMENT "protoc ${rel}")
   list(APPEND MESHATTN_PROTO_SRCS ${outs})

@@ -23,13 +23,14 @@ namespace {
 constexpr char kMagic[8] = {'M', 'A', 'M', 'E', 'S', 'H', '0', '1'};
 
 // Every integer count of the report, by name, for the JSON record.
-#define MESHATTN_REPORT_COUNTS(X)                                                                                      \
-  X(num_vertices)                                                                                                      \
-  X(num_faces)                                                                                                         \
-  X(num_edges) X(non_finite_vertices) X(out_of_range_faces) X(repeated_index_faces) X(zero_area_faces) X(needle_faces) \
-      X(boundary_edges) X(boundary_loops) X(non_manifold_edges) X(non_manifold_vertices)                               \
-          X(inconsistently_oriented_edges) X(duplicate_faces) X(unreferenced_vertices) X(connected_components)         \
-              X(euler_characteristic) X(genus)
+// clang-format off
+#define MESHATTN_REPORT_COUNTS(X) \
+  X(num_vertices) X(num_faces) X(num_edges) X(non_finite_vertices) \
+  X(out_of_range_faces) X(repeated_index_faces) X(zero_area_faces) X(needle_faces) \
+  X(boundary_edges) X(boundary_loops) X(non_manifold_edges) X(non_manifold_vertices) \
+  X(inconsistently_oriented_edges) X(duplicate_faces) X(unreferenced_vertices) X(connected_components) \
+  X(euler_characteristic) X(genus)
+// clang-format on
 
 json reportToJson(const geometry::ValidationReport& r) {
   json j;

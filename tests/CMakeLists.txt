@@ -55,7 +55,8 @@ meshattn_add_test(model_test worker/nn/model_test.cpp nn meshattn_nn)
 # Service: in-process server on loopback ports, C++ client, small models built by the fixture.
 add_library(meshattn_service_fixture STATIC service_fixture.cpp)
 target_include_directories(meshattn_service_fixture PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_client meshattn_test_scratch GTest::gtest)
+target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_client meshattn_test_scratch
+  GTest::gtest)
 meshattn_target_warnings(meshattn_service_fixture)
 
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)
@@ -71,14 +72,18 @@ target_link_libraries(meshattn-test-models PRIVATE meshattn_service_fixture)
 meshattn_target_warnings(meshattn-test-models)
 
 # Real clients against a real meshattn-server process: Python (Debian's grpcio) and Node (grpc-js).
-add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test python $<TARGET_FILE_DIR:meshattn-server>)
-add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node $<TARGET_FILE_DIR:meshattn-server>)
-add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test python
+  $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node
+  $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli
+  $<TARGET_FILE_DIR:meshattn-server>)
 set_tests_properties(python_client_test node_client_test cli_client_test PROPERTIES LABELS service TIMEOUT 300)
 
 # Hostile clients against a real server process (tests/hostile/), and the committed hostile
 # inputs (tests/data/hostile/, the fuzzers' findings) replayed through every parser.
-add_test(NAME hostile_suite_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run_hostile_suite $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME hostile_suite_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run_hostile_suite
+  $<TARGET_FILE_DIR:meshattn-server>)
 set_tests_properties(hostile_suite_test PROPERTIES LABELS hostile TIMEOUT 600)
 meshattn_add_test(hostile_inputs_test hostile/hostile_inputs_test.cpp hostile meshattn_service)
 target_sources(hostile_inputs_test PRIVATE fuzz/upload_session_fuzzer.cpp)
@@ -89,15 +94,18 @@ add_test(NAME fuzz_short_test COMMAND ${CMAKE_SOURCE_DIR}/scripts/fuzz --seconds
 set_tests_properties(fuzz_short_test PROPERTIES LABELS fuzz TIMEOUT 900)
 
 # The shipped deployment configuration parses, and the Prometheus files pass promtool.
-add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE_SOURCE_DIR}/deploy/k8s/server.json --check_config)
-add_test(NAME deploy_prometheus_config_test COMMAND promtool check config ${CMAKE_SOURCE_DIR}/deploy/prometheus/prometheus.yml)
+add_test(NAME deploy_server_config_test COMMAND meshattn-server --config ${CMAKE_SOURCE_DIR}/deploy/k8s/server.json
+  --check_config)
+add_test(NAME deploy_prometheus_config_test COMMAND promtool check config
+  ${CMAKE_SOURCE_DIR}/deploy/prometheus/prometheus.yml)
 set_tests_properties(deploy_server_config_test deploy_prometheus_config_test PROPERTIES LABELS service)
 
 # Data: real skinned characters fetched by scripts/fetch-data (tests/train/test_characters).
 add_library(meshattn_test_characters STATIC train/test_characters.cpp)
 target_include_directories(meshattn_test_characters PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(meshattn_test_characters PUBLIC meshattn_data)
-target_compile_definitions(meshattn_test_characters PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
+target_compile_definitions(meshattn_test_characters PRIVATE
+  MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_target_warnings(meshattn_test_characters)
 meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
 target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
@@ -118,8 +126,11 @@ target_compile_definitions(bundled_models_test PRIVATE MESHATTN_DATA_DIR="${CMAK
   MESHATTN_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")
 # The training and evaluation tools name what is wrong with their input.
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/typo-config.json
-  "{\"task\": \"signals\", \"name\": \"x\", \"model\": {\"head\": \"linear\"}, \"data\": {\"character\": \"c.glb\"}, \"training\": {\"stesp\": 3}}")
-add_test(NAME train_cli_config_error_test COMMAND meshattn-train --task signals --config ${CMAKE_CURRENT_BINARY_DIR}/typo-config.json)
+  "{\"task\": \"signals\", \"name\": \"x\", \"model\": {\"head\": \"linear\"}, "
+  "\"data\": {\"character\": \"c.glb\"}, \"training\": {\"stesp\": 3}}")
+add_test(NAME train_cli_config_error_test COMMAND meshattn-train --task signals --config
+  ${CMAKE_CURRENT_BINARY_DIR}/typo-config.json)
 set_tests_properties(train_cli_config_error_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "unknown field 'stesp'")
-add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model no-such-model --models ${CMAKE_SOURCE_DIR}/models)
+add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model no-such-model --models
+  ${CMAKE_SOURCE_DIR}/models)
 set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "no-such-model")

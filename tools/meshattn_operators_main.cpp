@@ -109,7 +109,8 @@ int main(int argc, char** argv) {
               << ",\"basis_size\":" << o.eigenbasis.basis_size << ",\"estimated_peak_bytes\":"
               << geometry::estimateOperatorPeakBytes(report.num_vertices, report.num_faces, options)
               << ",\"peak_resident_bytes\":" << peakResidentBytes() << ",\"eigenvalues\":[";
-    for (int i = 0; i < std::min<int>(10, o.eigenbasis.values.size()); ++i) std::cout << (i ? "," : "") << o.eigenbasis.values[i];
+    for (int i = 0; i < std::min<int>(10, o.eigenbasis.values.size()); ++i)
+      std::cout << (i ? "," : "") << o.eigenbasis.values[i];
     std::cout << "]}\n";
     return 0;
   }

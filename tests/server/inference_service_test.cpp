@@ -105,8 +105,8 @@ TEST(InferenceServiceDrain, AbandonsAJobStuckPastItsCheckPointsAndKeepsTheMeshes
   ASSERT_TRUE(waitFor([&] { return service->runningJobs() == 0; }, std::chrono::seconds(30)));
   EXPECT_EQ((*job)->snapshot().state, pool::JobState::kCancelled);
   service.reset();
-  absl::StatusOr<std::unique_ptr<MeshStore>> reopened = MeshStore::open(MeshStoreOptions{
-      (std::filesystem::path(options.data_directory) / "meshes").string()});
+  absl::StatusOr<std::unique_ptr<MeshStore>> reopened =
+      MeshStore::open(MeshStoreOptions{(std::filesystem::path(options.data_directory) / "meshes").string()});
   ASSERT_TRUE(reopened.ok()) << reopened.status();
   EXPECT_TRUE((*reopened)->record(id).ok());
 }

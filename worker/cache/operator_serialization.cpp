@@ -121,7 +121,8 @@ std::string encodeOperatorSet(const geometry::OperatorSet& ops, const Digest& ke
 
 absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, const Digest& expected_key) {
   if (bytes.size() < kHeaderSize) {
-    return absl::DataLossError(absl::StrCat("operator cache entry is truncated: ", bytes.size(), " bytes, the header alone is ", kHeaderSize));
+    return absl::DataLossError(
+        absl::StrCat("operator cache entry is truncated: ", bytes.size(), " bytes, the header alone is ", kHeaderSize));
   }
   Reader header(bytes.substr(0, kHeaderSize));
   char magic[8];
@@ -134,14 +135,17 @@ absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, 
   header.raw(key.data(), key.size());
   header.value(size);
   header.raw(checksum.data(), checksum.size());
-  if (std::memcmp(magic, kMagic, sizeof magic) != 0) return absl::DataLossError("operator cache entry has a bad magic number");
+  if (std::memcmp(magic, kMagic, sizeof magic) != 0)
+    return absl::DataLossError("operator cache entry has a bad magic number");
   if (version != kOperatorFormatVersion) {
-    return absl::DataLossError(absl::StrCat("operator cache entry has format version ", version, ", expected ", kOperatorFormatVersion));
+    return absl::DataLossError(
+        absl::StrCat("operator cache entry has format version ", version, ", expected ", kOperatorFormatVersion));
   }
   if (key != expected_key) return absl::DataLossError("operator cache entry belongs to another key");
   const std::string_view payload = bytes.substr(kHeaderSize);
   if (payload.size() != size) {
-    return absl::DataLossError(absl::StrCat("operator cache entry is truncated: payload has ", payload.size(), " of ", size, " bytes"));
+    return absl::DataLossError(
+        absl::StrCat("operator cache entry is truncated: payload has ", payload.size(), " of ", size, " bytes"));
   }
   if (sha256(payload) != checksum) return absl::DataLossError("operator cache entry fails its checksum");
 
@@ -149,14 +153,13 @@ absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, 
   Reader r(payload);
   double t[5] = {0, 0, 0, 0, 0};
   const bool ok = r.value(ops.num_vertices) && r.dense(ops.faces) && r.dense(ops.edge_lengths) &&
-                  r.value(ops.mollification_epsilon) && r.dense(ops.face_areas) && r.sparse(ops.L) &&
-                  r.dense(ops.M) && r.sparse(ops.G) && r.dense(ops.frames.normal) &&
-                  r.dense(ops.frames.basis_x) && r.dense(ops.frames.basis_y) &&
-                  r.sparse(ops.vertex_gradient.grad_x) && r.sparse(ops.vertex_gradient.grad_y) &&
-                  r.dense(ops.eigenbasis.values) && r.dense(ops.eigenbasis.vectors) &&
-                  r.value(ops.eigenbasis.basis_size) && r.value(ops.eigenbasis.solves) &&
-                  r.value(ops.eigenbasis.max_residual) && r.value(ops.eigenbasis.factor_nonzeros) &&
-                  r.raw(t, sizeof t) && r.atEnd();
+                  r.value(ops.mollification_epsilon) && r.dense(ops.face_areas) && r.sparse(ops.L) && r.dense(ops.M) &&
+                  r.sparse(ops.G) && r.dense(ops.frames.normal) && r.dense(ops.frames.basis_x) &&
+                  r.dense(ops.frames.basis_y) && r.sparse(ops.vertex_gradient.grad_x) &&
+                  r.sparse(ops.vertex_gradient.grad_y) && r.dense(ops.eigenbasis.values) &&
+                  r.dense(ops.eigenbasis.vectors) && r.value(ops.eigenbasis.basis_size) &&
+                  r.value(ops.eigenbasis.solves) && r.value(ops.eigenbasis.max_residual) &&
+                  r.value(ops.eigenbasis.factor_nonzeros) && r.raw(t, sizeof t) && r.atEnd();
   if (!ok) return absl::DataLossError("operator cache entry has a malformed payload");
   ops.timings = {t[0], t[1], t[2], t[3], t[4]};
   return ops;

@@ -5,10 +5,10 @@
 
 #include "worker/geometry/geometry_error.h"
 
-extern "C" void dsyevr_(const char* jobz, const char* range, const char* uplo, const int* n, double* a,
-                        const int* lda, const double* vl, const double* vu, const int* il, const int* iu,
-                        const double* abstol, int* m, double* w, double* z, const int* ldz, int* isuppz,
-                        double* work, const int* lwork, int* iwork, const int* liwork, int* info);
+extern "C" void dsyevr_(const char* jobz, const char* range, const char* uplo, const int* n, double* a, const int* lda,
+                        const double* vl, const double* vu, const int* il, const int* iu, const double* abstol, int* m,
+                        double* w, double* z, const int* ldz, int* isuppz, double* work, const int* lwork, int* iwork,
+                        const int* liwork, int* info);
 
 namespace meshattn::geometry {
 
@@ -16,10 +16,9 @@ DenseEigenpairs symmetricEigen(const Eigen::Ref<const Eigen::MatrixXd>& A, int64
   const int n = static_cast<int>(A.rows());
   if (last < 0) last = n - 1;
   if (A.cols() != n || first < 0 || last >= n || first > last) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "symmetricEigen: bad range [" + std::to_string(first) +
-                                                                 ", " + std::to_string(last) + "] for a " +
-                                                                 std::to_string(n) + " x " +
-                                                                 std::to_string(A.cols()) + " matrix");
+    throw GeometryError(GeometryErrorKind::kInvalidArgument,
+                        "symmetricEigen: bad range [" + std::to_string(first) + ", " + std::to_string(last) +
+                            "] for a " + std::to_string(n) + " x " + std::to_string(A.cols()) + " matrix");
   }
   Eigen::MatrixXd a = A;
   const int il = static_cast<int>(first) + 1, iu = static_cast<int>(last) + 1;

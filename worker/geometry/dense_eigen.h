@@ -13,7 +13,6 @@ struct DenseEigenpairs {
 
 // A: n x n symmetric (the lower triangle is read). Returns the eigenpairs with indices
 // [first, last] in ascending order (0-based, inclusive); all of them by default.
-DenseEigenpairs symmetricEigen(const Eigen::Ref<const Eigen::MatrixXd>& A, int64_t first = 0,
-                               int64_t last = -1);
+DenseEigenpairs symmetricEigen(const Eigen::Ref<const Eigen::MatrixXd>& A, int64_t first = 0, int64_t last = -1);
 
 }  // namespace meshattn::geometry

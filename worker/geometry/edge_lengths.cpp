@@ -49,9 +49,9 @@ EdgeLengths cornerCotangents(const EdgeLengths& l, const Eigen::VectorXd& areas)
     }
   }
   if (bad >= 0) {
-    throw GeometryError(GeometryErrorKind::kDegenerate,
-                        "face " + std::to_string(bad) +
-                            " has zero area, so its cotangent weights are undefined; use robust mode");
+    throw GeometryError(
+        GeometryErrorKind::kDegenerate,
+        "face " + std::to_string(bad) + " has zero area, so its cotangent weights are undefined; use robust mode");
   }
   return cot;
 }

@@ -27,22 +27,22 @@
 namespace meshattn::geometry {
 
 struct EigenbasisOptions {
-  int k = 128;            // eigenpairs wanted (capped at #V)
+  int k = 128;  // eigenpairs wanted (capped at #V)
   // Largest Lanczos block width; k/4 is used when smaller (at least 4). At k = 128 on the
   // 10k-vertex icosphere, blocks of 8 needed 456 vectors, blocks of 16 576 and of 32 736.
   int block_size = 8;
   double tolerance = 1e-9;  // relative residual |S x - theta x| / theta of every returned pair
-  int max_basis = 0;      // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
-  int dense_below = 600;  // #V at or below which a dense solver is used
-  uint64_t seed = 7;      // start block (deterministic)
+  int max_basis = 0;        // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
+  int dense_below = 600;    // #V at or below which a dense solver is used
+  uint64_t seed = 7;        // start block (deterministic)
 };
 
 struct Eigenbasis {
   Eigen::VectorXd values;   // k, ascending, >= 0 (round-off below 0 clamped)
   Eigen::MatrixXd vectors;  // #V x k, M-orthonormal columns
   // Diagnostics.
-  int basis_size = 0;        // Krylov vectors used (0 for dense)
-  int solves = 0;            // right-hand sides solved with the factor
+  int basis_size = 0;         // Krylov vectors used (0 for dense)
+  int solves = 0;             // right-hand sides solved with the factor
   double max_residual = 0.0;  // largest relative residual of the returned pairs
   int64_t factor_nonzeros = 0;
 };
@@ -55,7 +55,7 @@ int64_t eigenbasisPeakBytes(int64_t n, const EigenbasisOptions& options);
 
 // M must be positive (a zero entry is raised to 1e-8 * mean(M), as DiffusionNet does).
 // Throws GeometryError(kNumerical) if the solver does not converge within max_basis.
-Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M,
-                             const EigenbasisOptions& options = {}, const Progress& progress = {});
+Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, const EigenbasisOptions& options = {},
+                             const Progress& progress = {});
 
 }  // namespace meshattn::geometry

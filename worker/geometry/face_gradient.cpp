@@ -18,8 +18,7 @@ Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> faceFrameCorners(const
   return P;
 }
 
-SparseMatrix faceGradient(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas,
-                          int64_t num_vertices) {
+SparseMatrix faceGradient(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas, int64_t num_vertices) {
   const auto P = faceFrameCorners(l, areas);
   std::vector<Eigen::Triplet<double>> triplets;
   triplets.reserve(static_cast<size_t>(6 * F.rows()));

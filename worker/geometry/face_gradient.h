@@ -22,8 +22,7 @@ Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> faceFrameCorners(const
                                                                            const Eigen::VectorXd& areas);
 
 // F: #F x 3, l: #F x 3 lengths, areas: #F (all > 0). Returns G, 2#F x #V.
-SparseMatrix faceGradient(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas,
-                          int64_t num_vertices);
+SparseMatrix faceGradient(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas, int64_t num_vertices);
 
 // areas: #F. Returns 2#F, each area twice.
 Eigen::VectorXd interleavedAreas(const Eigen::VectorXd& areas);

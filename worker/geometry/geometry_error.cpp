@@ -6,13 +6,20 @@ namespace meshattn::geometry {
 
 const char* toString(GeometryErrorKind kind) {
   switch (kind) {
-    case GeometryErrorKind::kInvalidMesh: return "invalid mesh";
-    case GeometryErrorKind::kDegenerate: return "degenerate element";
-    case GeometryErrorKind::kNonManifold: return "non-manifold";
-    case GeometryErrorKind::kNumerical: return "numerical failure";
-    case GeometryErrorKind::kNonFinite: return "non-finite output";
-    case GeometryErrorKind::kInvalidArgument: return "invalid argument";
-    case GeometryErrorKind::kCancelled: return "cancelled";
+    case GeometryErrorKind::kInvalidMesh:
+      return "invalid mesh";
+    case GeometryErrorKind::kDegenerate:
+      return "degenerate element";
+    case GeometryErrorKind::kNonManifold:
+      return "non-manifold";
+    case GeometryErrorKind::kNumerical:
+      return "numerical failure";
+    case GeometryErrorKind::kNonFinite:
+      return "non-finite output";
+    case GeometryErrorKind::kInvalidArgument:
+      return "invalid argument";
+    case GeometryErrorKind::kCancelled:
+      return "cancelled";
   }
   return "unknown";
 }

@@ -27,8 +27,7 @@ const char* toString(GeometryErrorKind kind);
 
 class GeometryError : public std::runtime_error {
  public:
-  GeometryError(GeometryErrorKind kind, const std::string& message)
-      : std::runtime_error(message), kind_(kind) {}
+  GeometryError(GeometryErrorKind kind, const std::string& message) : std::runtime_error(message), kind_(kind) {}
   GeometryErrorKind kind() const { return kind_; }
 
  private:

@@ -24,8 +24,7 @@ class HeatGeodesicSolver {
  public:
   // L: #V x #V, M: #V, G: 2#F x #V, areas: #F, mean_edge_length: h.
   HeatGeodesicSolver(const SparseMatrix& L, const Eigen::VectorXd& M, const SparseMatrix& G,
-                     const Eigen::VectorXd& areas, double mean_edge_length,
-                     const HeatGeodesicOptions& options = {});
+                     const Eigen::VectorXd& areas, double mean_edge_length, const HeatGeodesicOptions& options = {});
 
   // Distance from one source vertex to every vertex (#V). Vertices in other components: -1.
   Eigen::VectorXd distance(int64_t source) const;

@@ -20,9 +20,9 @@ Eigen::VectorXd hksTimes(const Eigen::VectorXd& eigenvalues, int count) {
     }
   }
   if (!(lambda_1 > 0.0)) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument,
-                        "HKS times need a nonzero eigenvalue; the basis has " +
-                            std::to_string(eigenvalues.size()) + " zero eigenvalues only");
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, "HKS times need a nonzero eigenvalue; the basis has " +
+                                                                 std::to_string(eigenvalues.size()) +
+                                                                 " zero eigenvalues only");
   }
   const double t_min = 4.0 * std::log(10.0) / lambda_max, t_max = 4.0 * std::log(10.0) / lambda_1;
   Eigen::VectorXd t(count);

@@ -4,8 +4,8 @@
 
 namespace meshattn::geometry {
 
-Eigen::VectorXd lumpedMass(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas,
-                           int64_t num_vertices, MassType type) {
+Eigen::VectorXd lumpedMass(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas, int64_t num_vertices,
+                           MassType type) {
   Eigen::VectorXd M = Eigen::VectorXd::Zero(num_vertices);
   for (int64_t f = 0; f < F.rows(); ++f) {
     const double A = areas[f];

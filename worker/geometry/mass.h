@@ -15,7 +15,7 @@ enum class MassType {
 };
 
 // F: #F x 3, l: #F x 3 edge lengths, areas: #F. Returns #V.
-Eigen::VectorXd lumpedMass(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas,
-                           int64_t num_vertices, MassType type = MassType::kBarycentric);
+Eigen::VectorXd lumpedMass(const Faces& F, const EdgeLengths& l, const Eigen::VectorXd& areas, int64_t num_vertices,
+                           MassType type = MassType::kBarycentric);
 
 }  // namespace meshattn::geometry

@@ -29,9 +29,9 @@ absl::StatusOr<MeshFormat> formatFromPath(std::string_view path);
 
 struct MeshReadOptions {
   MeshFormat format = MeshFormat::kAuto;  // kAuto: from the path's extension
-  bool weld = false;            // merge vertices at the same position (always done for STL)
-  double weld_tolerance = 0.0;  // relative to the bounding-box diagonal; 0 merges equal positions
-  bool drop_unreferenced = true;  // remove vertices that no face uses
+  bool weld = false;                      // merge vertices at the same position (always done for STL)
+  double weld_tolerance = 0.0;            // relative to the bounding-box diagonal; 0 merges equal positions
+  bool drop_unreferenced = true;          // remove vertices that no face uses
   MeshLimits limits;
   CheckPoint check_point;  // polled while parsing (cancellation, deadline); empty: none
 };
@@ -44,10 +44,10 @@ struct LoadedMesh {
   // For each vertex in the file, its index in `mesh`, or -1 if it was dropped (#V in the file).
   std::vector<int64_t> vertex_map;
   int64_t file_vertices = 0;
-  int64_t polygons_triangulated = 0;   // faces with more than 3 corners, split into fans
-  int64_t vertices_welded = 0;         // vertices merged into another
+  int64_t polygons_triangulated = 0;    // faces with more than 3 corners, split into fans
+  int64_t vertices_welded = 0;          // vertices merged into another
   int64_t faces_collapsed_by_weld = 0;  // faces that lost a corner by welding and were dropped
-  int64_t vertices_unreferenced = 0;   // vertices no face uses (dropped if drop_unreferenced)
+  int64_t vertices_unreferenced = 0;    // vertices no face uses (dropped if drop_unreferenced)
 };
 
 absl::StatusOr<LoadedMesh> readMesh(const std::string& path, const MeshReadOptions& options = {});
@@ -57,8 +57,7 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
 
 // Raw arrays: positions #V*3 (x0 y0 z0 x1 ...), triangles #F*3. Indices are checked here (out of
 // range or negative: INVALID_ARGUMENT naming the face); coordinates are checked by validation.
-absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions,
-                                          const std::vector<int64_t>& triangles,
+absl::StatusOr<LoadedMesh> meshFromArrays(const std::vector<double>& positions, const std::vector<int64_t>& triangles,
                                           const MeshReadOptions& options = {});
 
 // Applies welding and unreferenced-vertex removal to a soup whose indices are in range. Used by the
@@ -77,8 +76,7 @@ struct MeshWriteOptions {
   Eigen::MatrixX3d colors;
 };
 
-absl::Status writeMesh(const std::string& path, const SurfaceMesh& mesh,
-                       const MeshWriteOptions& options = {});
+absl::Status writeMesh(const std::string& path, const SurfaceMesh& mesh, const MeshWriteOptions& options = {});
 // The same into a string (used by clients that stream results).
 absl::StatusOr<std::string> writeMeshToString(const SurfaceMesh& mesh, const MeshWriteOptions& options);
 

@@ -51,8 +51,8 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
       const int32_t idx = mesh.F(f, k);
       if (idx < 0 || idx >= nv) {
         if (r.out_of_range_faces == 0) {
-          r.first_out_of_range = absl::StrCat("face ", f, " references vertex ", idx,
-                                              " but the mesh has ", nv, " vertices");
+          r.first_out_of_range =
+              absl::StrCat("face ", f, " references vertex ", idx, " but the mesh has ", nv, " vertices");
         }
         ++r.out_of_range_faces;
         note(r.out_of_range_face_list, f, options);
@@ -90,8 +90,8 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
   struct HalfEdge {
     int32_t lo, hi;
     int64_t face;
-    int8_t corner;   // corner of `face` at which the half-edge starts
-    bool forward;    // traversed lo -> hi
+    int8_t corner;  // corner of `face` at which the half-edge starts
+    bool forward;   // traversed lo -> hi
   };
   std::vector<HalfEdge> half;
   half.reserve(static_cast<size_t>(3 * nf));
@@ -217,16 +217,24 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
 
 std::string ValidationReport::summary() const {
   std::ostringstream s;
-  s << num_vertices << " vertices, " << num_faces << " faces, " << num_edges << " edges, "
-    << connected_components << " component(s), genus " << genus << ", area " << total_area;
-  if (non_finite_vertices) s << "; " << non_finite_vertices << " non-finite vertices (" << listed(non_finite_vertex_list, non_finite_vertices) << ")";
-  if (out_of_range_faces) s << "; " << out_of_range_faces << " faces with out-of-range indices (" << first_out_of_range << ")";
-  if (repeated_index_faces) s << "; " << repeated_index_faces << " faces with a repeated index (" << listed(repeated_index_face_list, repeated_index_faces) << ")";
-  if (zero_area_faces) s << "; " << zero_area_faces << " zero-area faces (" << listed(zero_area_face_list, zero_area_faces) << ")";
+  s << num_vertices << " vertices, " << num_faces << " faces, " << num_edges << " edges, " << connected_components
+    << " component(s), genus " << genus << ", area " << total_area;
+  if (non_finite_vertices)
+    s << "; " << non_finite_vertices << " non-finite vertices (" << listed(non_finite_vertex_list, non_finite_vertices)
+      << ")";
+  if (out_of_range_faces)
+    s << "; " << out_of_range_faces << " faces with out-of-range indices (" << first_out_of_range << ")";
+  if (repeated_index_faces)
+    s << "; " << repeated_index_faces << " faces with a repeated index ("
+      << listed(repeated_index_face_list, repeated_index_faces) << ")";
+  if (zero_area_faces)
+    s << "; " << zero_area_faces << " zero-area faces (" << listed(zero_area_face_list, zero_area_faces) << ")";
   if (needle_faces) s << "; " << needle_faces << " needle faces (" << listed(needle_face_list, needle_faces) << ")";
   if (boundary_edges) s << "; " << boundary_edges << " boundary edges in " << boundary_loops << " loop(s)";
   if (non_manifold_edges) s << "; " << non_manifold_edges << " non-manifold edges";
-  if (non_manifold_vertices) s << "; " << non_manifold_vertices << " non-manifold vertices (" << listed(non_manifold_vertex_list, non_manifold_vertices) << ")";
+  if (non_manifold_vertices)
+    s << "; " << non_manifold_vertices << " non-manifold vertices ("
+      << listed(non_manifold_vertex_list, non_manifold_vertices) << ")";
   if (inconsistently_oriented_edges) s << "; " << inconsistently_oriented_edges << " inconsistently oriented edges";
   if (duplicate_faces) s << "; " << duplicate_faces << " duplicate faces";
   if (unreferenced_vertices) s << "; " << unreferenced_vertices << " unreferenced vertices";
@@ -242,21 +250,18 @@ absl::Status checkForOperators(const ValidationReport& r, OperatorMode mode) {
                                                    " such vertices)"));
   }
   if (r.out_of_range_faces) {
-    return absl::InvalidArgumentError(absl::StrCat(r.first_out_of_range, " (", r.out_of_range_faces,
-                                                   " such faces)"));
+    return absl::InvalidArgumentError(absl::StrCat(r.first_out_of_range, " (", r.out_of_range_faces, " such faces)"));
   }
   if (r.repeated_index_faces && mode == OperatorMode::kStrict) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "face ", r.repeated_index_face_list[0], " repeats a vertex index (", r.repeated_index_faces,
-        " such faces); robust mode drops them"));
+    return absl::InvalidArgumentError(absl::StrCat("face ", r.repeated_index_face_list[0], " repeats a vertex index (",
+                                                   r.repeated_index_faces, " such faces); robust mode drops them"));
   }
   if (r.repeated_index_faces == r.num_faces) {
     return absl::InvalidArgumentError("every face repeats a vertex index: no triangle is left");
   }
   if (r.zero_area_faces && mode == OperatorMode::kStrict) {
     return absl::InvalidArgumentError(absl::StrCat("face ", r.zero_area_face_list[0], " has zero area (",
-                                                   r.zero_area_faces,
-                                                   " such faces); robust mode mollifies them"));
+                                                   r.zero_area_faces, " such faces); robust mode mollifies them"));
   }
   return absl::OkStatus();
 }

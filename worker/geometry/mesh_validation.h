@@ -34,7 +34,7 @@ struct ValidationReport {
   std::vector<int64_t> non_finite_vertex_list;
   int64_t out_of_range_faces = 0;  // faces with an index < 0 or >= #V
   std::vector<int64_t> out_of_range_face_list;
-  std::string first_out_of_range;  // "face 1203 references vertex 99999 but the mesh has 5000 vertices"
+  std::string first_out_of_range;    // "face 1203 references vertex 99999 but the mesh has 5000 vertices"
   int64_t repeated_index_faces = 0;  // faces like (4, 4, 7)
   std::vector<int64_t> repeated_index_face_list;
 
@@ -53,7 +53,7 @@ struct ValidationReport {
   int64_t non_manifold_vertices = 0;  // vertices whose faces form more than one fan
   std::vector<int64_t> non_manifold_vertex_list;
   int64_t inconsistently_oriented_edges = 0;  // interior edges traversed twice in one direction
-  int64_t duplicate_faces = 0;               // same vertex set as an earlier face
+  int64_t duplicate_faces = 0;                // same vertex set as an earlier face
   int64_t unreferenced_vertices = 0;
   int64_t connected_components = 0;  // of the faces (unreferenced vertices not counted)
   int64_t euler_characteristic = 0;  // V - E + F over referenced vertices
@@ -67,9 +67,7 @@ struct ValidationReport {
   bool isOriented() const { return inconsistently_oriented_edges == 0; }
   bool isClosed() const { return boundary_edges == 0; }
   // Usable at all: finite coordinates, indices in range, at least one face.
-  bool isUsable() const {
-    return num_faces > 0 && non_finite_vertices == 0 && out_of_range_faces == 0;
-  }
+  bool isUsable() const { return num_faces > 0 && non_finite_vertices == 0 && out_of_range_faces == 0; }
   // One line per finding, for logs and CLIs.
   std::string summary() const;
 };

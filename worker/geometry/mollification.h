@@ -15,7 +15,7 @@ struct MollificationOptions {
 };
 
 struct MollifiedLengths {
-  EdgeLengths lengths;  // #F x 3
+  EdgeLengths lengths;   // #F x 3
   double epsilon = 0.0;  // what was added to every length (0 when the mesh needed nothing)
 };
 

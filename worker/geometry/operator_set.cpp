@@ -12,9 +12,7 @@ namespace meshattn::geometry {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double secondsSince(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
+double secondsSince(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
 
 int64_t sparseBytes(const SparseMatrix& A) {
   return static_cast<int64_t>(A.nonZeros()) * (sizeof(double) + sizeof(int)) +
@@ -26,8 +24,8 @@ Faces usableFaces(const SurfaceMesh& mesh, OperatorMode mode) {
   const int64_t nv = mesh.numVertices();
   for (int64_t v = 0; v < nv; ++v) {
     if (!mesh.V.row(v).allFinite()) {
-      throw GeometryError(GeometryErrorKind::kInvalidMesh, "vertex " + std::to_string(v) +
-                                                               " has a non-finite coordinate");
+      throw GeometryError(GeometryErrorKind::kInvalidMesh,
+                          "vertex " + std::to_string(v) + " has a non-finite coordinate");
     }
   }
   std::vector<int64_t> keep;
@@ -36,9 +34,9 @@ Faces usableFaces(const SurfaceMesh& mesh, OperatorMode mode) {
     for (int c = 0; c < 3; ++c) {
       const int32_t idx = mesh.F(f, c);
       if (idx < 0 || idx >= nv) {
-        throw GeometryError(GeometryErrorKind::kInvalidMesh,
-                            "face " + std::to_string(f) + " references vertex " + std::to_string(idx) +
-                                " but the mesh has " + std::to_string(nv) + " vertices");
+        throw GeometryError(GeometryErrorKind::kInvalidMesh, "face " + std::to_string(f) + " references vertex " +
+                                                                 std::to_string(idx) + " but the mesh has " +
+                                                                 std::to_string(nv) + " vertices");
       }
     }
     const bool repeated = mesh.F(f, 0) == mesh.F(f, 1) || mesh.F(f, 1) == mesh.F(f, 2) || mesh.F(f, 0) == mesh.F(f, 2);

@@ -28,7 +28,7 @@ struct OperatorOptions {
   NormalWeighting normals = NormalWeighting::kUniform;
   bool vertex_operators = true;  // normals, tangent frames and vertex gradients (DiffusionNet)
   VertexGradientOptions vertex_gradient;
-  EigenbasisOptions eigen;       // eigen.k = 0 skips the eigenpairs
+  EigenbasisOptions eigen;  // eigen.k = 0 skips the eigenpairs
 };
 
 // The peak memory computeOperators needs for a mesh of `vertices` and `faces` with `options`,
@@ -40,7 +40,7 @@ int64_t estimateOperatorPeakBytes(int64_t vertices, int64_t faces, const Operato
 
 // Seconds spent per stage.
 struct OperatorTimings {
-  double laplacian = 0;         // edge lengths, mollification, cotangents, L
+  double laplacian = 0;  // edge lengths, mollification, cotangents, L
   double mass = 0;
   double face_gradient = 0;
   double frames_gradients = 0;  // normals, frames, vertex gradients
@@ -53,13 +53,13 @@ struct OperatorSet {
   Faces faces;               // #F x 3: the faces the operators were built on (robust mode may drop some)
   EdgeLengths edge_lengths;  // #F x 3 (mollified in robust mode)
   double mollification_epsilon = 0.0;
-  Eigen::VectorXd face_areas;  // #F
-  SparseMatrix L;              // #V x #V cotan Laplacian (PSD)
-  Eigen::VectorXd M;           // #V lumped mass
-  SparseMatrix G;              // 2#F x #V intrinsic face gradient
-  TangentFrames frames;        // #V x 3 each (empty if !vertex_operators)
+  Eigen::VectorXd face_areas;      // #F
+  SparseMatrix L;                  // #V x #V cotan Laplacian (PSD)
+  Eigen::VectorXd M;               // #V lumped mass
+  SparseMatrix G;                  // 2#F x #V intrinsic face gradient
+  TangentFrames frames;            // #V x 3 each (empty if !vertex_operators)
   VertexGradient vertex_gradient;  // #V x #V each (empty if !vertex_operators)
-  Eigenbasis eigenbasis;       // k pairs (empty if eigen.k == 0)
+  Eigenbasis eigenbasis;           // k pairs (empty if eigen.k == 0)
   OperatorTimings timings;
 
   double meanEdgeLength() const { return edge_lengths.size() ? edge_lengths.mean() : 0.0; }

@@ -65,8 +65,10 @@ void PoissonSolver::removeMassMean(Eigen::MatrixXd& X) const {
   Eigen::MatrixXd sums = Eigen::MatrixXd::Zero(num_components_, X.cols());
   for (int64_t v = 0; v < X.rows(); ++v) sums.row(component_[v]) += mass_[v] * X.row(v);
   for (int c = 0; c < num_components_; ++c) {
-    if (component_mass_[c] > 0.0) sums.row(c) /= component_mass_[c];
-    else sums.row(c).setZero();
+    if (component_mass_[c] > 0.0)
+      sums.row(c) /= component_mass_[c];
+    else
+      sums.row(c).setZero();
   }
   for (int64_t v = 0; v < X.rows(); ++v) X.row(v) -= sums.row(component_[v]);
 }
@@ -93,9 +95,8 @@ Eigen::MatrixXd PoissonSolver::pinnedSolve(const Eigen::MatrixXd& B) const {
 
 Eigen::MatrixXd PoissonSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
   if (B.rows() != size()) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "Poisson right-hand side has " +
-                                                                 std::to_string(B.rows()) + " rows for " +
-                                                                 std::to_string(size()) + " vertices");
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, "Poisson right-hand side has " + std::to_string(B.rows()) +
+                                                                 " rows for " + std::to_string(size()) + " vertices");
   }
   Eigen::MatrixXd b = B;
   removeUniformMean(b);

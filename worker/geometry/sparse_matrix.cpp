@@ -11,9 +11,9 @@ void requireFinite(const SparseMatrix& A, const char* what) {
   for (int k = 0; k < A.outerSize(); ++k) {
     for (SparseMatrix::InnerIterator it(A, k); it; ++it) {
       if (!std::isfinite(it.value())) {
-        throw GeometryError(GeometryErrorKind::kNonFinite,
-                            std::string(what) + " has a non-finite entry at (" + std::to_string(it.row()) +
-                                ", " + std::to_string(it.col()) + ")");
+        throw GeometryError(GeometryErrorKind::kNonFinite, std::string(what) + " has a non-finite entry at (" +
+                                                               std::to_string(it.row()) + ", " +
+                                                               std::to_string(it.col()) + ")");
       }
     }
   }

@@ -177,7 +177,7 @@ Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const
   if (p == 0 || b == 0) return C;
   const int64_t vector_rows = n - n % kLanes;
   const int threads = threadsFor(static_cast<double>(n) * p * b);
-  std::vector<std::vector<double>> parts(threads);  // per thread: p x b lane groups
+  std::vector<std::vector<double>> parts(threads);                                 // per thread: p x b lane groups
   for (auto& part : parts) part.assign(static_cast<size_t>(p * b * kLanes), 0.0);  // outside the region: may throw
 #pragma omp parallel num_threads(threads)
   {

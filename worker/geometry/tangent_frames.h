@@ -11,7 +11,7 @@
 namespace meshattn::geometry {
 
 struct TangentFrames {
-  Eigen::MatrixX3d normal;  // #V x 3
+  Eigen::MatrixX3d normal;   // #V x 3
   Eigen::MatrixX3d basis_x;  // #V x 3
   Eigen::MatrixX3d basis_y;  // #V x 3
 };

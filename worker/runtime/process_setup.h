@@ -1,5 +1,6 @@
 // Process-wide setup that every meshattn executable does once, first thing in main():
-// - one thread budget for OpenMP (its pool is started here), and so for OpenBLAS (OpenMP build) and CHOLMOD, which read it;
+// - one thread budget for OpenMP (its pool is started here), and so for OpenBLAS (OpenMP build) and CHOLMOD, which read
+// it;
 //   LibTorch's intra-op threads take the same budget;
 // - glibc malloc tuning: large blocks come from the heap and stay there when freed, so the
 //   eigensolver's and the networks' #V x b temporaries do not page-fault on every allocation (a

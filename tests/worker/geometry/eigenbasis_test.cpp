@@ -60,7 +60,8 @@ TEST(Eigenbasis, LanczosMatchesDenseSolverAndIsMOrthonormal) {
   const Eigen::MatrixXd& phi = lanczos.eigenbasis.vectors;
   const Eigen::MatrixXd gram = phi.transpose() * lanczos.M.asDiagonal() * phi;
   EXPECT_LT((gram - Eigen::MatrixXd::Identity(64, 64)).cwiseAbs().maxCoeff(), 1e-8);
-  const Eigen::MatrixXd residual = lanczos.L * phi - lanczos.M.asDiagonal() * phi * lanczos.eigenbasis.values.asDiagonal();
+  const Eigen::MatrixXd residual =
+      lanczos.L * phi - lanczos.M.asDiagonal() * phi * lanczos.eigenbasis.values.asDiagonal();
   EXPECT_LT(residual.cwiseAbs().maxCoeff(), 1e-6 * lanczos.eigenbasis.values.maxCoeff());
 }
 

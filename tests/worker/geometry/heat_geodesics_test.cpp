@@ -1,4 +1,3 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/heat_geodesics.h"
 
 #include <gtest/gtest.h>
@@ -6,6 +5,7 @@
 #include <cmath>
 
 #include "tests/test_meshes.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
 

@@ -1,4 +1,3 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/heat_kernel_signature.h"
 
 #include <gtest/gtest.h>
@@ -6,6 +5,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
 

@@ -1,4 +1,3 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/laplacian.h"
 
 #include <gtest/gtest.h>
@@ -7,6 +6,7 @@
 
 #include "tests/test_meshes.h"
 #include "worker/geometry/face_gradient.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
 
@@ -69,8 +69,7 @@ TEST(Laplacian, ZeroAreaFaceIsNamedInStrictMode) {
     FAIL() << "expected a GeometryError";
   } catch (const GeometryError& e) {
     EXPECT_EQ(e.kind(), GeometryErrorKind::kDegenerate);
-    EXPECT_EQ(std::string(e.what()),
-              "face 1 has zero area, so its cotangent weights are undefined; use robust mode");
+    EXPECT_EQ(std::string(e.what()), "face 1 has zero area, so its cotangent weights are undefined; use robust mode");
   }
 }
 

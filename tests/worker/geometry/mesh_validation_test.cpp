@@ -34,8 +34,8 @@ TEST(MeshValidation, TopologyOfCommittedMeshes) {
     EXPECT_EQ(r.unreferenced_vertices, 0);
   }
   const auto& m = testing::testMeshes();
-  EXPECT_EQ(validateMesh(m[0].mesh).genus, 1);                 // torus
-  EXPECT_EQ(validateMesh(m[1].mesh).boundary_loops, 1);        // disk
+  EXPECT_EQ(validateMesh(m[0].mesh).genus, 1);           // torus
+  EXPECT_EQ(validateMesh(m[1].mesh).boundary_loops, 1);  // disk
   EXPECT_EQ(validateMesh(m[1].mesh).genus, 0);
   EXPECT_EQ(validateMesh(m[2].mesh).connected_components, 2);  // two octahedra
   EXPECT_EQ(validateMesh(m[2].mesh).genus, 0);
@@ -74,8 +74,8 @@ TEST(MeshValidation, OutOfRangeIndexIsNamed) {
 
 TEST(MeshValidation, RepeatedIndexAndZeroAreaAndNeedle) {
   // 0-1-2 good; 0-1-3 zero area (3 on the segment 0-1); 0-2-2 repeated; 1-4-2 needle.
-  const SurfaceMesh m = make({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {0.5, 0, 0}, {1, 1e-5, 0}},
-                             {{0, 1, 2}, {0, 1, 3}, {0, 2, 2}, {1, 4, 2}});
+  const SurfaceMesh m =
+      make({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {0.5, 0, 0}, {1, 1e-5, 0}}, {{0, 1, 2}, {0, 1, 3}, {0, 2, 2}, {1, 4, 2}});
   const ValidationReport r = validateMesh(m);
   EXPECT_EQ(r.repeated_index_faces, 1);
   EXPECT_EQ(r.repeated_index_face_list, std::vector<int64_t>{2});
@@ -93,8 +93,8 @@ TEST(MeshValidation, RepeatedIndexAndZeroAreaAndNeedle) {
 
 TEST(MeshValidation, NonManifoldEdgeAndVertex) {
   // Three triangles on edge 0-1 (a "book"), and a bow-tie at vertex 5.
-  const SurfaceMesh book = make({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}},
-                                {{0, 1, 2}, {1, 0, 3}, {0, 1, 4}});
+  const SurfaceMesh book =
+      make({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}}, {{0, 1, 2}, {1, 0, 3}, {0, 1, 4}});
   ValidationReport r = validateMesh(book);
   EXPECT_EQ(r.non_manifold_edges, 1);
   ASSERT_EQ(r.non_manifold_edge_list.size(), 1u);
@@ -102,8 +102,8 @@ TEST(MeshValidation, NonManifoldEdgeAndVertex) {
   EXPECT_FALSE(r.isManifold());
   EXPECT_EQ(r.genus, -1);
 
-  const SurfaceMesh bowtie = make({{-1, -1, 0}, {-1, 1, 0}, {1, -1, 0}, {1, 1, 0}, {0, 2, 0}, {0, 0, 0}},
-                                  {{0, 5, 1}, {2, 3, 5}});
+  const SurfaceMesh bowtie =
+      make({{-1, -1, 0}, {-1, 1, 0}, {1, -1, 0}, {1, 1, 0}, {0, 2, 0}, {0, 0, 0}}, {{0, 5, 1}, {2, 3, 5}});
   r = validateMesh(bowtie);
   EXPECT_EQ(r.non_manifold_edges, 0);
   EXPECT_EQ(r.non_manifold_vertices, 1);

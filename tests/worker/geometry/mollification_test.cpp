@@ -1,10 +1,10 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/mollification.h"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
 
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/laplacian.h"
 #include "worker/geometry/operator_set.h"
 

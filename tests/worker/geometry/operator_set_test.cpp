@@ -72,7 +72,8 @@ TEST(OperatorSet, ProgressIsReportedPerStage) {
   OperatorOptions o;
   o.eigen.k = 8;
   computeOperators(icosphere(2), o, p);
-  const std::vector<std::string> expected = {"laplacian", "mass", "face_gradient", "frames_gradients", "eigenpairs", "done"};
+  const std::vector<std::string> expected = {"laplacian",        "mass",       "face_gradient",
+                                             "frames_gradients", "eigenpairs", "done"};
   EXPECT_EQ(stages, expected);
 }
 

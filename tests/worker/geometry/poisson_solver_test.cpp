@@ -1,9 +1,9 @@
-#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/poisson_solver.h"
 
 #include <gtest/gtest.h>
 
 #include "tests/test_meshes.h"
+#include "worker/geometry/geometry_error.h"
 #include "worker/geometry/operator_set.h"
 
 namespace meshattn::geometry {

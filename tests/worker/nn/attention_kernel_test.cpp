@@ -1,7 +1,7 @@
 #include "worker/nn/attention_kernel.h"
 
-#include <gtest/gtest.h>
 #include <ATen/Parallel.h>
+#include <gtest/gtest.h>
 #include <torch/torch.h>
 
 namespace meshattn::nn {
@@ -21,11 +21,12 @@ TEST(AttentionKernel, RunsOnTwoThreads) { EXPECT_EQ(at::get_num_threads(), 2); }
 
 TEST(AttentionKernel, ChunkedEqualsDenseWhenTilesDoNotDivide) {
   torch::manual_seed(1);
-  const auto q = torch::randn({2, 50, 5}, f64()), k = torch::randn({2, 61, 5}, f64()), v = torch::randn({2, 61, 3}, f64());
+  const auto q = torch::randn({2, 50, 5}, f64()), k = torch::randn({2, 61, 5}, f64()),
+             v = torch::randn({2, 61, 3}, f64());
   const auto bias = torch::randn({61}, f64());
   const auto dense = denseAttention(q, k, v, bias, 0.4);
-  for (const AttentionTiles tiles : {AttentionTiles{7, 13}, AttentionTiles{50, 61}, AttentionTiles{1, 1},
-                                     AttentionTiles{1024, 4096}}) {
+  for (const AttentionTiles tiles :
+       {AttentionTiles{7, 13}, AttentionTiles{50, 61}, AttentionTiles{1, 1}, AttentionTiles{1024, 4096}}) {
     const auto chunked = chunkedAttention(q, k, v, bias, 0.4, tiles);
     EXPECT_LT((chunked - dense).abs().max().item<double>(), 1e-10) << tiles.query << "x" << tiles.key;
   }
@@ -52,7 +53,8 @@ TEST(AttentionKernel, MassWeightingIsAQuadrature) {
   // Splitting a key into two copies that share its mass leaves mass-weighted attention unchanged;
   // plain softmax attention counts the key twice.
   torch::manual_seed(3);
-  const auto q = torch::randn({1, 10, 4}, f64()), k = torch::randn({1, 6, 4}, f64()), v = torch::randn({1, 6, 2}, f64());
+  const auto q = torch::randn({1, 10, 4}, f64()), k = torch::randn({1, 6, 4}, f64()),
+             v = torch::randn({1, 6, 2}, f64());
   const auto mass = torch::rand({6}, f64()) + 0.1;
   const auto k2 = torch::cat({k, k.narrow(1, 0, 1)}, 1), v2 = torch::cat({v, v.narrow(1, 0, 1)}, 1);
   auto mass2 = torch::cat({mass, mass.narrow(0, 0, 1)});
@@ -61,7 +63,9 @@ TEST(AttentionKernel, MassWeightingIsAQuadrature) {
   const auto a = chunkedAttention(q, k, v, massBias(mass), 0.5), b = chunkedAttention(q, k2, v2, massBias(mass2), 0.5);
   EXPECT_LT((a - b).abs().max().item<double>(), 1e-7);  // 1e-8 in the bias is the only difference
   const auto zeros6 = torch::zeros({6}, f64()), zeros7 = torch::zeros({7}, f64());
-  EXPECT_GT((chunkedAttention(q, k, v, zeros6, 0.5) - chunkedAttention(q, k2, v2, zeros7, 0.5)).abs().max().item<double>(), 1e-3);
+  EXPECT_GT(
+      (chunkedAttention(q, k, v, zeros6, 0.5) - chunkedAttention(q, k2, v2, zeros7, 0.5)).abs().max().item<double>(),
+      1e-3);
 }
 
 TEST(AttentionKernel, Float32AndLargeScoresStayFinite) {
