@@ -134,3 +134,8 @@ set_tests_properties(train_cli_config_error_test PROPERTIES LABELS data PASS_REG
 add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model no-such-model --models
   ${CMAKE_SOURCE_DIR}/models)
 set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "no-such-model")
+
+# The tree's formatting rules (scripts/check-format: clang-format for C++ and protobuf, the CMake
+# style).
+add_test(NAME format_check COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-format)
+set_tests_properties(format_check PROPERTIES LABELS style TIMEOUT 300)
