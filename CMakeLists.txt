@@ -86,14 +86,16 @@ target_link_libraries(meshattn_geometry
 meshattn_target_warnings(meshattn_geometry)
 
 # --- runtime: process-wide thread budget and allocator setup -------------------------------
-add_library(meshattn_runtime worker/runtime/process_setup.cpp worker/runtime/memory_limit.cpp)
+add_library(meshattn_runtime worker/runtime/process_setup.cpp worker/runtime/memory_limit.cpp
+  worker/runtime/status_details.cpp)
 target_include_directories(meshattn_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(meshattn_runtime PUBLIC OpenMP::OpenMP_CXX)
+target_link_libraries(meshattn_runtime PUBLIC OpenMP::OpenMP_CXX absl::status absl::strings)
 meshattn_target_warnings(meshattn_runtime)
 
 # --- operator cache: content hash, memory LRU over an on-disk store --------------------------
 add_library(meshattn_cache
   worker/cache/content_hash.cpp
+  worker/cache/checksummed_file.cpp
   worker/cache/operator_serialization.cpp
   worker/cache/operator_cache.cpp
 )
@@ -118,8 +120,9 @@ add_library(meshattn_nn
 )
 target_include_directories(meshattn_nn PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(meshattn_nn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
-target_link_libraries(meshattn_nn PUBLIC meshattn_geometry ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json PRIVATE
-  DNNL::dnnl)
+target_link_libraries(meshattn_nn PUBLIC meshattn_geometry meshattn_cache ${TORCH_LIBRARIES}
+  nlohmann_json::nlohmann_json
+  PRIVATE DNNL::dnnl)
 meshattn_target_warnings(meshattn_nn)
 
 # --- proto: the gRPC API (proto/meshattn/v1) and the standard error details ------------------
@@ -139,7 +142,7 @@ add_library(meshattn_worker
 target_link_libraries(meshattn_worker PUBLIC meshattn_nn meshattn_cache meshattn_runtime Threads::Threads)
 meshattn_target_warnings(meshattn_worker)
 
-# --- train: skinned characters (GLB, IQM), LBS posing; later datasets and the trainer ----------
+# --- train: skinned characters (GLB, IQM), LBS posing, the datasets ----------------------------
 add_library(meshattn_data
   train/skinned_character.cpp
   train/skinning_weights.cpp
@@ -148,7 +151,7 @@ add_library(meshattn_data
   train/retriangulation.cpp
   train/shape_variation.cpp
   train/instance_sampling.cpp
-  train/dataset_file.cpp
+  train/signal_targets.cpp
   train/signals_dataset.cpp
   train/deform_dataset.cpp
   train/hks_dataset.cpp
@@ -164,7 +167,6 @@ meshattn_target_warnings(meshattn_data)
 
 # --- server: the service without gRPC (store, uploads, admission, metrics) and its gRPC layer --
 add_library(meshattn_service
-  server/status_details.cpp
   server/mesh_store.cpp
   server/upload_session.cpp
   server/upload_budget.cpp
@@ -188,7 +190,7 @@ add_library(meshattn_server
 )
 target_link_libraries(meshattn_server
   PUBLIC meshattn_service meshattn_proto gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::core
-  PRIVATE OpenSSL::Crypto)
+  PRIVATE OpenSSL::Crypto meshattn_command_line meshattn_runtime)
 meshattn_target_warnings(meshattn_server)
 
 # --- training: examples, losses, the trainer and evaluation (LibTorch) ------------------------
@@ -199,20 +201,25 @@ add_library(meshattn_training
   train/trainer.cpp
   train/model_evaluation.cpp
   train/results_table.cpp
+  train/training_record.cpp
+  train/training_run.cpp
+  train/evaluation_protocols.cpp
 )
 target_link_libraries(meshattn_training PUBLIC meshattn_data meshattn_worker)
 meshattn_target_warnings(meshattn_training)
 
 add_executable(meshattn-train tools/meshattn_train_main.cpp)
-target_link_libraries(meshattn-train PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar)
+target_link_libraries(meshattn-train PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar
+  meshattn_command_line)
 meshattn_target_warnings(meshattn-train)
 
 add_executable(meshattn-eval tools/meshattn_eval_main.cpp)
-target_link_libraries(meshattn-eval PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar)
+target_link_libraries(meshattn-eval PRIVATE meshattn_training meshattn_runtime meshattn_progress_bar
+  meshattn_command_line)
 meshattn_target_warnings(meshattn-eval)
 
 add_executable(meshattn-model tools/meshattn_model_main.cpp)
-target_link_libraries(meshattn-model PRIVATE meshattn_worker)
+target_link_libraries(meshattn-model PRIVATE meshattn_worker meshattn_command_line)
 meshattn_target_warnings(meshattn-model)
 
 # --- client: the C++ client library (proto + gRPC only) and the meshattn CLI -----------------
@@ -225,13 +232,19 @@ add_library(meshattn_progress_bar tools/progress_bar.cpp)
 target_include_directories(meshattn_progress_bar PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 meshattn_target_warnings(meshattn_progress_bar)
 
+# The argument parser of every executable (tools/command_line.h).
+add_library(meshattn_command_line tools/command_line.cpp)
+target_include_directories(meshattn_command_line PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(meshattn_command_line PUBLIC absl::status absl::strings)
+meshattn_target_warnings(meshattn_command_line)
+
 add_executable(meshattn client/cli/meshattn_main.cpp client/cli/colormap.cpp)
 target_link_libraries(meshattn PRIVATE meshattn_client meshattn_geometry meshattn_progress_bar
-  nlohmann_json::nlohmann_json)
+  meshattn_command_line nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn)
 
 add_executable(meshattn-load bench/meshattn_load_main.cpp)
-target_link_libraries(meshattn-load PRIVATE meshattn_client nlohmann_json::nlohmann_json)
+target_link_libraries(meshattn-load PRIVATE meshattn_client meshattn_command_line nlohmann_json::nlohmann_json)
 meshattn_target_warnings(meshattn-load)
 
 add_executable(meshattn-server server/main.cpp)
@@ -242,11 +255,12 @@ meshattn_target_warnings(meshattn-server)
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp
   bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp
   bench/diffusionnet_reference.cpp)
-target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn)
+target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn meshattn_command_line)
 meshattn_target_warnings(meshattn-bench)
 
 add_executable(meshattn-operators tools/meshattn_operators_main.cpp)
-target_link_libraries(meshattn-operators PRIVATE meshattn_cache meshattn_runtime meshattn_progress_bar)
+target_link_libraries(meshattn-operators PRIVATE meshattn_cache meshattn_runtime meshattn_progress_bar
+  meshattn_command_line)
 meshattn_target_warnings(meshattn-operators)
 
 # --- tests -------------------------------------------------------------------------------

@@ -32,28 +32,12 @@ double mmGflops(int64_t channels) {
 
 }  // namespace
 
-int runAttentionBenchmark(const std::vector<std::string>& args) {
-  std::vector<int64_t> sizes;
-  int64_t channels = 126, heads = 1, dense_below = 8192;
-  bool json = false;
-  for (size_t i = 0; i < args.size(); ++i) {
-    if (args[i] == "--vertices") {
-      while (i + 1 < args.size() && args[i + 1][0] != '-') sizes.push_back(std::stoll(args[++i]));
-    } else if (args[i] == "--channels" && i + 1 < args.size()) {
-      channels = std::stoll(args[++i]);
-    } else if (args[i] == "--heads" && i + 1 < args.size()) {
-      heads = std::stoll(args[++i]);
-    } else if (args[i] == "--dense-below" && i + 1 < args.size()) {
-      dense_below = std::stoll(args[++i]);
-    } else if (args[i] == "--json") {
-      json = true;
-    } else {
-      std::cerr << "meshattn-bench attention: unknown argument " << args[i] << "\n";
-      return 2;
-    }
-  }
-  if (sizes.empty() || channels % heads != 0) {
-    std::cerr << "usage: meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]\n";
+int runAttentionBenchmark(const BenchOptions& options) {
+  std::vector<int64_t> sizes = options.vertices;
+  const int64_t channels = options.channels, heads = options.heads, dense_below = options.dense_below;
+  const bool json = options.json;
+  if (sizes.empty() || heads < 1 || channels < 1 || channels % heads != 0) {
+    std::cerr << "meshattn-bench attention: needs --vertices N..., and --channels a positive multiple of --heads\n";
     return 2;
   }
   const double mm = mmGflops(channels / heads);

@@ -3,11 +3,10 @@
 // count in the same process (and the dense formula for small N).
 #pragma once
 
-#include <string>
-#include <vector>
+#include "bench/bench_options.h"
 
 namespace meshattn::bench {
 
-int runAttentionBenchmark(const std::vector<std::string>& args);
+int runAttentionBenchmark(const BenchOptions& options);
 
 }  // namespace meshattn::bench

@@ -1,31 +1,53 @@
 // meshattn-bench: performance benchmarks that print JSON, one line per case.
-//   meshattn-bench operators MESH... [--k 128] [--json]
-//   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--json]
-//   meshattn-bench models --mesh MESH... [--json]
-
+//   meshattn-bench operators MESH... [--k 128] [--block B] [--json]
+//   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--dense-below N] [--json]
+//   meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--json]
+// Values after the first of --vertices or --mesh are taken as more of them.
 #include <ATen/Parallel.h>
 
 #include <iostream>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "absl/strings/numbers.h"
 #include "bench/attention_benchmark.h"
 #include "bench/models_benchmark.h"
 #include "bench/operators_benchmark.h"
+#include "tools/command_line.h"
 #include "worker/runtime/process_setup.h"
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    std::cerr << "usage: meshattn-bench operators MESH... [--k 128] [--json]\n";
-    return 2;
+  using namespace meshattn;
+  bench::BenchOptions o;
+  std::vector<std::string> vertices;
+  tools::CommandLine cl("meshattn-bench", "operators|attention|models [options] [MESH... | N...]",
+                        "Performance benchmarks with references measured in the same run.");
+  cl.repeated("mesh", &o.meshes, "models: a mesh file or icosphere:S");
+  cl.repeated("vertices", &vertices, "attention: a problem size");
+  cl.option("k", &o.k, "operators: eigenpairs");
+  cl.option("block", &o.block, "operators: Lanczos block width (0: the solver's default)");
+  cl.option("channels", &o.channels, "attention: channels of all heads");
+  cl.option("heads", &o.heads, "attention: heads");
+  cl.option("dense-below", &o.dense_below, "attention: check against the dense formula below this size");
+  cl.option("sa-max-vertices", &o.sa_max_vertices, "models: skip SA above this many vertices");
+  cl.flag("json", &o.json, "print JSON lines");
+  if (std::optional<int> exit = cl.parseOrExit(argc, argv)) return *exit;
+  std::vector<std::string> rest = cl.positional();
+  const std::string command = rest.empty() ? "" : rest.front();
+  if (!rest.empty()) rest.erase(rest.begin());
+  vertices.insert(vertices.end(), rest.begin(), rest.end());
+  for (const std::string& v : command == "attention" ? vertices : std::vector<std::string>{}) {
+    if (!absl::SimpleAtoi(v, &o.vertices.emplace_back())) {
+      std::cerr << "meshattn-bench: --vertices: \"" << v << "\" is not an integer\n";
+      return 2;
+    }
   }
-  const int threads = meshattn::runtime::configureProcess();
-  at::set_num_threads(threads);  // LibTorch takes the same budget
-  const std::string command = argv[1];
-  const std::vector<std::string> args(argv + 2, argv + argc);
-  if (command == "operators") return meshattn::bench::runOperatorsBenchmark(args);
-  if (command == "attention") return meshattn::bench::runAttentionBenchmark(args);
-  if (command == "models") return meshattn::bench::runModelsBenchmark(args);
-  std::cerr << "meshattn-bench: unknown benchmark '" << command << "' (operators, attention, models)\n";
+  if (command != "attention") o.meshes.insert(o.meshes.end(), rest.begin(), rest.end());
+  at::set_num_threads(runtime::configureProcess());  // LibTorch takes the same budget
+  if (command == "operators") return bench::runOperatorsBenchmark(o);
+  if (command == "attention") return bench::runAttentionBenchmark(o);
+  if (command == "models") return bench::runModelsBenchmark(o);
+  std::cerr << "meshattn-bench: unknown benchmark \"" << command << "\" (operators, attention, models)\n" << cl.usage();
   return 2;
 }

@@ -17,6 +17,7 @@
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <string>
 #include <thread>
@@ -26,6 +27,7 @@
 #include "absl/strings/str_split.h"
 #include "bench/stopwatch.h"
 #include "client/meshattn_client.h"
+#include "tools/command_line.h"
 
 namespace {
 
@@ -56,42 +58,136 @@ bool loopback(const std::string& target) {
   return false;
 }
 
-int usage() {
-  std::cerr << "usage: meshattn-load --server 127.0.0.1:PORT --mesh FILE [--mesh FILE ...] [--clients 1,2,4,8,16]\n"
-               "                     [--requests 200] [--seconds 30] [--mix describe,deform,correspond] [--token T]\n";
-  return 2;
+// The uploaded meshes (operators warm, so requests are cache hits) and the default deform model's
+// pose length (0 unless the mix deforms).
+struct Prepared {
+  std::vector<std::string> ids;
+  int pose_length = 0;
+};
+
+absl::StatusOr<Prepared> prepare(const Options& o, client::Client& setup) {
+  Prepared p;
+  for (const std::string& m : o.meshes) {
+    absl::StatusOr<v1::UploadMeshResponse> up = setup.uploadFile(m);
+    if (!up.ok()) return absl::Status(up.status().code(), "upload " + m + ": " + std::string(up.status().message()));
+    p.ids.push_back(up->mesh().mesh_id());
+    v1::ComputeOperatorsRequest r;
+    r.set_mesh_id(p.ids.back());
+    if (absl::Status s = setup.computeOperators(r).status(); !s.ok()) {
+      return absl::Status(s.code(), "operators " + m + ": " + std::string(s.message()));
+    }
+  }
+  if (std::find(o.mix.begin(), o.mix.end(), "deform") == o.mix.end()) return p;
+  absl::StatusOr<std::vector<v1::ModelInfo>> models = setup.listModels();
+  for (const auto& m : models.ok() ? *models : std::vector<v1::ModelInfo>{}) {
+    if (m.task() == "deform" && m.is_default()) {
+      p.pose_length = m.pose_length();
+      return p;
+    }
+  }
+  return absl::NotFoundError("no default deform model on the server; drop deform from --mix");
+}
+
+absl::StatusOr<client::TaskOutput> request(client::Client& c, const std::string& kind, const std::string& id,
+                                           const std::string& other, int pose_length) {
+  if (kind == "describe") {
+    v1::DescribeRequest r;
+    r.set_mesh_id(id);
+    r.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
+    return c.describe(r);
+  }
+  if (kind == "deform") {
+    v1::DeformRequest r;
+    r.set_mesh_id(id);
+    for (int k = 0; k < pose_length; ++k) r.add_pose(0.0f);
+    return c.deform(r);
+  }
+  v1::CorrespondRequest r;
+  r.set_source_mesh_id(id);
+  r.set_target_mesh_id(other);
+  r.set_use_hks(true);
+  return c.correspond(r);
+}
+
+// `n` concurrent clients (a channel each) until the request count or the time limit.
+json runLevel(const Options& o, const client::ClientOptions& co, const Prepared& p, int n) {
+  std::atomic<int64_t> issued{0};
+  std::mutex mutex;
+  std::vector<double> latency, overhead;
+  std::map<std::string, int64_t> errors;
+  const auto start = bench::Clock::now();
+  std::vector<std::thread> threads;
+  for (int t = 0; t < n; ++t) {
+    threads.emplace_back([&, t] {
+      auto c = *client::Client::connect(co);
+      std::mt19937 rng(unsigned(1000 + t));
+      while (issued.fetch_add(1) < o.requests && bench::since(start) < o.seconds) {
+        const std::string& kind = o.mix[rng() % o.mix.size()];
+        const std::string& id = p.ids[rng() % p.ids.size()];
+        const std::string& other = p.ids[rng() % p.ids.size()];
+        const auto t0 = bench::Clock::now();
+        absl::StatusOr<client::TaskOutput> out = request(*c, kind, id, other, p.pose_length);
+        const double seconds = bench::since(t0);
+        std::lock_guard<std::mutex> lock(mutex);
+        if (out.ok()) {
+          latency.push_back(seconds);
+          overhead.push_back(seconds - out->summary.compute_seconds());
+        } else {
+          ++errors[std::string(absl::StatusCodeToString(out.status().code()))];
+        }
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  const double wall = bench::since(start);
+  json level = {{"clients", n},
+                {"ok", latency.size()},
+                {"seconds", wall},
+                {"throughput_rps", double(latency.size()) / wall},
+                {"latency_p50_ms", 1e3 * percentile(latency, 0.50)},
+                {"latency_p95_ms", 1e3 * percentile(latency, 0.95)},
+                {"latency_p99_ms", 1e3 * percentile(latency, 0.99)},
+                {"overhead_p50_ms", 1e3 * percentile(overhead, 0.50)},
+                {"overhead_p95_ms", 1e3 * percentile(overhead, 0.95)},
+                {"errors", errors}};
+  std::fprintf(stderr, "clients %2d: %6.1f req/s, p50 %.2f ms, p99 %.2f ms, overhead p50 %.3f ms, errors %zu\n", n,
+               level["throughput_rps"].get<double>(), level["latency_p50_ms"].get<double>(),
+               level["latency_p99_ms"].get<double>(), level["overhead_p50_ms"].get<double>(), errors.size());
+  return level;
+}
+
+absl::Status parseClients(std::string_view v, std::vector<int>* clients) {
+  clients->clear();
+  for (absl::string_view c : absl::StrSplit(absl::string_view(v.data(), v.size()), ',')) {
+    int n = 0;
+    if (!absl::SimpleAtoi(c, &n) || n < 1) return absl::InvalidArgumentError("not a list of positive integers");
+    clients->push_back(n);
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   Options o;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string k = argv[i], v = argv[i + 1];
-    if (k == "--server")
-      o.server = v;
-    else if (k == "--mesh")
-      o.meshes.push_back(v);
-    else if (k == "--token")
-      o.token = v;
-    else if (k == "--requests" && absl::SimpleAtoi(v, &o.requests))
-      continue;
-    else if (k == "--seconds" && absl::SimpleAtod(v, &o.seconds))
-      continue;
-    else if (k == "--mix")
-      o.mix = absl::StrSplit(v, ',');
-    else if (k == "--clients") {
-      o.clients.clear();
-      for (absl::string_view c : absl::StrSplit(v, ',')) {
-        int n;
-        if (!absl::SimpleAtoi(c, &n) || n < 1) return usage();
-        o.clients.push_back(n);
-      }
-    } else {
-      return usage();
-    }
+  std::string mix = "describe,deform,correspond";
+  tools::CommandLine cl("meshattn-load", "--mesh FILE [--mesh FILE ...] [options]",
+                        "Load generator for meshattn-server on loopback: cache-hit requests at each client count.");
+  cl.option("server", &o.server, "loopback HOST:PORT of meshattn-server");
+  cl.repeated("mesh", &o.meshes, "a mesh file to upload and request (repeatable)");
+  cl.custom(
+      "clients", "N,N,...", [&](std::string_view v) { return parseClients(v, &o.clients); },
+      "concurrent client counts, one level each", "1,2,4,8,16");
+  cl.option("requests", &o.requests, "requests per level");
+  cl.option("seconds", &o.seconds, "time limit per level");
+  cl.option("mix", &mix, "request kinds: describe, deform, correspond");
+  cl.option("token", &o.token, "bearer token");
+  if (std::optional<int> exit = cl.parseOrExit(argc, argv)) return *exit;
+  o.mix = absl::StrSplit(mix, ',', absl::SkipEmpty());
+  if (o.meshes.empty() || o.mix.empty() || !cl.positional().empty()) {
+    std::cerr << cl.usage();
+    return 2;
   }
-  if (argc % 2 == 0 || o.meshes.empty() || o.mix.empty()) return usage();
   if (!loopback(o.server)) {
     std::cerr << "meshattn-load: only loopback targets are allowed (got " << o.server << ")\n";
     return 2;
@@ -99,103 +195,20 @@ int main(int argc, char** argv) {
   client::ClientOptions co;
   co.target = o.server;
   co.token = o.token;
-  auto setup = *client::Client::connect(co);
-  std::vector<std::string> ids;
-  for (const std::string& m : o.meshes) {
-    absl::StatusOr<v1::UploadMeshResponse> up = setup->uploadFile(m);
-    if (!up.ok()) {
-      std::cerr << "meshattn-load: upload " << m << ": " << up.status().message() << "\n";
-      return 1;
-    }
-    ids.push_back(up->mesh().mesh_id());
-    v1::ComputeOperatorsRequest r;
-    r.set_mesh_id(ids.back());
-    if (absl::Status s = setup->computeOperators(r).status(); !s.ok()) {
-      std::cerr << "meshattn-load: operators " << m << ": " << s.message() << "\n";
-      return 1;
-    }
+  absl::StatusOr<Prepared> prepared = prepare(o, **client::Client::connect(co));
+  if (!prepared.ok()) {
+    std::cerr << "meshattn-load: " << prepared.status().message() << "\n";
+    return 1;
   }
-  int pose_length = 0;
-  if (std::find(o.mix.begin(), o.mix.end(), "deform") != o.mix.end()) {
-    absl::StatusOr<std::vector<v1::ModelInfo>> models = setup->listModels();
-    bool found = false;
-    for (const auto& m : models.ok() ? *models : std::vector<v1::ModelInfo>{}) {
-      if (m.task() == "deform" && m.is_default()) pose_length = m.pose_length(), found = true;
-    }
-    if (!found) {
-      std::cerr << "meshattn-load: no default deform model on the server; drop deform from --mix\n";
-      return 1;
-    }
-  }
-  // Warm each request kind once (models' mesh tensors).
   json levels = json::array();
-  for (int n : o.clients) {
-    std::atomic<int64_t> issued{0};
-    std::mutex mutex;
-    std::vector<double> latency, overhead;
-    std::map<std::string, int64_t> errors;
-    const auto start = bench::Clock::now();
-    std::vector<std::thread> threads;
-    for (int t = 0; t < n; ++t) {
-      threads.emplace_back([&, t] {
-        auto c = *client::Client::connect(co);
-        std::mt19937 rng(unsigned(1000 + t));
-        while (issued.fetch_add(1) < o.requests && bench::since(start) < o.seconds) {
-          const std::string& kind = o.mix[rng() % o.mix.size()];
-          const std::string& id = ids[rng() % ids.size()];
-          const auto t0 = bench::Clock::now();
-          absl::StatusOr<client::TaskOutput> out = absl::UnknownError("");
-          if (kind == "describe") {
-            v1::DescribeRequest r;
-            r.set_mesh_id(id);
-            r.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
-            out = c->describe(r);
-          } else if (kind == "deform") {
-            v1::DeformRequest r;
-            r.set_mesh_id(id);
-            for (int k = 0; k < pose_length; ++k) r.add_pose(0.0f);
-            out = c->deform(r);
-          } else {
-            v1::CorrespondRequest r;
-            r.set_source_mesh_id(id);
-            r.set_target_mesh_id(ids[rng() % ids.size()]);
-            r.set_use_hks(true);
-            out = c->correspond(r);
-          }
-          const double seconds = bench::since(t0);
-          std::lock_guard<std::mutex> lock(mutex);
-          if (out.ok()) {
-            latency.push_back(seconds);
-            overhead.push_back(seconds - out->summary.compute_seconds());
-          } else {
-            ++errors[std::string(absl::StatusCodeToString(out.status().code()))];
-          }
-        }
-      });
-    }
-    for (std::thread& t : threads) t.join();
-    const double wall = bench::since(start);
-    json level = {{"clients", n},
-                  {"ok", latency.size()},
-                  {"seconds", wall},
-                  {"throughput_rps", double(latency.size()) / wall},
-                  {"latency_p50_ms", 1e3 * percentile(latency, 0.50)},
-                  {"latency_p95_ms", 1e3 * percentile(latency, 0.95)},
-                  {"latency_p99_ms", 1e3 * percentile(latency, 0.99)},
-                  {"overhead_p50_ms", 1e3 * percentile(overhead, 0.50)},
-                  {"overhead_p95_ms", 1e3 * percentile(overhead, 0.95)},
-                  {"errors", errors}};
-    std::fprintf(stderr, "clients %2d: %6.1f req/s, p50 %.2f ms, p99 %.2f ms, overhead p50 %.3f ms, errors %zu\n", n,
-                 level["throughput_rps"].get<double>(), level["latency_p50_ms"].get<double>(),
-                 level["latency_p99_ms"].get<double>(), level["overhead_p50_ms"].get<double>(), errors.size());
-    levels.push_back(level);
-  }
-  json out = {{"benchmark", "load"},
-              {"server", o.server},
-              {"meshes", o.meshes},
-              {"mix", o.mix},
-              {"requests_per_level", o.requests},
-              {"levels", levels}};
-  std::cout << out.dump(2) << "\n";
+  for (int n : o.clients) levels.push_back(runLevel(o, co, *prepared, n));
+  std::cout << json{{"benchmark", "load"},
+                    {"server", o.server},
+                    {"meshes", o.meshes},
+                    {"mix", o.mix},
+                    {"requests_per_level", o.requests},
+                    {"levels", levels}}
+                   .dump(2)
+            << "\n";
   return 0;
 }

@@ -5,11 +5,10 @@
 // it (bench/diffusionnet_reference.h), with the ratio and the outputs' largest relative difference.
 #pragma once
 
-#include <string>
-#include <vector>
+#include "bench/bench_options.h"
 
 namespace meshattn::bench {
 
-int runModelsBenchmark(const std::vector<std::string>& args);
+int runModelsBenchmark(const BenchOptions& options);
 
 }  // namespace meshattn::bench

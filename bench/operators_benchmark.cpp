@@ -36,132 +36,133 @@ double gemmGflops(int64_t n) {
   return 2.0 * n * 512.0 * 128.0 / best / 1e9;
 }
 
-}  // namespace
+// One mesh's figures.
+struct OperatorsCase {
+  geometry::OperatorSet ops;  // of the fastest of three computations
+  double total = 1e30, first_total = 0, peak_mib = 0, estimated_mib = 0;
+  double hks_seconds = 0, factor_seconds = 0, solve_seconds = 1e30, solve_gflops = 0, gemm_gflops = 0;
+  int64_t factor_nonzeros = 0;
+  double hit_seconds = 0, disk_hit_seconds = 0;
+};
 
-int runOperatorsBenchmark(const std::vector<std::string>& args) {
-  std::vector<std::string> meshes;
-  int k = 128;
-  int block = 0;
-  bool json = false;
-  for (size_t i = 0; i < args.size(); ++i) {
-    if (args[i] == "--k" && i + 1 < args.size()) {
-      k = std::stoi(args[++i]);
-    } else if (args[i] == "--block" && i + 1 < args.size()) {
-      block = std::stoi(args[++i]);
-    } else if (args[i] == "--json") {
-      json = true;
-    } else if (!args[i].empty() && args[i][0] == '-') {
-      std::cerr << "meshattn-bench operators: unknown option " << args[i] << "\n";
-      return 2;
-    } else {
-      meshes.push_back(args[i]);
+// A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
+// first computation in a process also pays first-touch page faults. total and the stages are the
+// best of three computations, first_total is the first. The first computation's allocation peak
+// (it also grows the thread's retained Krylov basis) is compared with the estimate the service
+// reserves (geometry::estimateOperatorPeakBytes).
+void measureOperators(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options, OperatorsCase& c) {
+  for (int r = 0; r < 3; ++r) {
+    const auto t_ops = Clock::now();
+    std::optional<PeakMemory> memory;
+    if (r == 0) memory.emplace();
+    geometry::OperatorSet computed = geometry::computeOperators(mesh, options);
+    const double seconds = since(t_ops);
+    if (r == 0) c.peak_mib = memory->stopMegabytes();
+    if (r == 0) c.first_total = seconds;
+    if (seconds < c.total) {
+      c.total = seconds;
+      c.ops = std::move(computed);
     }
   }
-  if (meshes.empty()) {
-    std::cerr << "usage: meshattn-bench operators MESH... [--k 128] [--block 32] [--json]\n";
+  c.estimated_mib = geometry::estimateOperatorPeakBytes(mesh.numVertices(), mesh.numFaces(), options) / double(1 << 20);
+}
+
+// HKS, the Poisson factorization and a 128-column solve beside a dense GEMM of the same output.
+void measureSolves(const geometry::SurfaceMesh& mesh, OperatorsCase& c) {
+  auto t = Clock::now();
+  const Eigen::MatrixXd hks =
+      geometry::heatKernelSignature(c.ops.eigenbasis, geometry::hksTimes(c.ops.eigenbasis.values, 16));
+  c.hks_seconds = since(t);
+  t = Clock::now();
+  geometry::PoissonSolver poisson(c.ops.L, c.ops.M);
+  c.factor_seconds = since(t);
+  const Eigen::MatrixXd rhs = Eigen::MatrixXd::Random(mesh.numVertices(), 128);
+  for (int r = 0; r < 3; ++r) {
+    t = Clock::now();
+    const Eigen::MatrixXd u = poisson.factor().solve(rhs.topRows(poisson.factor().size()));
+    c.solve_seconds = std::min(c.solve_seconds, since(t));
+  }
+  c.solve_gflops = poisson.factor().solveFlops(128) / c.solve_seconds / 1e9;
+  c.factor_nonzeros = poisson.factor().factorNonzeros();
+  c.gemm_gflops = gemmGflops(mesh.numVertices());
+}
+
+// Computes once into a fresh store, then times a memory hit and a disk hit.
+void measureCache(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options, OperatorsCase& c) {
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / ("meshattn-bench-cache-" + std::to_string(::getpid()))).string();
+  {
+    cache::OperatorCache cache({dir, int64_t{4} << 30});
+    (void)cache.get(mesh, options);
+    auto t = Clock::now();
+    (void)cache.get(mesh, options);
+    c.hit_seconds = since(t);
+    cache.clearMemory();
+    t = Clock::now();
+    (void)cache.get(mesh, options);
+    c.disk_hit_seconds = since(t);
+  }
+  std::filesystem::remove_all(dir);
+}
+
+std::string caseJson(const std::string& spec, const geometry::SurfaceMesh& mesh, int k, const OperatorsCase& c) {
+  const geometry::OperatorSet& ops = c.ops;
+  std::ostringstream out;
+  out.precision(6);
+  out << "{\"mesh\":\"" << spec << "\",\"vertices\":" << mesh.numVertices() << ",\"faces\":" << mesh.numFaces()
+      << ",\"k\":" << k << ",\"threads\":" << omp_get_max_threads()
+      << ",\"seconds\":{\"laplacian\":" << ops.timings.laplacian << ",\"mass\":" << ops.timings.mass
+      << ",\"face_gradient\":" << ops.timings.face_gradient << ",\"frames_gradients\":" << ops.timings.frames_gradients
+      << ",\"factorization\":" << c.factor_seconds << ",\"eigenpairs\":" << ops.timings.eigenpairs
+      << ",\"hks\":" << c.hks_seconds << ",\"solve_128\":" << c.solve_seconds << "},\"total_seconds\":" << c.total
+      << ",\"first_total_seconds\":" << c.first_total << ",\"cache_hit_seconds\":" << c.hit_seconds
+      << ",\"cache_disk_hit_seconds\":" << c.disk_hit_seconds << ",\"cache_hit_fraction\":" << c.hit_seconds / c.total
+      << ",\"factor_nonzeros\":" << c.factor_nonzeros << ",\"solve_gflops\":" << c.solve_gflops
+      << ",\"gemm_gflops\":" << c.gemm_gflops << ",\"solve_vs_gemm\":" << c.solve_gflops / c.gemm_gflops
+      << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
+      << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << c.peak_mib
+      << ",\"estimated_peak_mib\":" << c.estimated_mib
+      << ",\"estimate_over_peak\":" << c.estimated_mib / std::max(c.peak_mib, 1e-9) << ",\"eigenvalues\":[";
+  for (int i = 0; i < std::min<int>(10, ops.eigenbasis.values.size()); ++i)
+    out << (i ? "," : "") << ops.eigenbasis.values[i];
+  out << "]}";
+  return out.str();
+}
+
+}  // namespace
+
+int runOperatorsBenchmark(const BenchOptions& options) {
+  if (options.meshes.empty()) {
+    std::cerr << "meshattn-bench operators: no mesh given\n";
     return 2;
   }
   {
     // Warm the process as a serving worker is warm: thread pool started, heap grown.
     geometry::OperatorOptions warm;
-    warm.eigen.k = k;
+    warm.eigen.k = options.k;
     (void)geometry::computeOperators(geometry::icosphere(4), warm);
   }
-  for (const std::string& spec : meshes) {
-    absl::StatusOr<geometry::SurfaceMesh> loaded = loadMeshSpec(spec);
-    if (!loaded.ok()) {
-      std::cerr << "meshattn-bench operators: " << loaded.status().message() << "\n";
+  for (const std::string& spec : options.meshes) {
+    absl::StatusOr<geometry::SurfaceMesh> mesh = loadMeshSpec(spec);
+    if (!mesh.ok()) {
+      std::cerr << "meshattn-bench operators: " << mesh.status().message() << "\n";
       return 1;
     }
-    const geometry::SurfaceMesh& mesh = *loaded;
-    geometry::OperatorOptions options;
-    options.eigen.k = k;
-    if (block > 0) options.eigen.block_size = block;
-    // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
-    // first computation in a process also pays first-touch page faults. total_seconds and the stages are the best of
-    // three computations, first_total_seconds is the first. The first computation's allocation peak (it also grows the
-    // thread's retained Krylov basis) is compared with the estimate the service reserves
-    // (geometry::estimateOperatorPeakBytes).
-    geometry::OperatorSet ops;
-    double total = 1e30, first_total = 0, peak_mib = 0;
-    for (int r = 0; r < 3; ++r) {
-      const auto t_ops = Clock::now();
-      std::optional<PeakMemory> memory;
-      if (r == 0) memory.emplace();
-      geometry::OperatorSet computed = geometry::computeOperators(mesh, options);
-      const double seconds = since(t_ops);
-      if (r == 0) peak_mib = memory->stopMegabytes();
-      if (r == 0) first_total = seconds;
-      if (seconds < total) {
-        total = seconds;
-        ops = std::move(computed);
-      }
-    }
-
-    auto t = Clock::now();
-    const Eigen::MatrixXd hks =
-        geometry::heatKernelSignature(ops.eigenbasis, geometry::hksTimes(ops.eigenbasis.values, 16));
-    const double hks_seconds = since(t);
-
-    t = Clock::now();
-    geometry::PoissonSolver poisson(ops.L, ops.M);
-    const double factor_seconds = since(t);
-    const Eigen::MatrixXd rhs = Eigen::MatrixXd::Random(mesh.numVertices(), 128);
-    double solve_seconds = 1e30;
-    for (int r = 0; r < 3; ++r) {
-      t = Clock::now();
-      const Eigen::MatrixXd u = poisson.factor().solve(rhs.topRows(poisson.factor().size()));
-      solve_seconds = std::min(solve_seconds, since(t));
-    }
-    const double solve_gflops = poisson.factor().solveFlops(128) / solve_seconds / 1e9;
-    const double gemm = gemmGflops(mesh.numVertices());
-
-    // Cache: compute once into a fresh store, then time a memory hit and a disk hit.
-    const std::string dir =
-        (std::filesystem::temp_directory_path() / ("meshattn-bench-cache-" + std::to_string(::getpid()))).string();
-    double hit_seconds = 0, disk_hit_seconds = 0;
-    {
-      cache::OperatorCache cache({dir, int64_t{4} << 30});
-      (void)cache.get(mesh, options);
-      t = Clock::now();
-      (void)cache.get(mesh, options);
-      hit_seconds = since(t);
-      cache.clearMemory();
-      t = Clock::now();
-      (void)cache.get(mesh, options);
-      disk_hit_seconds = since(t);
-    }
-    std::filesystem::remove_all(dir);
-
-    const double estimated_mib =
-        geometry::estimateOperatorPeakBytes(mesh.numVertices(), mesh.numFaces(), options) / double(1 << 20);
-    std::ostringstream out;
-    out.precision(6);
-    out << "{\"mesh\":\"" << spec << "\",\"vertices\":" << mesh.numVertices() << ",\"faces\":" << mesh.numFaces()
-        << ",\"k\":" << k << ",\"threads\":" << omp_get_max_threads()
-        << ",\"seconds\":{\"laplacian\":" << ops.timings.laplacian << ",\"mass\":" << ops.timings.mass
-        << ",\"face_gradient\":" << ops.timings.face_gradient
-        << ",\"frames_gradients\":" << ops.timings.frames_gradients << ",\"factorization\":" << factor_seconds
-        << ",\"eigenpairs\":" << ops.timings.eigenpairs << ",\"hks\":" << hks_seconds
-        << ",\"solve_128\":" << solve_seconds << "},\"total_seconds\":" << total
-        << ",\"first_total_seconds\":" << first_total << ",\"cache_hit_seconds\":" << hit_seconds
-        << ",\"cache_disk_hit_seconds\":" << disk_hit_seconds << ",\"cache_hit_fraction\":" << hit_seconds / total
-        << ",\"factor_nonzeros\":" << poisson.factor().factorNonzeros() << ",\"solve_gflops\":" << solve_gflops
-        << ",\"gemm_gflops\":" << gemm << ",\"solve_vs_gemm\":" << solve_gflops / gemm
-        << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
-        << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << peak_mib
-        << ",\"estimated_peak_mib\":" << estimated_mib
-        << ",\"estimate_over_peak\":" << estimated_mib / std::max(peak_mib, 1e-9) << ",\"eigenvalues\":[";
-    for (int i = 0; i < std::min<int>(10, ops.eigenbasis.values.size()); ++i)
-      out << (i ? "," : "") << ops.eigenbasis.values[i];
-    out << "]}";
-    if (json) {
-      std::cout << out.str() << std::endl;
+    geometry::OperatorOptions o;
+    o.eigen.k = options.k;
+    if (options.block > 0) o.eigen.block_size = options.block;
+    OperatorsCase c;
+    measureOperators(*mesh, o, c);
+    measureSolves(*mesh, c);
+    measureCache(*mesh, o, c);
+    const std::string line = caseJson(spec, *mesh, options.k, c);
+    if (options.json) {
+      std::cout << line << std::endl;
     } else {
-      std::cout << spec << ": " << mesh.numVertices() << " vertices, total " << total << " s (first run " << first_total
-                << " s; eigenpairs " << ops.timings.eigenpairs << " s), solve " << solve_gflops << " GFLOP/s vs GEMM "
-                << gemm << " GFLOP/s\n"
-                << out.str() << "\n";
+      std::cout << spec << ": " << mesh->numVertices() << " vertices, total " << c.total << " s (first run "
+                << c.first_total << " s; eigenpairs " << c.ops.timings.eigenpairs << " s), solve " << c.solve_gflops
+                << " GFLOP/s vs GEMM " << c.gemm_gflops << " GFLOP/s\n"
+                << line << "\n";
     }
   }
   return 0;

@@ -4,11 +4,10 @@
 // MESH is a mesh file or `icosphere:S` (S subdivisions: 5 is 10,242 vertices, 6 is 40,962).
 #pragma once
 
-#include <string>
-#include <vector>
+#include "bench/bench_options.h"
 
 namespace meshattn::bench {
 
-int runOperatorsBenchmark(const std::vector<std::string>& args);
+int runOperatorsBenchmark(const BenchOptions& options);
 
 }  // namespace meshattn::bench

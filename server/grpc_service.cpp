@@ -6,9 +6,9 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/proto_conversion.h"
-#include "server/status_details.h"
 #include "server/status_mapping.h"
 #include "worker/geometry/geometry_error.h"
+#include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
@@ -75,14 +75,14 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
     absl::Status s;
     if (!begun_) {
       if (request_.part_case() != v1::UploadMeshRequest::kMetadata) {
-        s = invalidField("metadata", "the first message of an upload must be its metadata, not a chunk");
+        s = runtime::invalidField("metadata", "the first message of an upload must be its metadata, not a chunk");
       } else {
         absl::StatusOr<UploadSpec> spec = fromProto(request_.metadata());
         s = spec.ok() ? session_->begin(*spec) : spec.status();
         begun_ = true;
       }
     } else if (request_.part_case() != v1::UploadMeshRequest::kChunk) {
-      s = invalidField("metadata", "metadata may only be sent once, in the first message");
+      s = runtime::invalidField("metadata", "metadata may only be sent once, in the first message");
     } else {
       s = session_->append(request_.chunk());
     }
@@ -262,7 +262,8 @@ absl::Status GrpcService::admit(Ctx* ctx) const {
     if (absl::Status s = auth_->check(ctx->client_metadata()); !s.ok()) return s;
   }
   if (service_.load() == nullptr) {
-    return withRetryDelay(withReason(absl::UnavailableError("the server is loading its models"), "LOADING"), 1.0);
+    return runtime::withRetryDelay(
+        runtime::withReason(absl::UnavailableError("the server is loading its models"), "LOADING"), 1.0);
   }
   return absl::OkStatus();
 }
@@ -304,7 +305,7 @@ grpc::ServerReadReactor<v1::UploadMeshRequest>* GrpcService::UploadMesh(Ctx* ctx
 grpc::ServerUnaryReactor* GrpcService::GetMesh(Ctx* ctx, const v1::GetMeshRequest* request, v1::MeshInfo* response) {
   return unary(ctx, "GetMesh", [&]() -> absl::Status {
     absl::StatusOr<MeshRecord> r = service().mesh(request->mesh_id());
-    if (!r.ok()) return withField(r.status(), "mesh_id");
+    if (!r.ok()) return runtime::withField(r.status(), "mesh_id");
     *response = toProto(*r);
     return absl::OkStatus();
   });
@@ -329,7 +330,7 @@ grpc::ServerUnaryReactor* GrpcService::DeleteMesh(Ctx* ctx, const v1::DeleteMesh
       response->set_deleted(false);
       return absl::OkStatus();
     }
-    if (!s.ok()) return withField(s, "mesh_id");
+    if (!s.ok()) return runtime::withField(s, "mesh_id");
     response->set_deleted(true);
     return absl::OkStatus();
   });
@@ -414,7 +415,7 @@ grpc::ServerUnaryReactor* GrpcService::GetModel(Ctx* ctx, const v1::GetModelRequ
   return unary(ctx, "GetModel", [&]() -> absl::Status {
     const tasks::ModelRegistry& models = service().models();
     absl::StatusOr<std::shared_ptr<const tasks::ServedModel>> m = models.find(request->name());
-    if (!m.ok()) return withField(m.status(), "name");
+    if (!m.ok()) return runtime::withField(m.status(), "name");
     *response = toProto(**m, models.isDefault(**m));
     return absl::OkStatus();
   });

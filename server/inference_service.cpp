@@ -7,7 +7,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "server/status_details.h"
+#include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 #include "worker/tasks/task_runner.h"
 
@@ -20,16 +20,6 @@ std::string newJobId() {
   static std::mt19937_64 rng(std::random_device{}());
   std::lock_guard<std::mutex> lock(mutex);
   return absl::StrFormat("job-%016x", rng());
-}
-
-// TaskRunner::validate messages start with the field path ("pose: ..."); attach it as a detail.
-absl::Status withFieldFromMessage(absl::Status s) {
-  const std::string m(s.message());
-  const size_t colon = m.find(": ");
-  if (colon != std::string::npos && m.substr(0, colon).find(' ') == std::string::npos) {
-    return withField(std::move(s), m.substr(0, colon));
-  }
-  return s;
 }
 
 }  // namespace
@@ -124,7 +114,7 @@ absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSessio
   if (!loaded.ok()) {
     absl::Status s = loaded.status();
     if (s.code() != absl::StatusCode::kInvalidArgument) return s;  // cancelled, deadline, budget
-    return fieldOf(s) ? s : withField(s, "chunk");
+    return runtime::fieldOf(s) ? s : runtime::withField(s, "chunk");
   }
   absl::StatusOr<MeshStore::PutResult> put =
       meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
@@ -137,8 +127,8 @@ absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> InferenceService
   const int size = page_size <= 0 || page_size > 1000 ? 1000 : page_size;
   int64_t start = 0;
   if (!token.empty() && (!absl::SimpleAtoi(token, &start) || start < 0)) {
-    return invalidField("page_token",
-                        absl::StrCat(geometry::quoteInput(token, 80), " is not a page token from ListMeshes"));
+    return runtime::invalidField("page_token",
+                                 absl::StrCat(geometry::quoteInput(token, 80), " is not a page token from ListMeshes"));
   }
   std::vector<MeshRecord> all = meshes_->list();
   std::vector<MeshRecord> page;
@@ -156,19 +146,19 @@ absl::Status InferenceService::deleteMesh(const std::string& id) {
 
 absl::Status InferenceService::resolve(tasks::MeshRef& ref, const char* field) {
   absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> m = meshes_->mesh(ref.id);
-  if (!m.ok()) return withField(m.status(), field);
+  if (!m.ok()) return runtime::withField(m.status(), field);
   ref.mesh = *m;
   return absl::OkStatus();
 }
 
 absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
   if (draining_) {
-    return withRetryDelay(
-        withReason(absl::UnavailableError("the server is draining and accepts no new work"), "DRAINING"),
+    return runtime::withRetryDelay(
+        runtime::withReason(absl::UnavailableError("the server is draining and accepts no new work"), "DRAINING"),
         options_.retry_delay_seconds);
   }
   if (sub.priority < 0 || sub.priority > 9) {
-    return invalidField("priority", absl::StrCat(sub.priority, " is outside [0, 9]"));
+    return runtime::invalidField("priority", absl::StrCat(sub.priority, " is outside [0, 9]"));
   }
   absl::Status resolved = std::visit(
       [&](auto& t) -> absl::Status {
@@ -181,16 +171,16 @@ absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
       },
       sub.spec);
   if (!resolved.ok()) return resolved;
-  if (absl::Status s = runner_->validate(sub.spec); !s.ok()) return withFieldFromMessage(s);
+  if (absl::Status s = runner_->validate(sub.spec); !s.ok()) return s;  // with its field (status_details.h)
   if (sub.deadline && pool::Clock::now() >= *sub.deadline) {
     return absl::DeadlineExceededError("the request's deadline passed before it was queued");
   }
   auto job = std::make_shared<pool::Job>(newJobId(), std::move(sub.spec), sub.priority, sub.deadline);
   if (absl::Status s = queue_.push(job); !s.ok()) {
     if (s.code() == absl::StatusCode::kResourceExhausted) {
-      return withRetryDelay(withReason(s, "QUEUE_FULL"), options_.retry_delay_seconds);
+      return runtime::withRetryDelay(runtime::withReason(s, "QUEUE_FULL"), options_.retry_delay_seconds);
     }
-    return withRetryDelay(withReason(s, "DRAINING"), options_.retry_delay_seconds);
+    return runtime::withRetryDelay(runtime::withReason(s, "DRAINING"), options_.retry_delay_seconds);
   }
   remember(job);
   return job;
@@ -237,7 +227,8 @@ absl::StatusOr<pool::JobPtr> InferenceService::job(const std::string& id) const 
   std::lock_guard<std::mutex> lock(jobs_mutex_);
   auto it = jobs_.find(id);
   if (it == jobs_.end()) {
-    return withField(absl::NotFoundError(absl::StrCat("no job with id ", geometry::quoteInput(id, 80))), "job_id");
+    return runtime::withField(absl::NotFoundError(absl::StrCat("no job with id ", geometry::quoteInput(id, 80))),
+                              "job_id");
   }
   return it->second;
 }

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "worker/cache/checksummed_file.h"
 #include "worker/cache/content_hash.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/storage/atomic_file.h"
@@ -70,32 +71,31 @@ absl::StatusOr<std::string> readFile(const fs::path& path) {
 std::string meshBytes(const geometry::SurfaceMesh& m) {
   const uint64_t nv = m.V.rows(), nf = m.F.rows();
   std::string b;
-  b.append(kMagic, sizeof kMagic);
   b.append(reinterpret_cast<const char*>(&nv), 8);
   b.append(reinterpret_cast<const char*>(&nf), 8);
   b.append(reinterpret_cast<const char*>(m.V.data()), nv * 3 * sizeof(double));
   b.append(reinterpret_cast<const char*>(m.F.data()), nf * 3 * sizeof(int32_t));
-  const cache::Digest d = cache::sha256(b);
-  b.append(reinterpret_cast<const char*>(d.data()), d.size());
-  return b;
+  return cache::sealChecksummed(std::string_view(kMagic, sizeof kMagic), b);
 }
 
-absl::StatusOr<geometry::SurfaceMesh> meshFromBytes(const std::string& b, const std::string& what) {
-  auto corrupt = [&](const char* why) { return absl::DataLossError(absl::StrCat(what, " is corrupt: ", why)); };
-  if (b.size() < sizeof kMagic + 16 + 32 || std::memcmp(b.data(), kMagic, sizeof kMagic) != 0)
-    return corrupt("bad header");
-  uint64_t nv, nf;
-  std::memcpy(&nv, b.data() + 8, 8);
-  std::memcpy(&nf, b.data() + 16, 8);
-  const uint64_t expected = 24 + nv * 24 + nf * 12 + 32;
-  if (nv > (uint64_t{1} << 40) || nf > (uint64_t{1} << 40) || b.size() != expected) return corrupt("wrong size");
-  const cache::Digest d = cache::sha256(std::string_view(b.data(), b.size() - 32));
-  if (std::memcmp(d.data(), b.data() + b.size() - 32, 32) != 0) return corrupt("checksum mismatch");
+absl::StatusOr<geometry::SurfaceMesh> meshFromBytes(const std::string& bytes, const std::string& what) {
+  absl::StatusOr<std::string_view> payload =
+      cache::unsealChecksummed(bytes, std::string_view(kMagic, sizeof kMagic), what);
+  if (!payload.ok()) return payload.status();
+  const std::string_view b = *payload;
+  uint64_t nv = 0, nf = 0;
+  if (b.size() >= 16) {
+    std::memcpy(&nv, b.data(), 8);
+    std::memcpy(&nf, b.data() + 8, 8);
+  }
+  if (b.size() < 16 || nv > (uint64_t{1} << 40) || nf > (uint64_t{1} << 40) || b.size() != 16 + nv * 24 + nf * 12) {
+    return absl::DataLossError(absl::StrCat(what, " is corrupt: its sizes do not match its length"));
+  }
   geometry::SurfaceMesh m;
   m.V.resize(Eigen::Index(nv), 3);
   m.F.resize(Eigen::Index(nf), 3);
-  std::memcpy(m.V.data(), b.data() + 24, nv * 24);
-  std::memcpy(m.F.data(), b.data() + 24 + nv * 24, nf * 12);
+  std::memcpy(m.V.data(), b.data() + 16, nv * 24);
+  std::memcpy(m.F.data(), b.data() + 16 + nv * 24, nf * 12);
   return m;
 }
 

@@ -6,12 +6,16 @@
 #include <grpcpp/server_builder.h>
 #include <prometheus/registry.h>
 
+#include <csignal>
+#include <cstdlib>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "server/structured_log.h"
+#include "worker/runtime/process_setup.h"
 #include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
@@ -193,6 +197,41 @@ void MeshattnServer::stop() {
   logEvent(
       LogLevel::kInfo, "stopped",
       {{"peak_resident_bytes", peakResidentBytes()}, {"abandoned_jobs", service_ ? service_->abandonedJobs() : 0}});
+}
+
+int runServerProcess(ServerConfig config) {
+  // SIGTERM / SIGINT are taken by this thread's sigwait (blocked before any thread starts).
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+  runtime::ProcessOptions process;
+  process.threads = config.service.thread_budget;
+  config.service.thread_budget = runtime::configureProcess(process);
+
+  absl::StatusOr<std::unique_ptr<MeshattnServer>> server = MeshattnServer::start(config);
+  if (!server.ok()) {
+    logEvent(LogLevel::kError, "start_failed", {{"error", std::string(server.status().message())}});
+    return 1;
+  }
+  if (absl::Status s = (*server)->loadAndServe(); !s.ok()) {
+    logEvent(LogLevel::kError, "load_failed", {{"error", std::string(s.message())}});
+    (*server)->stop();
+    return 1;
+  }
+  int signal = 0;
+  sigwait(&signals, &signal);
+  logEvent(LogLevel::kInfo, "signal", {{"signal", signal == SIGTERM ? "SIGTERM" : "SIGINT"}});
+  (*server)->stop();
+  if ((*server)->abandonedJobs() > 0) {
+    // A stuck worker thread would never let the service's destructor return: end the process
+    // now (the drain is over and the logs are written).
+    std::cerr.flush();
+    std::_Exit(0);
+  }
+  return 0;
 }
 
 }  // namespace meshattn::server

@@ -29,6 +29,12 @@ class Registry;
 
 namespace meshattn::server {
 
+// The life of the meshattn-server process: blocks SIGTERM and SIGINT (call it before any thread
+// starts), sets up the process (thread budget, allocator), starts the server, loads the models,
+// serves until a signal arrives, then stops gracefully. Returns the exit code; a process whose
+// stop had to abandon stuck jobs ends at once (their threads would never join).
+int runServerProcess(ServerConfig config);
+
 class MeshattnServer {
  public:
   // Opens the ports (health NOT_SERVING). Fails naming the address, the certificate file, ...

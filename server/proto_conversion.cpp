@@ -3,7 +3,7 @@
 #include <google/protobuf/util/time_util.h>
 
 #include "absl/strings/str_cat.h"
-#include "server/status_details.h"
+#include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 
 namespace meshattn::server {
@@ -16,7 +16,7 @@ google::protobuf::Timestamp timestamp(std::chrono::system_clock::time_point t) {
 }
 
 absl::Status needId(const std::string& id, const char* field) {
-  if (id.empty()) return invalidField(field, "is empty; give the id UploadMesh returned");
+  if (id.empty()) return runtime::invalidField(field, "is empty; give the id UploadMesh returned");
   return absl::OkStatus();
 }
 
@@ -43,7 +43,7 @@ absl::StatusOr<UploadSpec> fromProto(const v1::UploadMetadata& m) {
       s.format = UploadFormat::kRaw;
       break;
     default:
-      return invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL or RAW)");
+      return runtime::invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL or RAW)");
   }
   s.name = m.name();
   s.weld = m.weld();
@@ -65,9 +65,9 @@ absl::StatusOr<tasks::OperatorRequest> fromProto(const v1::OperatorOptions& o) {
       r.mode = geometry::OperatorMode::kRobust;
       break;
     default:
-      return invalidField("operators.mode", absl::StrCat("unknown mode ", int(o.mode())));
+      return runtime::invalidField("operators.mode", absl::StrCat("unknown mode ", int(o.mode())));
   }
-  if (o.eigenpairs() < 0) return invalidField("operators.eigenpairs", "must not be negative");
+  if (o.eigenpairs() < 0) return runtime::invalidField("operators.eigenpairs", "must not be negative");
   r.eigenpairs = o.eigenpairs() == 0 ? 128 : o.eigenpairs();
   return r;
 }
@@ -99,7 +99,7 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::DescribeRequest& r) {
       t.kind = tasks::DescriptorKind::kFeatures;
       break;
     default:
-      return invalidField("kind", "must be EXACT_HKS, PREDICTED_HKS, CANONICAL_SIGNALS or FEATURES");
+      return runtime::invalidField("kind", "must be EXACT_HKS, PREDICTED_HKS, CANONICAL_SIGNALS or FEATURES");
   }
   t.model = r.model();
   t.hks_times = r.hks_times() == 0 ? 16 : r.hks_times();
@@ -150,11 +150,11 @@ absl::StatusOr<Submission> fromProto(const v1::SubmitJobRequest& r) {
       spec = fromProto(r.correspond());
       break;
     default:
-      return invalidField("task", "set one of compute_operators, describe, deform, correspond");
+      return runtime::invalidField("task", "set one of compute_operators, describe, deform, correspond");
   }
   if (!spec.ok()) return spec.status();
   if (!(r.timeout_seconds() >= 0) || r.timeout_seconds() > 86400 * 7) {
-    return invalidField("timeout_seconds", "must be in [0, 604800]");
+    return runtime::invalidField("timeout_seconds", "must be in [0, 604800]");
   }
   Submission s;
   s.spec = *std::move(spec);
@@ -183,7 +183,7 @@ absl::StatusOr<std::optional<pool::JobState>> fromProto(v1::JobState state) {
     case v1::JOB_STATE_EXPIRED:
       return std::optional(pool::JobState::kExpired);
     default:
-      return invalidField("state", absl::StrCat("unknown job state ", int(state)));
+      return runtime::invalidField("state", absl::StrCat("unknown job state ", int(state)));
   }
 }
 

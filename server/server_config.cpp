@@ -1,5 +1,7 @@
 #include "server/server_config.h"
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -9,6 +11,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/strip.h"
+#include "tools/command_line.h"
 
 namespace meshattn::server {
 
@@ -16,12 +19,24 @@ namespace {
 
 using Setter = std::function<absl::Status(const std::string&)>;
 
+// One setting: its key (in the config file; the flag is --key, with '-' or '_'), how a value is
+// parsed into the config, its help and its default as --help shows it.
+struct Setting {
+  std::string key;
+  Setter set;
+  std::string help;
+  std::string default_text;
+  bool is_flag = false;
+};
+
 template <typename T>
-Setter number(T* out) {
-  return [out](const std::string& v) -> absl::Status {
+Setting number(std::string key, T* out, std::string help) {
+  std::ostringstream shown;
+  shown << *out;
+  Setter set = [out](const std::string& v) -> absl::Status {
     if constexpr (std::is_floating_point_v<T>) {
       double d;
-      if (!absl::SimpleAtod(v, &d)) return absl::InvalidArgumentError("not a number");
+      if (!absl::SimpleAtod(v, &d) || !std::isfinite(d)) return absl::InvalidArgumentError("not a finite number");
       *out = T(d);
     } else {
       int64_t i;
@@ -30,17 +45,19 @@ Setter number(T* out) {
     }
     return absl::OkStatus();
   };
+  return {std::move(key), std::move(set), std::move(help), shown.str()};
 }
 
-Setter text(std::string* out) {
-  return [out](const std::string& v) {
+Setting text(std::string key, std::string* out, std::string help) {
+  Setter set = [out](const std::string& v) {
     *out = v;
     return absl::OkStatus();
   };
+  return {std::move(key), std::move(set), std::move(help), *out};
 }
 
-Setter boolean(bool* out) {
-  return [out](const std::string& v) -> absl::Status {
+Setting boolean(std::string key, bool* out, std::string help) {
+  Setter set = [out](const std::string& v) -> absl::Status {
     if (v == "true" || v == "1")
       *out = true;
     else if (v == "false" || v == "0")
@@ -49,52 +66,74 @@ Setter boolean(bool* out) {
       return absl::InvalidArgumentError("not a boolean");
     return absl::OkStatus();
   };
+  return {std::move(key), std::move(set), std::move(help), *out ? "true" : "", true};
 }
 
-std::map<std::string, Setter> setters(ServerConfig& c) {
+std::vector<Setting> settings(ServerConfig& c) {
   InferenceServiceOptions& s = c.service;
   return {
-      {"listen", text(&c.listen)},
-      {"metrics_listen", text(&c.metrics_listen)},
-      {"models", text(&c.models)},
-      {"data_directory", text(&s.data_directory)},
-      {"workers", number(&s.workers)},
-      {"threads", number(&s.thread_budget)},
-      {"queue_capacity", number(&s.queue_capacity)},
-      {"job_retention", number(&s.job_retention)},
-      {"result_memory_bytes", number(&s.result_memory_bytes)},
-      {"retry_delay_seconds", number(&s.retry_delay_seconds)},
-      {"cache_memory_bytes", number(&s.cache_memory_bytes)},
-      {"cache_disk_bytes", number(&s.cache_disk_bytes)},
-      {"mesh_memory_bytes", number(&s.mesh_memory_bytes)},
-      {"mesh_store_bytes", number(&s.mesh_store_bytes)},
-      {"max_upload_bytes", number(&s.upload.max_upload_bytes)},
-      {"max_concurrent_uploads", number(&s.upload_budget.max_open)},
-      {"max_buffered_upload_bytes", number(&s.upload_budget.max_buffered_bytes)},
-      {"upload_idle_timeout_seconds", number(&s.upload.idle_timeout_seconds)},
-      {"max_name_bytes", number(&s.upload.max_name_bytes)},
-      {"max_vertices", number(&s.upload.mesh.max_vertices)},
-      {"max_faces", number(&s.upload.mesh.max_faces)},
-      {"max_eigenpairs", number(&s.runner.max_eigenpairs)},
-      {"memory_budget_bytes", number(&s.runner.memory_budget_bytes)},
-      {"grace_seconds", number(&c.grace_seconds)},
-      {"drain_delay_seconds", number(&c.drain_delay_seconds)},
-      {"stall_seconds", number(&c.stall_seconds)},
-      {"tls_cert", text(&c.tls_cert)},
-      {"tls_key", text(&c.tls_key)},
-      {"tls_client_ca", text(&c.tls_client_ca)},
-      {"auth_tokens_file", text(&c.auth_tokens_file)},
-      {"max_receive_message_bytes", number(&c.max_receive_message_bytes)},
-      {"log_requests", boolean(&c.log_requests)},
-      {"check_config", boolean(&c.check_config)},
+      text("listen", &c.listen, "gRPC address"),
+      text("metrics_listen", &c.metrics_listen, "/metrics, /healthz and /readyz address (empty: off)"),
+      text("models", &c.models, "model cards folder"),
+      text("data_directory", &s.data_directory, "mesh store and operator cache"),
+      number("workers", &s.workers, "worker threads"),
+      number("threads", &s.thread_budget, "thread budget of all workers together (0: the cores)"),
+      number("queue_capacity", &s.queue_capacity, "queued jobs before RESOURCE_EXHAUSTED"),
+      number("job_retention", &s.job_retention, "finished jobs kept for GetJob and ListJobs"),
+      number("result_memory_bytes", &s.result_memory_bytes, "result arrays kept for WatchJob"),
+      number("retry_delay_seconds", &s.retry_delay_seconds, "retry delay suggested when the queue is full"),
+      number("cache_memory_bytes", &s.cache_memory_bytes, "operator cache in memory"),
+      number("cache_disk_bytes", &s.cache_disk_bytes,
+             "operator cache on disk, least recently used evicted (0: no limit)"),
+      number("mesh_memory_bytes", &s.mesh_memory_bytes, "parsed meshes kept in memory"),
+      number("mesh_store_bytes", &s.mesh_store_bytes,
+             "stored meshes on disk; past it uploads are refused (0: no limit)"),
+      number("max_upload_bytes", &s.upload.max_upload_bytes, "largest upload"),
+      number("max_concurrent_uploads", &s.upload_budget.max_open, "uploads open at once"),
+      number("max_buffered_upload_bytes", &s.upload_budget.max_buffered_bytes, "bytes all open uploads buffer"),
+      number("upload_idle_timeout_seconds", &s.upload.idle_timeout_seconds, "an upload silent this long is cancelled"),
+      number("max_name_bytes", &s.upload.max_name_bytes, "longest mesh name"),
+      number("max_vertices", &s.upload.mesh.max_vertices, "most vertices of an uploaded mesh"),
+      number("max_faces", &s.upload.mesh.max_faces, "most faces of an uploaded mesh"),
+      number("max_eigenpairs", &s.runner.max_eigenpairs, "most eigenpairs a request may ask for"),
+      number("memory_budget_bytes", &s.runner.memory_budget_bytes,
+             "memory of all running tasks (0: 3/4 of the cgroup limit or RAM)"),
+      number("grace_seconds", &c.grace_seconds, "on SIGTERM, in-flight work finishes for this long"),
+      number("drain_delay_seconds", &c.drain_delay_seconds, "on SIGTERM, NOT_SERVING this long before draining"),
+      number("stall_seconds", &c.stall_seconds, "a job or parse this long past a check point: NOT_SERVING"),
+      text("tls_cert", &c.tls_cert, "TLS certificate (PEM)"),
+      text("tls_key", &c.tls_key, "TLS key (PEM)"),
+      text("tls_client_ca", &c.tls_client_ca, "client CA (PEM): mutual TLS"),
+      text("auth_tokens_file", &c.auth_tokens_file, "bearer tokens, one per line"),
+      number("max_receive_message_bytes", &c.max_receive_message_bytes, "largest gRPC message"),
+      boolean("log_requests", &c.log_requests, "one JSON log line per RPC"),
+      boolean("check_config", &c.check_config, "parse the configuration, print a summary and exit"),
   };
 }
 
-absl::Status apply(std::map<std::string, Setter>& set, const std::string& key, const std::string& value,
+// The command line: --config and every setting; a setting's flag is only recorded here and applied
+// after the config file, so flags override the file wherever they appear.
+tools::CommandLine commandLine(const std::vector<Setting>& table, std::string* config_file) {
+  tools::CommandLine cl("meshattn-server", "[--config FILE.json] [--setting value ...]",
+                        "The meshattn gRPC inference service. Settings come from the config file (a JSON object, "
+                        "keys as below with '_'), then from the flags.");
+  cl.option("config", config_file, "JSON config file");
+  for (const Setting& s : table) {
+    if (s.is_flag) {
+      cl.flag(s.key, nullptr, s.help);
+    } else {
+      cl.custom(
+          s.key, "VALUE", [](std::string_view) { return absl::OkStatus(); }, s.help, s.default_text);
+    }
+  }
+  return cl;
+}
+
+absl::Status apply(const std::vector<Setting>& table, const std::string& key, const std::string& value,
                    const std::string& where) {
-  auto it = set.find(key);
-  if (it == set.end()) return absl::InvalidArgumentError(absl::StrCat(where, ": unknown setting \"", key, "\""));
-  if (absl::Status s = it->second(value); !s.ok()) {
+  auto it = std::find_if(table.begin(), table.end(), [&](const Setting& s) { return s.key == key; });
+  if (it == table.end()) return absl::InvalidArgumentError(absl::StrCat(where, ": unknown setting \"", key, "\""));
+  if (absl::Status s = it->set(value); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat(where, ": ", key, "=\"", value, "\": ", s.message()));
   }
   return absl::OkStatus();
@@ -104,48 +143,30 @@ absl::Status apply(std::map<std::string, Setter>& set, const std::string& key, c
 
 absl::StatusOr<ServerConfig> parseServerConfig(const std::vector<std::string>& args) {
   ServerConfig c;
-  auto set = setters(c);
-  // The config file first, wherever --config appears.
-  for (size_t i = 0; i < args.size(); ++i) {
-    std::string file;
-    if (args[i] == "--config" && i + 1 < args.size())
-      file = args[i + 1];
-    else if (absl::StartsWith(args[i], "--config="))
-      file = args[i].substr(9);
-    else
-      continue;
+  const std::vector<Setting> table = settings(c);
+  std::string file;
+  tools::CommandLine cl = commandLine(table, &file);
+  if (absl::Status s = cl.parse(args); !s.ok()) return s;
+  if (!cl.positional().empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("unexpected argument \"", cl.positional().front(), "\""));
+  }
+  if (!file.empty()) {
     std::ifstream in(file);
     if (!in) return absl::NotFoundError(absl::StrCat("cannot read config file ", file));
     std::stringstream ss;
     ss << in.rdbuf();
     nlohmann::json j = nlohmann::json::parse(ss.str(), nullptr, false);
-    if (j.is_discarded() || !j.is_object())
+    if (j.is_discarded() || !j.is_object()) {
       return absl::InvalidArgumentError(absl::StrCat(file, ": not a JSON object"));
+    }
     for (auto& [k, v] : j.items()) {
       const std::string value = v.is_string() ? v.get<std::string>() : v.dump();
-      if (absl::Status s = apply(set, k, value, file); !s.ok()) return s;
+      if (absl::Status s = apply(table, k, value, file); !s.ok()) return s;
     }
   }
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    if (a == "--config") {
-      ++i;
-      continue;
-    }
-    if (absl::StartsWith(a, "--config=")) continue;
-    if (!absl::StartsWith(a, "--")) return absl::InvalidArgumentError(absl::StrCat("unexpected argument \"", a, "\""));
-    const size_t eq = a.find('=');
-    std::string key = a.substr(2, eq == std::string::npos ? std::string::npos : eq - 2);
-    std::string value;
-    if (eq != std::string::npos) {
-      value = a.substr(eq + 1);
-    } else if (i + 1 < args.size() && !absl::StartsWith(args[i + 1], "--")) {
-      value = args[++i];
-    } else {
-      value = "true";
-    }
-    for (char& ch : key) ch = ch == '-' ? '_' : ch;
-    if (absl::Status s = apply(set, key, value, "flag --" + key); !s.ok()) return s;
+  for (const Setting& s : table) {
+    if (!cl.has(s.key)) continue;
+    if (absl::Status st = apply(table, s.key, cl.value(s.key), "flag --" + s.key); !st.ok()) return st;
   }
   if ((c.tls_cert.empty()) != (c.tls_key.empty())) {
     return absl::InvalidArgumentError("tls_cert and tls_key must be given together");
@@ -158,25 +179,17 @@ absl::StatusOr<ServerConfig> parseServerConfig(const std::vector<std::string>& a
   return c;
 }
 
+std::string configSummary(const ServerConfig& c) {
+  return absl::StrCat("listen ", c.listen, ", metrics ", c.metrics_listen.empty() ? "off" : c.metrics_listen,
+                      ", models ", c.models, ", data ", c.service.data_directory, ", ", c.service.workers,
+                      " worker(s), queue ", c.service.queue_capacity, c.tls_cert.empty() ? "" : ", TLS",
+                      c.auth_tokens_file.empty() ? "" : ", bearer auth");
+}
+
 std::string serverConfigUsage() {
-  return R"(usage: meshattn-server [--config FILE.json] [--key=value ...]
-  --listen=0.0.0.0:50051        gRPC address
-  --metrics_listen=0.0.0.0:9464 Prometheus /metrics address (empty: off)
-  --models=models               model cards folder
-  --data_directory=var/meshattn mesh store and operator cache
-  --workers=1 --threads=0       worker threads; thread budget for all of them (0: cores)
-  --queue_capacity=64           queued jobs before RESOURCE_EXHAUSTED
-  --max_upload_bytes=536870912 --max_vertices=5000000 --max_faces=10000000
-  --max_concurrent_uploads=16 --max_buffered_upload_bytes=1073741824   uploads in flight
-  --upload_idle_timeout_seconds=30 --max_name_bytes=256
-  --grace_seconds=20 --drain_delay_seconds=0
-  --memory_budget_bytes=0       memory of all running tasks (0: 3/4 of the cgroup limit or RAM)
-  --stall_seconds=600           a job or parse that long past its last check point: health NOT_SERVING
-  --tls_cert=PEM --tls_key=PEM [--tls_client_ca=PEM]   TLS, and mTLS with a client CA
-  --auth_tokens_file=FILE       bearer tokens, one per line
-  --log_requests                one JSON log line per RPC
-  --check_config                parse the configuration, print a summary and exit
-)";
+  ServerConfig defaults;
+  std::string file;
+  return commandLine(settings(defaults), &file).usage();
 }
 
 absl::StatusOr<std::vector<std::string>> readTokens(const std::string& path) {

@@ -33,6 +33,8 @@ struct ServerConfig {
 // argv without the program name. INVALID_ARGUMENT names the bad key or value.
 absl::StatusOr<ServerConfig> parseServerConfig(const std::vector<std::string>& args);
 std::string serverConfigUsage();
+// One line that says what a configuration does (--check_config prints it).
+std::string configSummary(const ServerConfig& config);
 
 // Reads the tokens file (one token per line, '#' comments).
 absl::StatusOr<std::vector<std::string>> readTokens(const std::string& path);

@@ -3,7 +3,7 @@
 #include <cmath>
 
 #include "google/rpc/status.pb.h"
-#include "server/status_details.h"
+#include "worker/runtime/status_details.h"
 
 namespace meshattn::server {
 
@@ -13,21 +13,21 @@ grpc::Status toGrpcStatus(const absl::Status& status) {
   google::rpc::Status rpc;
   rpc.set_code(int(status.code()));
   rpc.set_message(message);
-  if (auto field = fieldOf(status)) {
+  if (auto field = runtime::fieldOf(status)) {
     google::rpc::BadRequest bad;
     auto* v = bad.add_field_violations();
     v->set_field(*field);
     v->set_description(message);
     rpc.add_details()->PackFrom(bad);
   }
-  if (auto delay = retryDelayOf(status)) {
+  if (auto delay = runtime::retryDelayOf(status)) {
     google::rpc::RetryInfo retry;
     const double whole = std::floor(*delay);
     retry.mutable_retry_delay()->set_seconds(int64_t(whole));
     retry.mutable_retry_delay()->set_nanos(int32_t((*delay - whole) * 1e9));
     rpc.add_details()->PackFrom(retry);
   }
-  if (auto reason = reasonOf(status)) {
+  if (auto reason = runtime::reasonOf(status)) {
     google::rpc::ErrorInfo info;
     info.set_reason(*reason);
     info.set_domain("meshattn");

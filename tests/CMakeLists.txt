@@ -22,6 +22,7 @@ function(meshattn_add_test name source label)
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
 endfunction()
 
+meshattn_add_test(command_line_test tools/command_line_test.cpp tools meshattn_command_line)
 meshattn_add_test(mesh_io_test worker/geometry/mesh_io_test.cpp geometry)
 meshattn_add_test(mesh_parsers_test worker/geometry/mesh_parsers_test.cpp geometry)
 meshattn_add_test(mesh_validation_test worker/geometry/mesh_validation_test.cpp geometry)
@@ -66,9 +67,10 @@ meshattn_add_test(upload_session_test server/upload_session_test.cpp service mes
 meshattn_add_test(metrics_endpoint_test server/metrics_endpoint_test.cpp service meshattn_server)
 meshattn_add_test(job_queue_test worker/pool/job_queue_test.cpp service meshattn_worker)
 meshattn_add_test(nearest_neighbors_test worker/tasks/nearest_neighbors_test.cpp service meshattn_worker)
+meshattn_add_test(task_runner_test worker/tasks/task_runner_test.cpp service meshattn_worker)
 
 add_executable(meshattn-test-models write_test_models_main.cpp)
-target_link_libraries(meshattn-test-models PRIVATE meshattn_service_fixture)
+target_link_libraries(meshattn-test-models PRIVATE meshattn_service_fixture meshattn_command_line)
 meshattn_target_warnings(meshattn-test-models)
 
 # Real clients against a real meshattn-server process: Python (Debian's grpcio) and Node (grpc-js).
@@ -112,6 +114,8 @@ target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DI
 meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)
 meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_test_characters)
 meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_test_characters)
+meshattn_add_test(signal_targets_test train/signal_targets_test.cpp data meshattn_test_characters)
+target_compile_definitions(signal_targets_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
 meshattn_add_test(deform_dataset_test train/deform_dataset_test.cpp data meshattn_test_characters)
 meshattn_add_test(hks_dataset_test train/hks_dataset_test.cpp data meshattn_data)
 meshattn_add_test(correspondence_dataset_test train/correspondence_dataset_test.cpp data meshattn_test_characters)
@@ -121,6 +125,8 @@ meshattn_add_test(training_example_test train/training_example_test.cpp data mes
 target_compile_definitions(training_example_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
 meshattn_add_test(trainer_test train/trainer_test.cpp data meshattn_training)
 target_compile_definitions(trainer_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
+meshattn_add_test(training_run_test train/training_run_test.cpp data meshattn_training)
+target_compile_definitions(training_run_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
 meshattn_add_test(bundled_models_test train/bundled_models_test.cpp data meshattn_training)
 target_compile_definitions(bundled_models_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data"
   MESHATTN_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")

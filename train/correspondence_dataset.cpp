@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
+#include "worker/cache/checksummed_file.h"
 #include "worker/cache/content_hash.h"
 #include "worker/geometry/heat_geodesics.h"
 #include "worker/geometry/operator_set.h"
@@ -133,7 +134,8 @@ absl::StatusOr<CorrespondenceDataset> buildCorrespondenceDataset(const SkinnedCh
   std::string path;
   if (!cache_directory.empty()) {
     path = (std::filesystem::path(cache_directory) / ("correspondence-" + cacheKey(c, o) + ".bin")).string();
-    if (std::optional<std::string> payload = readDatasetFile(path, std::string_view(kMagic, sizeof kMagic))) {
+    if (absl::StatusOr<std::string> payload = cache::readChecksummedFile(path, std::string_view(kMagic, sizeof kMagic));
+        payload.ok()) {
       if (std::optional<CorrespondenceDataset> cached = deserialize(*payload)) return *std::move(cached);
     }
   }
@@ -172,7 +174,7 @@ absl::StatusOr<CorrespondenceDataset> buildCorrespondenceDataset(const SkinnedCh
     d.pairs.push_back(std::move(p));
   }
   progress.check("pairs", 1.0);
-  if (!path.empty() && !writeDatasetFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d))) {
+  if (!path.empty() && !cache::writeChecksummedFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d)).ok()) {
     return absl::InternalError(absl::StrCat("cannot write the dataset cache ", path));
   }
   return d;

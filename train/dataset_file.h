@@ -1,10 +1,10 @@
 // Binary dataset files: a writer and a bounds-checked reader for plain values and Eigen arrays,
-// and checksummed atomic files (magic | payload | SHA-256), shared by the datasets' disk caches.
+// the payloads of the datasets' disk caches (stored as checksummed files:
+// worker/cache/checksummed_file.h).
 #pragma once
 
 #include <Eigen/Core>
 #include <cstring>
-#include <optional>
 #include <string>
 #include <string_view>
 
@@ -69,10 +69,5 @@ class DatasetReader {
   size_t at_ = 0;
   bool ok_ = true;
 };
-
-// Writes magic | payload | SHA-256 to a temporary file and renames it into place.
-bool writeDatasetFile(const std::string& path, std::string_view magic, const std::string& payload);
-// The payload, or nothing for a missing, truncated or corrupt file (wrong magic or checksum).
-std::optional<std::string> readDatasetFile(const std::string& path, std::string_view magic);
 
 }  // namespace meshattn::train

@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
+#include "worker/cache/checksummed_file.h"
 #include "worker/cache/content_hash.h"
 
 namespace meshattn::train {
@@ -98,7 +99,7 @@ absl::StatusOr<DeformDataset> buildDeformDataset(const SkinnedCharacter& c, cons
   std::string path;
   if (!cache_directory.empty()) {
     path = (std::filesystem::path(cache_directory) / ("deform-" + cacheKey(c, o) + ".bin")).string();
-    if (std::optional<std::string> payload = readDatasetFile(path, kMagic)) {
+    if (absl::StatusOr<std::string> payload = cache::readChecksummedFile(path, kMagic); payload.ok()) {
       if (std::optional<std::vector<DeformSample>> cached = deserialize(*payload)) {
         d.samples = *std::move(cached);
         return d;
@@ -125,7 +126,7 @@ absl::StatusOr<DeformDataset> buildDeformDataset(const SkinnedCharacter& c, cons
     d.samples.push_back(std::move(s));
   }
   progress.check("pairs", 1.0);
-  if (!path.empty() && !writeDatasetFile(path, kMagic, serialize(d))) {
+  if (!path.empty() && !cache::writeChecksummedFile(path, kMagic, serialize(d)).ok()) {
     return absl::InternalError(absl::StrCat("cannot write the dataset cache ", path));
   }
   return d;

@@ -47,6 +47,21 @@ double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth) {
   return psnrOf(meanSquaredError(prediction, truth), truth.maxCoeff() - truth.minCoeff());
 }
 
+double areaMeanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth,
+                            const Eigen::VectorXd& mass) {
+  requireSameShape(prediction, truth, "areaMeanSquaredError");
+  if (mass.size() != truth.rows() || mass.minCoeff() < 0 || !(mass.sum() > 0)) {
+    throw std::invalid_argument("areaMeanSquaredError: " + std::to_string(mass.size()) + " masses for " +
+                                std::to_string(truth.rows()) + " rows; they must be non-negative with a positive sum");
+  }
+  const Eigen::VectorXd per_vertex = (prediction - truth).rowwise().squaredNorm();
+  return mass.dot(per_vertex) / (mass.sum() * double(truth.cols()));
+}
+
+double areaPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, const Eigen::VectorXd& mass) {
+  return psnrOf(areaMeanSquaredError(prediction, truth, mass), truth.maxCoeff() - truth.minCoeff());
+}
+
 std::vector<double> bandPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, int bands) {
   requireSameShape(prediction, truth, "bandPsnr");
   if (bands <= 0 || truth.cols() % bands != 0) {

@@ -3,6 +3,9 @@
 // - meanSquaredError: mean over all entries of (prediction - truth)^2;
 // - psnr: 10 log10(peak^2 / MSE), peak the truth's range (max - min over all entries), so a
 //   signal and its prediction scaled together keep their PSNR; +inf for an exact prediction;
+// - areaMeanSquaredError / areaPsnr: the same with each vertex weighted by its lumped mass (its
+//   share of the area), a quadrature of the squared error over the surface: unlike the per-vertex
+//   mean it does not change when one half of a surface is meshed more densely than the other;
 // - bandPsnr: the PSNR of each of `bands` equal contiguous groups of columns (eigenfunctions in
 //   order of frequency), each against the peak of the whole truth, so a band's dB and the whole's
 //   compare directly and a gap between two models in one band is their MSE ratio there;
@@ -20,6 +23,10 @@ namespace meshattn::train {
 
 double meanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
 double psnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth);
+// mass: #V, non-negative with a positive sum (std::invalid_argument otherwise).
+double areaMeanSquaredError(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth,
+                            const Eigen::VectorXd& mass);
+double areaPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, const Eigen::VectorXd& mass);
 // [bands] dB. `bands` must divide the column count (std::invalid_argument otherwise).
 std::vector<double> bandPsnr(const Eigen::MatrixXd& prediction, const Eigen::MatrixXd& truth, int bands);
 

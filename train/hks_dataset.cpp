@@ -7,6 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
 #include "train/retriangulation.h"
+#include "worker/cache/checksummed_file.h"
 #include "worker/cache/content_hash.h"
 #include "worker/geometry/heat_kernel_signature.h"
 #include "worker/geometry/mesh_io.h"
@@ -21,8 +22,8 @@ constexpr char kMagic[] = "MAHKSDS1";
 
 // One mesh's entry, cached under a key of its file bytes and the options.
 std::optional<HksSample> readCached(const std::string& path) {
-  std::optional<std::string> payload = readDatasetFile(path, kMagic);
-  if (!payload) return std::nullopt;
+  absl::StatusOr<std::string> payload = cache::readChecksummedFile(path, kMagic);
+  if (!payload.ok()) return std::nullopt;
   DatasetReader r(*payload);
   HksSample s;
   s.split = Split(r.get<int32_t>());
@@ -39,7 +40,7 @@ bool writeCached(const std::string& path, const HksSample& s) {
   w.putMatrix(s.mesh.V);
   w.putMatrix(s.mesh.F);
   w.putMatrix(s.hks);
-  return writeDatasetFile(path, kMagic, w.bytes());
+  return cache::writeChecksummedFile(path, kMagic, w.bytes()).ok();
 }
 
 }  // namespace
@@ -59,6 +60,66 @@ Split hksSplitOf(const std::string& name, const HksDatasetOptions& o) {
                                                        : Split::kTrain;
 }
 
+namespace {
+
+// Why a mesh cannot be an HKS sample ("" when it can).
+std::string unusableForHks(const geometry::ValidationReport& report, const HksDatasetOptions& o) {
+  if (!report.isClosed()) return "not closed";
+  if (!report.isManifold()) return "not manifold";
+  if (!report.isOriented()) return "not consistently oriented";
+  if (report.connected_components != 1) return absl::StrCat(report.connected_components, " components");
+  if (report.zero_area_faces > 0) return "zero-area faces";
+  if (report.num_vertices < o.min_vertices) {
+    return absl::StrCat(report.num_vertices, " vertices, fewer than ", o.min_vertices);
+  }
+  return "";
+}
+
+std::string cachePath(const std::string& cache_directory, const geometry::SurfaceMesh& mesh,
+                      const HksDatasetOptions& o) {
+  cache::Sha256 h;
+  h.update(kMagic, sizeof kMagic);
+  h.update(mesh.V.data(), mesh.V.size() * sizeof(double));
+  h.update(mesh.F.data(), mesh.F.size() * sizeof(int32_t));
+  h.updateValue(o.eigenpairs).updateValue(o.times).updateValue(o.max_vertices).updateValue(o.min_vertices);
+  return (std::filesystem::path(cache_directory) / ("hks-" + cache::toHex(h.finish()) + ".bin")).string();
+}
+
+// The sample of a usable mesh: unit area, centred, coarsened to max_vertices, its scaled HKS.
+// The error says why it was left out.
+absl::StatusOr<HksSample> hksSample(const std::string& name, const geometry::SurfaceMesh& mesh, double area,
+                                    const HksDatasetOptions& o) {
+  HksSample s;
+  s.name = name;
+  s.split = hksSplitOf(name, o);
+  // Unit area, centred at the area-weighted centroid.
+  geometry::SurfaceMesh m = mesh;
+  const Eigen::RowVector3d centre = m.V.colwise().mean();
+  m.V = (m.V.rowwise() - centre) / std::sqrt(area);
+  if (m.numVertices() > o.max_vertices) {
+    absl::StatusOr<Retriangulation> small = coarsened(m, double(o.max_vertices) / double(m.numVertices()));
+    if (!small.ok()) return small.status();
+    m = small->mesh;
+    m.V /= std::sqrt(geometry::validateMesh(m).total_area);  // decimation changes the area a little
+  }
+  geometry::OperatorOptions ops;
+  ops.vertex_operators = false;
+  ops.eigen.k = o.eigenpairs;
+  try {
+    const geometry::OperatorSet set = geometry::computeOperators(m, ops);
+    const Eigen::VectorXd t = geometry::hksTimes(set.eigenbasis.values, o.times);
+    geometry::HksOptions h;
+    h.scaled = true;
+    s.hks = geometry::heatKernelSignature(set.eigenbasis, t, h).cast<float>();
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(e.what());
+  }
+  s.mesh = m;
+  return s;
+}
+
+}  // namespace
+
 absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths, const HksDatasetOptions& o,
                                            const std::string& cache_directory, const geometry::Progress& progress) {
   if (o.eigenpairs < 2 || o.times < 1 || o.min_vertices < 4 || o.max_vertices < o.min_vertices) {
@@ -74,14 +135,8 @@ absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths
       d.skipped.push_back(absl::StrCat(name, ": ", loaded.status().message()));
       continue;
     }
-    std::string key_path;
-    if (!cache_directory.empty()) {
-      cache::Sha256 h;
-      h.update(kMagic, sizeof kMagic);
-      h.update(loaded->mesh.V.data(), loaded->mesh.V.size() * sizeof(double));
-      h.update(loaded->mesh.F.data(), loaded->mesh.F.size() * sizeof(int32_t));
-      h.updateValue(o.eigenpairs).updateValue(o.times).updateValue(o.max_vertices).updateValue(o.min_vertices);
-      key_path = (std::filesystem::path(cache_directory) / ("hks-" + cache::toHex(h.finish()) + ".bin")).string();
+    const std::string key_path = cache_directory.empty() ? "" : cachePath(cache_directory, loaded->mesh, o);
+    if (!key_path.empty()) {
       if (std::optional<HksSample> cached = readCached(key_path)) {
         cached->name = name;
         cached->split = hksSplitOf(name, o);
@@ -90,57 +145,19 @@ absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths
       }
     }
     const geometry::ValidationReport report = geometry::validateMesh(loaded->mesh);
-    std::string why;
-    if (!report.isClosed())
-      why = "not closed";
-    else if (!report.isManifold())
-      why = "not manifold";
-    else if (!report.isOriented())
-      why = "not consistently oriented";
-    else if (report.connected_components != 1)
-      why = absl::StrCat(report.connected_components, " components");
-    else if (report.zero_area_faces > 0)
-      why = "zero-area faces";
-    else if (report.num_vertices < o.min_vertices)
-      why = absl::StrCat(report.num_vertices, " vertices, fewer than ", o.min_vertices);
-    if (!why.empty()) {
+    if (const std::string why = unusableForHks(report, o); !why.empty()) {
       d.skipped.push_back(absl::StrCat(name, ": ", why));
       continue;
     }
-    HksSample s;
-    s.name = name;
-    s.split = hksSplitOf(name, o);
-    // Unit area, centred at the area-weighted centroid.
-    geometry::SurfaceMesh m = loaded->mesh;
-    const Eigen::RowVector3d centre = m.V.colwise().mean();
-    m.V = (m.V.rowwise() - centre) / std::sqrt(report.total_area);
-    if (m.numVertices() > o.max_vertices) {
-      absl::StatusOr<Retriangulation> small = coarsened(m, double(o.max_vertices) / double(m.numVertices()));
-      if (!small.ok()) {
-        d.skipped.push_back(absl::StrCat(name, ": ", small.status().message()));
-        continue;
-      }
-      m = small->mesh;
-      m.V /= std::sqrt(geometry::validateMesh(m).total_area);  // decimation changes the area a little
-    }
-    geometry::OperatorOptions ops;
-    ops.vertex_operators = false;
-    ops.eigen.k = o.eigenpairs;
-    try {
-      const geometry::OperatorSet set = geometry::computeOperators(m, ops);
-      const Eigen::VectorXd t = geometry::hksTimes(set.eigenbasis.values, o.times);
-      geometry::HksOptions h;
-      h.scaled = true;
-      s.hks = geometry::heatKernelSignature(set.eigenbasis, t, h).cast<float>();
-    } catch (const std::exception& e) {
-      d.skipped.push_back(absl::StrCat(name, ": ", e.what()));
+    absl::StatusOr<HksSample> s = hksSample(name, loaded->mesh, report.total_area, o);
+    if (!s.ok()) {
+      d.skipped.push_back(absl::StrCat(name, ": ", s.status().message()));
       continue;
     }
-    s.mesh = m;
-    if (!key_path.empty() && !writeCached(key_path, s)) {
+    if (!key_path.empty() && !writeCached(key_path, *s)) {
       return absl::InternalError(absl::StrCat("cannot write the dataset cache ", key_path));
     }
-    d.samples.push_back(std::move(s));
+    d.samples.push_back(*std::move(s));
   }
   progress.check("meshes", 1.0);
   return d;

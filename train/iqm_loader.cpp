@@ -57,10 +57,10 @@ std::vector<std::vector<Eigen::Matrix4d>> recordedGlobals(const SkinnedCharacter
 // Such a joint is re-attached to the nearest joint (by bind-pose origin) outside every translating
 // subtree (the forearm's end), joints are reordered parents first, and the recorded local
 // transforms are re-expressed in the new hierarchy (the recorded globals are unchanged).
-void reattachIkJoints(IqmCharacter& m) {
-  SkinnedCharacter& c = m.character;
+// Joints whose local translation moves in a recording, beyond `tolerance` of the bind pose.
+std::vector<char> translatingJoints(const IqmCharacter& m, double tolerance) {
+  const SkinnedCharacter& c = m.character;
   const int n = c.numJoints();
-  const double tolerance = 1e-3 * geometry::boundingBox(c.rest.V).diagonal();
   std::vector<char> translating(size_t(n), 0);
   for (const IqmAnimation& a : m.animations) {
     for (const auto& frame : a.local) {
@@ -72,6 +72,13 @@ void reattachIkJoints(IqmCharacter& m) {
       }
     }
   }
+  return translating;
+}
+
+// The new parents: a weighted, non-translating joint moved by a translating ancestor goes to the
+// nearest joint outside every translating subtree. Empty when nothing changes.
+std::vector<int> reattachedParents(const SkinnedCharacter& c, const std::vector<char>& translating) {
+  const int n = c.numJoints();
   std::vector<char> below(size_t(n), 0);  // in a translating subtree, before any change
   for (int j = 0; j < n; ++j) {
     const int p = c.joints[size_t(j)].parent;
@@ -104,8 +111,14 @@ void reattachIkJoints(IqmCharacter& m) {
     moved_now[size_t(j)] = 0;
     changed = true;
   }
-  if (!changed) return;
-  // Parents first again.
+  return changed ? parent : std::vector<int>{};
+}
+
+// Applies new parents: joints reordered parents first, weights re-indexed, the recorded local
+// transforms re-expressed in the new hierarchy (the recorded globals are unchanged).
+void reparent(IqmCharacter& m, const std::vector<int>& parent) {
+  SkinnedCharacter& c = m.character;
+  const int n = c.numJoints();
   std::vector<int> depth(static_cast<size_t>(n), 0), order(static_cast<size_t>(n));
   for (int j = 0; j < n; ++j)
     for (int p = parent[size_t(j)]; p >= 0; p = parent[size_t(p)]) ++depth[size_t(j)];
@@ -143,62 +156,79 @@ void reattachIkJoints(IqmCharacter& m) {
   }
 }
 
-}  // namespace
+void reattachIkJoints(IqmCharacter& m) {
+  const double tolerance = 1e-3 * geometry::boundingBox(m.character.rest.V).diagonal();
+  const std::vector<int> parent = reattachedParents(m.character, translatingJoints(m, tolerance));
+  if (!parent.empty()) reparent(m, parent);
+}
 
-absl::StatusOr<IqmCharacter> iqmCharacterFromBytes(std::string_view bytes, const std::string& name) {
-  auto bad = [&](const std::string& why) { return absl::InvalidArgumentError(absl::StrCat(name, ": ", why)); };
-  if (bytes.size() < 16 + sizeof(Header) || std::memcmp(bytes.data(), "INTERQUAKEMODEL\0", 16) != 0) {
-    return bad("not an IQM file (magic INTERQUAKEMODEL missing)");
-  }
+// An IQM file's bytes and header, with the checks every section read makes.
+struct IqmFile {
+  std::string_view bytes;
+  std::string name;
   Header h;
-  std::memcpy(&h, bytes.data() + 16, sizeof h);
-  if (h.version != 2) return bad(absl::StrCat("IQM version ", h.version, ", only 2 is supported"));
-  auto inside = [&](uint64_t offset, uint64_t size) { return offset + size <= bytes.size(); };
-  if (h.num_joints == 0) return bad("the model has no joints");
-  if (!inside(h.ofs_joints, uint64_t(h.num_joints) * 48) || !inside(h.ofs_triangles, uint64_t(h.num_triangles) * 12) ||
-      !inside(h.ofs_vertexarrays, uint64_t(h.num_vertexarrays) * 20) || !inside(h.ofs_text, h.num_text)) {
-    return bad("a section reaches beyond the end of the file");
-  }
-  auto text = [&](uint32_t at) -> std::string {
+  absl::Status bad(const std::string& why) const { return absl::InvalidArgumentError(absl::StrCat(name, ": ", why)); }
+  bool inside(uint64_t offset, uint64_t size) const { return offset + size <= bytes.size(); }
+  std::string text(uint32_t at) const {
     if (at >= h.num_text) return "";
     return std::string(bytes.data() + h.ofs_text + at, strnlen(bytes.data() + h.ofs_text + at, h.num_text - at));
-  };
-  const char* pos = nullptr;
-  const char* bidx = nullptr;
-  const char* bwgt = nullptr;
-  for (uint32_t k = 0; k < h.num_vertexarrays; ++k) {
-    uint32_t va[5];
-    std::memcpy(va, bytes.data() + h.ofs_vertexarrays + 20 * k, 20);
-    const uint32_t type = va[0], format = va[2], size = va[3], offset = va[4];
-    const uint64_t bytes_per = format == kFloat ? 4 : 1;
-    if (!inside(offset, uint64_t(h.num_vertexes) * size * bytes_per))
-      return bad("a vertex array reaches beyond the file");
-    if (type == kPosition && format == kFloat && size == 3) pos = bytes.data() + offset;
-    if (type == kBlendIndexes && format == kUbyte && size == 4) bidx = bytes.data() + offset;
-    if (type == kBlendWeights && format == kUbyte && size == 4) bwgt = bytes.data() + offset;
   }
-  if (!pos || !bidx || !bwgt) return bad("positions (float3), blend indexes and blend weights (ubyte4) are required");
+};
 
-  IqmCharacter out;
-  SkinnedCharacter& c = out.character;
-  c.name = name;
-  std::vector<Eigen::Matrix4d> base_local(h.num_joints);
+absl::Status readIqmJoints(const IqmFile& file, SkinnedCharacter& c) {
+  const Header& h = file.h;
   for (uint32_t j = 0; j < h.num_joints; ++j) {
-    const char* p = bytes.data() + h.ofs_joints + 48 * j;
+    const char* p = file.bytes.data() + h.ofs_joints + 48 * j;
     uint32_t name_at;
     int32_t parent;
     float f[10];
     std::memcpy(&name_at, p, 4);
     std::memcpy(&parent, p + 4, 4);
     std::memcpy(f, p + 8, 40);
-    if (parent >= int32_t(j)) return bad(absl::StrCat("joint ", j, " comes before its parent ", parent));
-    base_local[j] = trs(f, f + 3, f + 7);
+    if (parent >= int32_t(j)) return file.bad(absl::StrCat("joint ", j, " comes before its parent ", parent));
+    const Eigen::Matrix4d base_local = trs(f, f + 3, f + 7);
     Joint joint;
-    joint.name = text(name_at);
+    joint.name = file.text(name_at);
     joint.parent = parent;
-    joint.bind_global = parent < 0 ? base_local[j] : c.joints[size_t(parent)].bind_global * base_local[j];
+    joint.bind_global = parent < 0 ? base_local : c.joints[size_t(parent)].bind_global * base_local;
     c.joints.push_back(joint);
   }
+  return absl::OkStatus();
+}
+
+// The vertex arrays the loader reads: positions (float3), blend indexes and weights (ubyte4).
+struct IqmArrays {
+  const char* pos = nullptr;
+  const char* bidx = nullptr;
+  const char* bwgt = nullptr;
+};
+
+absl::StatusOr<IqmArrays> findIqmArrays(const IqmFile& file) {
+  const Header& h = file.h;
+  IqmArrays a;
+  for (uint32_t k = 0; k < h.num_vertexarrays; ++k) {
+    uint32_t va[5];
+    std::memcpy(va, file.bytes.data() + h.ofs_vertexarrays + 20 * k, 20);
+    const uint32_t type = va[0], format = va[2], size = va[3], offset = va[4];
+    const uint64_t bytes_per = format == kFloat ? 4 : 1;
+    if (!file.inside(offset, uint64_t(h.num_vertexes) * size * bytes_per))
+      return file.bad("a vertex array reaches beyond the file");
+    if (type == kPosition && format == kFloat && size == 3) a.pos = file.bytes.data() + offset;
+    if (type == kBlendIndexes && format == kUbyte && size == 4) a.bidx = file.bytes.data() + offset;
+    if (type == kBlendWeights && format == kUbyte && size == 4) a.bwgt = file.bytes.data() + offset;
+  }
+  if (!a.pos || !a.bidx || !a.bwgt) {
+    return file.bad("positions (float3), blend indexes and blend weights (ubyte4) are required");
+  }
+  return a;
+}
+
+// The rest mesh (welded, outward) and the skinning weights.
+absl::Status readIqmMesh(const IqmFile& file, const IqmArrays& arrays, SkinnedCharacter& c) {
+  const Header& h = file.h;
+  const char* pos = arrays.pos;
+  const char* bidx = arrays.bidx;
+  const char* bwgt = arrays.bwgt;
   geometry::SurfaceMesh soup;
   soup.V.resize(h.num_vertexes, 3);
   std::vector<std::vector<std::pair<int, double>>> raw(h.num_vertexes);
@@ -210,16 +240,16 @@ absl::StatusOr<IqmCharacter> iqmCharacterFromBytes(std::string_view bytes, const
       const uint8_t q = uint8_t(bidx[4 * i + k]), w = uint8_t(bwgt[4 * i + k]);
       if (w == 0) continue;
       if (q >= h.num_joints)
-        return bad(absl::StrCat("vertex ", i, " has weight on joint ", int(q), " of ", h.num_joints));
+        return file.bad(absl::StrCat("vertex ", i, " has weight on joint ", int(q), " of ", h.num_joints));
       raw[i].push_back({int(q), w / 255.0});
     }
   }
   soup.F.resize(h.num_triangles, 3);
   for (uint32_t t = 0; t < h.num_triangles; ++t) {
     uint32_t idx[3];
-    std::memcpy(idx, bytes.data() + h.ofs_triangles + 12 * t, 12);
+    std::memcpy(idx, file.bytes.data() + h.ofs_triangles + 12 * t, 12);
     for (int k = 0; k < 3; ++k) {
-      if (idx[k] >= h.num_vertexes) return bad(absl::StrCat("triangle ", t, " references vertex ", idx[k]));
+      if (idx[k] >= h.num_vertexes) return file.bad(absl::StrCat("triangle ", t, " references vertex ", idx[k]));
       soup.F(t, k) = int32_t(idx[k]);
     }
   }
@@ -230,53 +260,88 @@ absl::StatusOr<IqmCharacter> iqmCharacterFromBytes(std::string_view bytes, const
   }
   if (volume < 0) soup.F.col(1).swap(soup.F.col(2));
   setWeldedRest(c, soup, raw);
-  if (absl::Status s = validateCharacter(c); !s.ok()) return s;
+  return validateCharacter(c);
+}
 
-  // Animations: each frame holds, per pose (joint), the channels its mask marks as animated.
-  if (h.num_anims > 0) {
-    if (h.num_poses != h.num_joints) return bad("animation poses do not match the joints");
-    if (!inside(h.ofs_poses, uint64_t(h.num_poses) * 88) || !inside(h.ofs_anims, uint64_t(h.num_anims) * 20) ||
-        !inside(h.ofs_frames, uint64_t(h.num_frames) * h.num_framechannels * 2)) {
-      return bad("the animation sections reach beyond the end of the file");
-    }
-    std::vector<std::vector<Eigen::Matrix4d>> frames(h.num_frames, std::vector<Eigen::Matrix4d>(h.num_poses));
-    const char* channels = bytes.data() + h.ofs_frames;
-    uint64_t read = 0;
-    for (uint32_t f = 0; f < h.num_frames; ++f) {
-      for (uint32_t j = 0; j < h.num_poses; ++j) {
-        const char* p = bytes.data() + h.ofs_poses + 88 * j;
-        uint32_t mask;
-        float offset[10], scale[10], value[10];
-        std::memcpy(&mask, p + 4, 4);
-        std::memcpy(offset, p + 8, 40);
-        std::memcpy(scale, p + 48, 40);
-        for (int k = 0; k < 10; ++k) {
-          value[k] = offset[k];
-          if (mask & (1u << k)) {
-            if (read >= uint64_t(h.num_frames) * h.num_framechannels) return bad("frame channels overrun");
-            uint16_t q;
-            std::memcpy(&q, channels + 2 * read++, 2);
-            value[k] += float(q) * scale[k];
-          }
+// Every frame's local transform per pose (joint): the channels its mask marks as animated.
+absl::StatusOr<std::vector<std::vector<Eigen::Matrix4d>>> readIqmFrames(const IqmFile& file) {
+  const Header& h = file.h;
+  std::vector<std::vector<Eigen::Matrix4d>> frames(h.num_frames, std::vector<Eigen::Matrix4d>(h.num_poses));
+  const char* channels = file.bytes.data() + h.ofs_frames;
+  uint64_t read = 0;
+  for (uint32_t f = 0; f < h.num_frames; ++f) {
+    for (uint32_t j = 0; j < h.num_poses; ++j) {
+      const char* p = file.bytes.data() + h.ofs_poses + 88 * j;
+      uint32_t mask;
+      float offset[10], scale[10], value[10];
+      std::memcpy(&mask, p + 4, 4);
+      std::memcpy(offset, p + 8, 40);
+      std::memcpy(scale, p + 48, 40);
+      for (int k = 0; k < 10; ++k) {
+        value[k] = offset[k];
+        if (mask & (1u << k)) {
+          if (read >= uint64_t(h.num_frames) * h.num_framechannels) return file.bad("frame channels overrun");
+          uint16_t q;
+          std::memcpy(&q, channels + 2 * read++, 2);
+          value[k] += float(q) * scale[k];
         }
-        frames[f][j] = trs(value, value + 3, value + 7);
       }
+      frames[f][j] = trs(value, value + 3, value + 7);
     }
-    for (uint32_t a = 0; a < h.num_anims; ++a) {
-      uint32_t rec[5];
-      std::memcpy(rec, bytes.data() + h.ofs_anims + 20 * a, 20);
-      float rate;
-      std::memcpy(&rate, &rec[3], 4);
-      if (uint64_t(rec[1]) + rec[2] > h.num_frames)
-        return bad(absl::StrCat("animation ", a, " runs past the last frame"));
-      IqmAnimation anim;
-      anim.name = text(rec[0]);
-      anim.framerate = rate;
-      anim.local.assign(frames.begin() + rec[1], frames.begin() + rec[1] + rec[2]);
-      out.animations.push_back(std::move(anim));
-    }
-    reattachIkJoints(out);
-    if (absl::Status s = validateCharacter(out.character); !s.ok()) return s;
+  }
+  return frames;
+}
+
+absl::Status readIqmAnimations(const IqmFile& file, IqmCharacter& out) {
+  const Header& h = file.h;
+  if (h.num_poses != h.num_joints) return file.bad("animation poses do not match the joints");
+  if (!file.inside(h.ofs_poses, uint64_t(h.num_poses) * 88) || !file.inside(h.ofs_anims, uint64_t(h.num_anims) * 20) ||
+      !file.inside(h.ofs_frames, uint64_t(h.num_frames) * h.num_framechannels * 2)) {
+    return file.bad("the animation sections reach beyond the end of the file");
+  }
+  absl::StatusOr<std::vector<std::vector<Eigen::Matrix4d>>> frames = readIqmFrames(file);
+  if (!frames.ok()) return frames.status();
+  for (uint32_t a = 0; a < h.num_anims; ++a) {
+    uint32_t rec[5];
+    std::memcpy(rec, file.bytes.data() + h.ofs_anims + 20 * a, 20);
+    float rate;
+    std::memcpy(&rate, &rec[3], 4);
+    if (uint64_t(rec[1]) + rec[2] > h.num_frames)
+      return file.bad(absl::StrCat("animation ", a, " runs past the last frame"));
+    IqmAnimation anim;
+    anim.name = file.text(rec[0]);
+    anim.framerate = rate;
+    anim.local.assign(frames->begin() + rec[1], frames->begin() + rec[1] + rec[2]);
+    out.animations.push_back(std::move(anim));
+  }
+  reattachIkJoints(out);
+  return validateCharacter(out.character);
+}
+
+}  // namespace
+
+absl::StatusOr<IqmCharacter> iqmCharacterFromBytes(std::string_view bytes, const std::string& name) {
+  IqmFile file{bytes, name, {}};
+  if (bytes.size() < 16 + sizeof(Header) || std::memcmp(bytes.data(), "INTERQUAKEMODEL\0", 16) != 0) {
+    return file.bad("not an IQM file (magic INTERQUAKEMODEL missing)");
+  }
+  std::memcpy(&file.h, bytes.data() + 16, sizeof file.h);
+  const Header& h = file.h;
+  if (h.version != 2) return file.bad(absl::StrCat("IQM version ", h.version, ", only 2 is supported"));
+  if (h.num_joints == 0) return file.bad("the model has no joints");
+  if (!file.inside(h.ofs_joints, uint64_t(h.num_joints) * 48) ||
+      !file.inside(h.ofs_triangles, uint64_t(h.num_triangles) * 12) ||
+      !file.inside(h.ofs_vertexarrays, uint64_t(h.num_vertexarrays) * 20) || !file.inside(h.ofs_text, h.num_text)) {
+    return file.bad("a section reaches beyond the end of the file");
+  }
+  absl::StatusOr<IqmArrays> arrays = findIqmArrays(file);
+  if (!arrays.ok()) return arrays.status();
+  IqmCharacter out;
+  out.character.name = name;
+  if (absl::Status s = readIqmJoints(file, out.character); !s.ok()) return s;
+  if (absl::Status s = readIqmMesh(file, *arrays, out.character); !s.ok()) return s;
+  if (h.num_anims > 0) {
+    if (absl::Status s = readIqmAnimations(file, out); !s.ok()) return s;
   }
   return out;
 }

@@ -17,7 +17,13 @@ Eigen::MatrixXd toMatrix(const torch::Tensor& t) {
 std::map<std::string, double> exampleMetrics(tasks::ModelTask task, const TrainingExample& e,
                                              const torch::Tensor& prediction) {
   const Eigen::MatrixXd P = toMatrix(prediction), T = toMatrix(e.target);
-  if (task != tasks::ModelTask::kDeform) return {{"mse", meanSquaredError(P, T)}, {"psnr_db", psnr(P, T)}};
+  if (task != tasks::ModelTask::kDeform) {
+    const Eigen::VectorXd mass = toMatrix(e.input.tensors->mass.reshape({-1, 1})).col(0);
+    return {{"mse", meanSquaredError(P, T)},
+            {"psnr_db", psnr(P, T)},
+            {"area_mse", areaMeanSquaredError(P, T, mass)},
+            {"area_psnr_db", areaPsnr(P, T, mass)}};
+  }
   const Eigen::MatrixXd finger = toMatrix(e.finger.reshape({-1, 1}));
   std::vector<char> subset(size_t(finger.rows()));
   for (Eigen::Index v = 0; v < finger.rows(); ++v) subset[size_t(v)] = finger(v, 0) > 0.5;

@@ -1,7 +1,8 @@
 // Model evaluation on prepared examples: a model's predictions and the metrics of
 // evaluation_metrics.h per example, and their means (the numbers of model cards and tables).
 //
-// Signals and HKS: MSE and PSNR of the predicted channels. Deform: vertex MSE, the finger vertices'
+// Signals and HKS: MSE and PSNR of the predicted channels, per vertex and area-weighted
+// (evaluation_metrics.h). Deform: vertex MSE, the finger vertices'
 // MSE, chamfer and Hausdorff distances to the target, all in the normalised units of
 // model_inputs.h (unit total area of the source).
 #pragma once
@@ -18,9 +19,10 @@ namespace meshattn::train {
 
 struct ExampleEvaluation {
   std::string label, variant;
-  std::map<std::string, double> metrics;  // "mse", "psnr_db" | "vertex_mse", "finger_mse", "chamfer", "hausdorff"
-  double seconds = 0;                     // the forward pass
-  torch::Tensor prediction;               // [V, C] (deform: normalised positions)
+  // "mse", "psnr_db", "area_mse", "area_psnr_db" | "vertex_mse", "finger_mse", "chamfer", "hausdorff"
+  std::map<std::string, double> metrics;
+  double seconds = 0;        // the forward pass
+  torch::Tensor prediction;  // [V, C] (deform: normalised positions)
 };
 
 // The metrics of one prediction (signals, hks: [V, C]; deform: normalised positions [V, 3]).

@@ -7,6 +7,8 @@
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
 #include "train/retriangulation.h"
+#include "train/signal_targets.h"
+#include "worker/cache/checksummed_file.h"
 #include "worker/cache/content_hash.h"
 #include "worker/geometry/operator_set.h"
 
@@ -16,9 +18,10 @@ namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'S', 'I', 'G', 'D', 'S', '1'};
 
-std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o) {
+std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o, const SignalTargets& targets) {
   cache::Sha256 h;
   h.update(kMagic, sizeof kMagic);
+  h.update(targets.vectors.data(), sizeof(double) * size_t(targets.vectors.size()));
   hashInstanceInputs(h, c, o.sampling);
   h.updateValue(o.signals);
   for (Remeshing r : o.train_remeshing) h.updateValue(int(r));
@@ -115,23 +118,22 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
       o.test_remeshing.empty()) {
     return absl::InvalidArgumentError("split sizes must be non-negative and the re-triangulation lists non-empty");
   }
+  absl::StatusOr<SignalTargets> targets = signalTargets(o.targets_folder, c.rest, o.signals, o.eigen_block_size);
+  if (!targets.ok()) return targets.status();
   std::string path;
   if (!cache_directory.empty()) {
-    path = (std::filesystem::path(cache_directory) / ("signals-" + cacheKey(c, o) + ".bin")).string();
-    if (std::optional<std::string> payload = readDatasetFile(path, std::string_view(kMagic, sizeof kMagic))) {
-      if (std::optional<SignalsDataset> cached = deserialize(*payload)) return *std::move(cached);
+    path = (std::filesystem::path(cache_directory) / ("signals-" + cacheKey(c, o, *targets) + ".bin")).string();
+    if (absl::StatusOr<std::string> payload = cache::readChecksummedFile(path, std::string_view(kMagic, sizeof kMagic));
+        payload.ok()) {
+      if (std::optional<SignalsDataset> cached = deserialize(*payload)) {
+        cached->targets_sha256 = targets->sha256;
+        return *std::move(cached);
+      }
     }  // missing, truncated or corrupt: rebuilt below
   }
   SignalsDataset d;
-  geometry::OperatorOptions ops;
-  ops.vertex_operators = false;
-  ops.eigen.k = o.signals;
-  // The targets are eigenfunctions, each defined up to its sign, and the sign the eigensolver
-  // returns depends on its Krylov space. The bundled signal models were trained on the signs that
-  // Lanczos blocks of 16 give (the solver's default until blocks of 8 became faster), so the
-  // dataset keeps them; a solver-independent sign convention would need those models retrained.
-  ops.eigen.block_size = 16;
-  d.template_signals = geometry::computeOperators(c.rest, ops).eigenbasis.vectors;
+  d.template_signals = targets->vectors;
+  d.targets_sha256 = targets->sha256;
   const int total = sampling.total();
   for (int i = 0; i < total; ++i) {
     progress.check("instances", double(i) / double(std::max(1, total)));
@@ -153,7 +155,7 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
     d.samples.push_back(std::move(s));
   }
   progress.check("instances", 1.0);
-  if (!path.empty() && !writeDatasetFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d))) {
+  if (!path.empty() && !cache::writeChecksummedFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d)).ok()) {
     return absl::InternalError(absl::StrCat("cannot write the dataset cache ", path));
   }
   return d;

@@ -28,6 +28,11 @@ struct SignalsDatasetOptions {
   std::vector<Remeshing> train_remeshing = {Remeshing::kOriginal, Remeshing::kRandomRemesh};
   std::vector<Remeshing> test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided,
                                            Remeshing::kVariableDensity};
+  // Where the template's targets are kept (signal_targets.h); empty: computed every time, so
+  // they depend on the eigensolver.
+  std::string targets_folder;
+  // Lanczos block width of a first computation of the targets (16 gave the committed ones).
+  int eigen_block_size = 16;
 };
 
 struct SignalSample {
@@ -41,6 +46,7 @@ struct SignalSample {
 
 struct SignalsDataset {
   Eigen::MatrixXd template_signals;  // #V_template x signals, M-orthonormal on the rest mesh
+  std::string targets_sha256;        // of the targets file ("" without a targets folder)
   std::vector<SignalSample> samples;
   std::vector<const SignalSample*> split(Split s) const;
 };

@@ -62,35 +62,8 @@ absl::Status check(bool ok, const std::string& message) {
   return ok ? absl::OkStatus() : absl::InvalidArgumentError(message);
 }
 
-}  // namespace
-
-absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, const std::string& config_folder) {
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("training config is not valid JSON: ", e.what()));
-  }
-  if (!j.is_object()) return absl::InvalidArgumentError("training config must be a JSON object");
-  TrainingConfig c;
-  std::string task;
-  json model, data = json::object(), training = json::object();
-  Section top(j, "training config");
-  top.field("task", &task)
-      .field("name", &c.name)
-      .field("description", &c.description)
-      .field("version", &c.version)
-      .field("default", &c.is_default)
-      .field("model", &model)
-      .field("data", &data)
-      .field("training", &training);
-  if (absl::Status s = top.finish(); !s.ok()) return s;
-  absl::StatusOr<tasks::ModelTask> t = tasks::parseModelTask(task);
-  if (!t.ok()) return absl::InvalidArgumentError(absl::StrCat("task: ", t.status().message()));
-  c.task = *t;
-  if (c.name.empty()) return absl::InvalidArgumentError("name: a model name is required");
-
-  // The model: inline, or a file next to the config.
+// The model: inline, or a file next to the config.
+absl::StatusOr<nn::ModelConfig> parseModelSection(const json& model, const std::string& config_folder) {
   std::string model_text;
   if (model.is_string()) {
     const std::filesystem::path p = std::filesystem::path(config_folder) / model.get<std::string>();
@@ -104,11 +77,10 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
   } else {
     return absl::InvalidArgumentError("model: a model config object or the path of one is required");
   }
-  absl::StatusOr<nn::ModelConfig> mc = nn::parseModelConfig(model_text);
-  if (!mc.ok()) return mc.status();
-  c.model = *mc;
+  return nn::parseModelConfig(model_text);
+}
 
-  DataConfig& d = c.data;
+absl::Status parseDataSection(const json& data, DataConfig& d) {
   std::vector<std::string> remeshing;
   Section ds(data, "data");
   ds.field("character", &d.character)
@@ -136,8 +108,11 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
     }
   }
 
-  TrainingOptions& o = c.training;
-  std::string schedule = "cosine";
+  return absl::OkStatus();
+}
+
+absl::Status parseTrainingSection(const json& training, TrainingOptions& o) {
+  std::string schedule = "cosine", weighting = "vertex";
   Section ts(training, "training");
   ts.field("steps", &o.steps)
       .field("batch_meshes", &o.batch_meshes)
@@ -159,7 +134,8 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
       .field("jacobian_weight", &o.jacobian_weight)
       .field("finger_weight", &o.finger_weight)
       .field("rotation_degrees", &o.rotation_degrees)
-      .field("operator_eigenpairs", &o.operator_eigenpairs);
+      .field("operator_eigenpairs", &o.operator_eigenpairs)
+      .field("loss_weighting", &weighting);
   if (absl::Status s = ts.finish(); !s.ok()) return s;
   if (schedule == "constant") {
     o.schedule = LearningRateSchedule::kConstant;
@@ -171,7 +147,21 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
     return absl::InvalidArgumentError(
         absl::StrCat("training.schedule: '", schedule, "' is not constant, cosine or step"));
   }
+  if (weighting == "vertex") {
+    o.loss_weighting = LossWeighting::kVertex;
+  } else if (weighting == "area") {
+    o.loss_weighting = LossWeighting::kArea;
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat("training.loss_weighting: '", weighting, "' is not vertex or area"));
+  }
 
+  return absl::OkStatus();
+}
+
+// Ranges of every field, and that the model fits the task.
+absl::Status checkTrainingConfig(const TrainingConfig& c) {
+  const DataConfig& d = c.data;
+  const TrainingOptions& o = c.training;
   const bool skinned = c.task != tasks::ModelTask::kHks;
   for (absl::Status s : {
            check(!skinned || !d.character.empty(), "data.character: signals and deform need a skinned character"),
@@ -213,6 +203,42 @@ absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, cons
   if (c.model.input == nn::InputFeatures::kCustom) {
     return absl::InvalidArgumentError("model.input: the trainer makes xyz or hks inputs, not custom ones");
   }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<TrainingConfig> parseTrainingConfig(const std::string& text, const std::string& config_folder) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("training config is not valid JSON: ", e.what()));
+  }
+  if (!j.is_object()) return absl::InvalidArgumentError("training config must be a JSON object");
+  TrainingConfig c;
+  std::string task;
+  json model, data = json::object(), training = json::object();
+  Section top(j, "training config");
+  top.field("task", &task)
+      .field("name", &c.name)
+      .field("description", &c.description)
+      .field("version", &c.version)
+      .field("default", &c.is_default)
+      .field("model", &model)
+      .field("data", &data)
+      .field("training", &training);
+  if (absl::Status s = top.finish(); !s.ok()) return s;
+  absl::StatusOr<tasks::ModelTask> t = tasks::parseModelTask(task);
+  if (!t.ok()) return absl::InvalidArgumentError(absl::StrCat("task: ", t.status().message()));
+  c.task = *t;
+  if (c.name.empty()) return absl::InvalidArgumentError("name: a model name is required");
+  absl::StatusOr<nn::ModelConfig> mc = parseModelSection(model, config_folder);
+  if (!mc.ok()) return mc.status();
+  c.model = *mc;
+  if (absl::Status s = parseDataSection(data, c.data); !s.ok()) return s;
+  if (absl::Status s = parseTrainingSection(training, c.training); !s.ok()) return s;
+  if (absl::Status s = checkTrainingConfig(c); !s.ok()) return s;
   return c;
 }
 

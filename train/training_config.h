@@ -23,6 +23,9 @@
 namespace meshattn::train {
 
 enum class LearningRateSchedule { kConstant, kCosine, kStep };
+// How signals and HKS losses average over vertices: each vertex alike, or by its lumped mass (an
+// integral over the surface, which does not favour the densely meshed parts of a mesh).
+enum class LossWeighting { kVertex, kArea };
 
 // A field that changes the test examples must also be listed in testSetsKey (training_example.h).
 struct DataConfig {
@@ -67,6 +70,7 @@ struct TrainingOptions {
   double finger_weight = 1.0;     // deform: extra vertex MSE on the finger vertices
   double rotation_degrees = 0;    // signals, hks: random rotation of the input positions, up to this angle
   int operator_eigenpairs = 128;  // eigenpairs computed per mesh when the model needs them
+  LossWeighting loss_weighting = LossWeighting::kVertex;  // signals, hks: "vertex" or "area"
 };
 
 struct TrainingConfig {

@@ -41,14 +41,16 @@ std::vector<TrainingExample>& splitOf(TrainingSets& sets, Split s) {
 torch::Tensor poseTensor(const Pose& pose) { return nn::toTensor(Eigen::MatrixXd(pose)).reshape({-1}); }
 
 // Signals: the dataset's own instances, plus partial copies of a share of the training ones.
-absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& character, const std::string& cache,
-                        const geometry::Progress& progress, TrainingSets* sets) {
+absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& character, const std::string& data_folder,
+                        const std::string& cache, const geometry::Progress& progress, TrainingSets* sets) {
   SignalsDatasetOptions o;
+  o.targets_folder = (fs::path(data_folder) / "targets").string();
   o.signals = int(c.model.out_channels);
   o.sampling = samplingOf(c.data);
   o.train_remeshing = c.data.train_remeshing;
   absl::StatusOr<SignalsDataset> d = buildSignalsDataset(character, o, cache, progress);
   if (!d.ok()) return d.status();
+  sets->signal_targets_sha256 = d->targets_sha256;
   // Targets in the unit-area convention of the inputs: M-orthonormal on the rest mesh scaled to unit area.
   geometry::OperatorOptions mass_only;
   mass_only.vertex_operators = false;
@@ -244,8 +246,9 @@ absl::StatusOr<TrainingSets> buildTrainingSets(const TrainingConfig& c, const st
         return absl::InvalidArgumentError(absl::StrCat("model.pose_joints: ", c.model.pose_joints, " but ",
                                                        c.data.character, " has ", sets.pose_joints, " joints"));
       }
-      absl::Status s = c.task == tasks::ModelTask::kSignals ? addSignals(c, *character, cache_folder, progress, &sets)
-                                                            : addDeform(c, *character, cache_folder, progress, &sets);
+      absl::Status s = c.task == tasks::ModelTask::kSignals
+                           ? addSignals(c, *character, data_folder, cache_folder, progress, &sets)
+                           : addDeform(c, *character, cache_folder, progress, &sets);
       if (!s.ok()) return s;
     }
   } catch (const geometry::GeometryError& e) {

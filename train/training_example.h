@@ -52,9 +52,10 @@ TrainingExample deformExample(const TrainingConfig& config, const geometry::Surf
 
 struct TrainingSets {
   std::vector<TrainingExample> train, validation, test;
-  int64_t pose_joints = 0;           // the character's joints (deform)
-  std::vector<std::string> skipped;  // hks: meshes left out, with the reason
-  bool test_only = false;            // only `test` was prepared
+  int64_t pose_joints = 0;            // the character's joints (deform)
+  std::vector<std::string> skipped;   // hks: meshes left out, with the reason
+  bool test_only = false;             // only `test` was prepared
+  std::string signal_targets_sha256;  // signals: the SHA-256 of the targets file (signal_targets.h)
 };
 
 // Builds the dataset the config names (cached under `cache_folder` when not empty), then the

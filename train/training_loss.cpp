@@ -7,8 +7,14 @@ namespace meshattn::train {
 LossTerms exampleLoss(const TrainingConfig& c, const TrainingExample& e, const nn::ModelOutput& out) {
   LossTerms t;
   if (c.task != tasks::ModelTask::kDeform) {
-    t.total = (out.values - e.target).pow(2).mean();
-    t.parts["mse"] = t.total.item<double>();
+    if (c.training.loss_weighting == LossWeighting::kArea) {
+      const torch::Tensor& m = e.input.tensors->mass;  // [V]
+      t.total = ((out.values - e.target).pow(2).sum(1) * m).sum() / (m.sum() * double(e.target.size(1)));
+      t.parts["area_mse"] = t.total.item<double>();
+    } else {
+      t.total = (out.values - e.target).pow(2).mean();
+      t.parts["mse"] = t.total.item<double>();
+    }
     return t;
   }
   const torch::Tensor d2 = (out.values - e.target).pow(2).sum(1);  // [V]

@@ -23,7 +23,6 @@
 #include <iostream>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -33,6 +32,7 @@
 #include "absl/strings/str_split.h"
 #include "client/cli/colormap.h"
 #include "client/meshattn_client.h"
+#include "tools/command_line.h"
 #include "tools/progress_bar.h"
 #include "worker/geometry/mesh_io.h"
 
@@ -43,43 +43,8 @@ using client::v1::MeshFormat;
 namespace v1 = ::meshattn::v1;
 using nlohmann::json;
 
-struct Args {
-  std::vector<std::string> positional;
-  std::map<std::string, std::string> options;  // --key value / --key=value / --flag
-  bool has(const std::string& k) const { return options.count(k) > 0; }
-  std::string get(const std::string& k, const std::string& fallback = "") const {
-    auto it = options.find(k);
-    return it == options.end() ? fallback : it->second;
-  }
-};
-
-const std::set<std::string> kFlags = {"json", "weld", "robust", "eigenvalues", "scaled", "hks", "json-arrays", "help"};
-
-Args parse(int argc, char** argv) {
-  Args a;
-  for (int i = 1; i < argc; ++i) {
-    std::string s = argv[i];
-    if (s.rfind("--", 0) == 0) {
-      const size_t eq = s.find('=');
-      std::string key = s.substr(2, eq == std::string::npos ? std::string::npos : eq - 2);
-      if (eq != std::string::npos) {
-        a.options[key] = s.substr(eq + 1);
-      } else if (kFlags.count(key) || i + 1 >= argc) {
-        a.options[key] = "true";
-      } else {
-        a.options[key] = argv[++i];
-      }
-    } else {
-      a.positional.push_back(s);
-    }
-  }
-  return a;
-}
-
-int usage() {
-  std::cerr << R"(usage: meshattn [--server HOST:PORT] [--token T] [--tls-ca PEM] [--json] COMMAND ...
-commands:
-  health
+constexpr char kCommands[] = R"(commands:
+  health                      is the server SERVING?
   upload FILE [--name N] [--weld]
   meshes | mesh ID | delete ID
   operators MESH [--eigenpairs K] [--robust] [--eigenvalues]
@@ -89,9 +54,39 @@ commands:
   jobs [--limit N] | jobs get ID | jobs watch ID | jobs cancel ID
   jobs submit describe|operators MESH [--kind K] [--priority P] [--job-timeout S]
   models [NAME]
-MESH is a mesh id (from upload) or a mesh file (uploaded first).
-)";
-  return 2;
+MESH is a mesh id (from upload) or a mesh file (uploaded first).)";
+
+// Every option of every command, declared once: the global ones into the client's options, the
+// commands' ones checked here (numbers must parse) and read by the commands with has() / value().
+tools::CommandLine commandLine(client::ClientOptions& o) {
+  tools::CommandLine cl("meshattn", "[options] COMMAND ...", kCommands);
+  std::string* any = nullptr;  // a command's option: read with value()
+  cl.option("server", &o.target, "HOST:PORT of meshattn-server");
+  cl.option("token", &o.token, "bearer token");
+  cl.option("tls-ca", &o.tls_ca, "CA certificate (PEM): connect with TLS");
+  cl.option("tls-cert", &o.tls_cert, "client certificate (PEM): mutual TLS");
+  cl.option("tls-key", &o.tls_key, "client key (PEM)");
+  cl.option("tls-server-name", &o.tls_server_name, "name the server's certificate is checked against");
+  cl.option("timeout", &o.timeout_seconds, "per-call deadline in seconds (0: none)");
+  cl.flag("json", nullptr, "print JSON");
+  cl.flag("json-arrays", nullptr, "with --json, print the result arrays too");
+  cl.option("name", any, "upload: the mesh's name");
+  cl.flag("weld", nullptr, "upload: weld coincident vertices");
+  cl.option("eigenpairs", static_cast<int*>(nullptr), "operators: Laplacian eigenpairs");
+  cl.flag("robust", nullptr, "operators: robust (intrinsic Delaunay) operators");
+  cl.flag("eigenvalues", nullptr, "operators: return the eigenvalues");
+  cl.option("kind", any, "describe: exact-hks, predicted-hks, signals or features (default exact-hks)");
+  cl.option("model", any, "describe, deform, correspond: the model (default: the task's default)");
+  cl.option("times", static_cast<int*>(nullptr), "describe: HKS times");
+  cl.flag("scaled", nullptr, "describe: scale-invariant HKS");
+  cl.option("out", any, "describe, deform, correspond: write the result as a mesh file");
+  cl.option("pose", any, "deform: comma-separated axis-angle values");
+  cl.option("pose-file", any, "deform: a file of axis-angle values");
+  cl.flag("hks", nullptr, "correspond: exact HKS features instead of a model");
+  cl.option("limit", static_cast<int*>(nullptr), "jobs: how many to list");
+  cl.option("priority", static_cast<int*>(nullptr), "jobs submit: 0..9, higher first");
+  cl.option("job-timeout", static_cast<double*>(nullptr), "jobs submit: deadline in seconds");
+  return cl;
 }
 
 int fail(const absl::Status& s) {
@@ -137,7 +132,7 @@ bool isMeshId(const std::string& s) {
 
 class Cli {
  public:
-  Cli(client::Client& c, const Args& a) : client_(c), args_(a), json_(a.has("json")) {}
+  Cli(client::Client& c, const tools::CommandLine& a) : client_(c), args_(a), json_(a.has("json")) {}
 
   // A mesh argument: a file is uploaded (and remembered for --out), an id is used as it is.
   absl::StatusOr<std::string> meshArg(const std::string& arg, geometry::SurfaceMesh* local = nullptr) {
@@ -149,7 +144,7 @@ class Cli {
     }
     tools::ProgressBar bar;
     absl::StatusOr<v1::UploadMeshResponse> up =
-        client_.uploadFile(arg, args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
+        client_.uploadFile(arg, args_.value("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
           if (!json_) bar.update("upload", total > 0 ? double(sent) / double(total) : 1.0);
         });
     bar.finish();
@@ -207,7 +202,7 @@ class Cli {
 
   int writeOut(const geometry::SurfaceMesh& mesh, const std::map<std::string, Eigen::VectorXd>& scalars,
                const Eigen::MatrixX3d& colors) {
-    const std::string path = args_.get("out");
+    const std::string path = args_.value("out");
     geometry::MeshWriteOptions o;
     const bool ply = path.size() > 4 && path.substr(path.size() - 4) == ".ply";
     if (ply) {
@@ -224,14 +219,14 @@ class Cli {
   }
 
   int operators() {
-    if (args_.positional.size() < 2) return usage();
-    absl::StatusOr<std::string> id = meshArg(args_.positional[1]);
+    if (args_.positional().size() < 2) return usage();
+    absl::StatusOr<std::string> id = meshArg(args_.positional()[1]);
     if (!id.ok()) return fail(id.status());
     v1::ComputeOperatorsRequest r;
     r.set_mesh_id(*id);
     r.set_return_eigenvalues(args_.has("eigenvalues"));
     int k = 0;
-    if (args_.has("eigenpairs") && !absl::SimpleAtoi(args_.get("eigenpairs"), &k)) return usage();
+    if (args_.has("eigenpairs") && !absl::SimpleAtoi(args_.value("eigenpairs"), &k)) return usage();
     r.mutable_operators()->set_eigenpairs(k);
     if (args_.has("robust")) r.mutable_operators()->set_mode(v1::OPERATOR_MODE_ROBUST);
     return printTask(client_.computeOperators(r, progress()));
@@ -239,13 +234,13 @@ class Cli {
 
   int describe(bool submit = false) {
     const size_t at = submit ? 3 : 1;
-    if (args_.positional.size() <= at) return usage();
+    if (args_.positional().size() <= at) return usage();
     geometry::SurfaceMesh local;
-    absl::StatusOr<std::string> id = meshArg(args_.positional[at], args_.has("out") ? &local : nullptr);
+    absl::StatusOr<std::string> id = meshArg(args_.positional()[at], args_.has("out") ? &local : nullptr);
     if (!id.ok()) return fail(id.status());
     v1::DescribeRequest r;
     r.set_mesh_id(*id);
-    const std::string kind = args_.get("kind", "exact-hks");
+    const std::string kind = (args_.has("kind") ? args_.value("kind") : std::string("exact-hks"));
     const std::map<std::string, v1::DescriptorKind> kinds = {{"exact-hks", v1::DESCRIPTOR_KIND_EXACT_HKS},
                                                              {"predicted-hks", v1::DESCRIPTOR_KIND_PREDICTED_HKS},
                                                              {"signals", v1::DESCRIPTOR_KIND_CANONICAL_SIGNALS},
@@ -253,13 +248,13 @@ class Cli {
     if (!kinds.count(kind))
       return fail(absl::InvalidArgumentError("--kind: exact-hks, predicted-hks, signals or features"));
     r.set_kind(kinds.at(kind));
-    r.set_model(args_.get("model"));
+    r.set_model(args_.value("model"));
     int times = 0;
-    if (args_.has("times") && !absl::SimpleAtoi(args_.get("times"), &times)) return usage();
+    if (args_.has("times") && !absl::SimpleAtoi(args_.value("times"), &times)) return usage();
     r.set_hks_times(times);
     r.set_hks_scaled(args_.has("scaled"));
     int k = 0;
-    if (args_.has("eigenpairs") && !absl::SimpleAtoi(args_.get("eigenpairs"), &k)) return usage();
+    if (args_.has("eigenpairs") && !absl::SimpleAtoi(args_.value("eigenpairs"), &k)) return usage();
     r.mutable_operators()->set_eigenpairs(k);
     if (args_.has("robust")) r.mutable_operators()->set_mode(v1::OPERATOR_MODE_ROBUST);
     if (submit) {
@@ -284,11 +279,11 @@ class Cli {
   }
 
   int deform() {
-    if (args_.positional.size() < 2) return usage();
-    std::string pose_text = args_.get("pose");
+    if (args_.positional().size() < 2) return usage();
+    std::string pose_text = args_.value("pose");
     if (args_.has("pose-file")) {
-      std::ifstream in(args_.get("pose-file"));
-      if (!in) return fail(absl::NotFoundError("cannot read --pose-file " + args_.get("pose-file")));
+      std::ifstream in(args_.value("pose-file"));
+      if (!in) return fail(absl::NotFoundError("cannot read --pose-file " + args_.value("pose-file")));
       std::stringstream ss;
       ss << in.rdbuf();
       pose_text = ss.str();
@@ -301,10 +296,10 @@ class Cli {
       r.add_pose(v);
     }
     geometry::SurfaceMesh local;
-    absl::StatusOr<std::string> id = meshArg(args_.positional[1], args_.has("out") ? &local : nullptr);
+    absl::StatusOr<std::string> id = meshArg(args_.positional()[1], args_.has("out") ? &local : nullptr);
     if (!id.ok()) return fail(id.status());
     r.set_mesh_id(*id);
-    r.set_model(args_.get("model"));
+    r.set_model(args_.value("model"));
     absl::StatusOr<client::TaskOutput> out = client_.deform(r, progress());
     const int rc = printTask(out);
     if (rc != 0 || !args_.has("out")) return rc;
@@ -319,16 +314,16 @@ class Cli {
   }
 
   int correspond() {
-    if (args_.positional.size() < 3) return usage();
+    if (args_.positional().size() < 3) return usage();
     geometry::SurfaceMesh source, target;
-    absl::StatusOr<std::string> s = meshArg(args_.positional[1], args_.has("out") ? &source : nullptr);
+    absl::StatusOr<std::string> s = meshArg(args_.positional()[1], args_.has("out") ? &source : nullptr);
     if (!s.ok()) return fail(s.status());
-    absl::StatusOr<std::string> t = meshArg(args_.positional[2], args_.has("out") ? &target : nullptr);
+    absl::StatusOr<std::string> t = meshArg(args_.positional()[2], args_.has("out") ? &target : nullptr);
     if (!t.ok()) return fail(t.status());
     v1::CorrespondRequest r;
     r.set_source_mesh_id(*s);
     r.set_target_mesh_id(*t);
-    r.set_model(args_.get("model"));
+    r.set_model(args_.value("model"));
     r.set_use_hks(args_.has("hks"));
     absl::StatusOr<client::TaskOutput> out = client_.correspond(r, progress());
     const int rc = printTask(out);
@@ -349,8 +344,8 @@ class Cli {
     v1::SubmitJobRequest s = base;
     int priority = 0;
     double timeout = 0;
-    if (args_.has("priority") && !absl::SimpleAtoi(args_.get("priority"), &priority)) return usage();
-    if (args_.has("job-timeout") && !absl::SimpleAtod(args_.get("job-timeout"), &timeout)) return usage();
+    if (args_.has("priority") && !absl::SimpleAtoi(args_.value("priority"), &priority)) return usage();
+    if (args_.has("job-timeout") && !absl::SimpleAtod(args_.value("job-timeout"), &timeout)) return usage();
     s.set_priority(priority);
     s.set_timeout_seconds(timeout);
     absl::StatusOr<v1::Job> job = client_.submitJob(s);
@@ -360,10 +355,10 @@ class Cli {
   }
 
   int jobs() {
-    const std::string sub = args_.positional.size() > 1 ? args_.positional[1] : "list";
+    const std::string sub = args_.positional().size() > 1 ? args_.positional()[1] : "list";
     if (sub == "list") {
       int limit = 0;
-      if (args_.has("limit") && !absl::SimpleAtoi(args_.get("limit"), &limit)) return usage();
+      if (args_.has("limit") && !absl::SimpleAtoi(args_.value("limit"), &limit)) return usage();
       absl::StatusOr<std::vector<v1::Job>> jobs = client_.listJobs(limit);
       if (!jobs.ok()) return fail(jobs.status());
       if (json_) {
@@ -380,10 +375,10 @@ class Cli {
       return 0;
     }
     if (sub == "submit") {
-      if (args_.positional.size() < 4) return usage();
-      if (args_.positional[2] == "describe") return describe(/*submit=*/true);
-      if (args_.positional[2] == "operators") {
-        absl::StatusOr<std::string> id = meshArg(args_.positional[3]);
+      if (args_.positional().size() < 4) return usage();
+      if (args_.positional()[2] == "describe") return describe(/*submit=*/true);
+      if (args_.positional()[2] == "operators") {
+        absl::StatusOr<std::string> id = meshArg(args_.positional()[3]);
         if (!id.ok()) return fail(id.status());
         v1::SubmitJobRequest s;
         s.mutable_compute_operators()->set_mesh_id(*id);
@@ -391,8 +386,8 @@ class Cli {
       }
       return usage();
     }
-    if (args_.positional.size() < 3) return usage();
-    const std::string& id = args_.positional[2];
+    if (args_.positional().size() < 3) return usage();
+    const std::string& id = args_.positional()[2];
     if (sub == "watch") return printTask(client_.watchJob(id, progress()));
     absl::StatusOr<v1::Job> job = sub == "get" ? client_.getJob(id)
                                   : sub == "cancel"
@@ -404,7 +399,7 @@ class Cli {
   }
 
   int run() {
-    const std::string& cmd = args_.positional[0];
+    const std::string& cmd = args_.positional()[0];
     if (cmd == "health") {
       absl::StatusOr<bool> h = client_.health();
       if (!h.ok()) return fail(h.status());
@@ -412,10 +407,10 @@ class Cli {
       return *h ? 0 : 1;
     }
     if (cmd == "upload") {
-      if (args_.positional.size() < 2) return usage();
+      if (args_.positional().size() < 2) return usage();
       tools::ProgressBar bar;
       absl::StatusOr<v1::UploadMeshResponse> up = client_.uploadFile(
-          args_.positional[1], args_.get("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
+          args_.positional()[1], args_.value("name"), args_.has("weld"), [&](int64_t sent, int64_t total) {
             if (!json_) bar.update("upload", total > 0 ? double(sent) / double(total) : 1.0);
           });
       bar.finish();
@@ -442,14 +437,14 @@ class Cli {
       return 0;
     }
     if (cmd == "mesh" || cmd == "delete") {
-      if (args_.positional.size() < 2) return usage();
+      if (args_.positional().size() < 2) return usage();
       if (cmd == "delete") {
-        absl::StatusOr<bool> d = client_.deleteMesh(args_.positional[1]);
+        absl::StatusOr<bool> d = client_.deleteMesh(args_.positional()[1]);
         if (!d.ok()) return fail(d.status());
         std::cout << (*d ? "deleted" : "not stored") << "\n";
         return 0;
       }
-      absl::StatusOr<v1::MeshInfo> m = client_.getMesh(args_.positional[1]);
+      absl::StatusOr<v1::MeshInfo> m = client_.getMesh(args_.positional()[1]);
       if (!m.ok()) return fail(m.status());
       std::cout << toJson(*m) << "\n";
       return 0;
@@ -460,8 +455,8 @@ class Cli {
     if (cmd == "correspond") return correspond();
     if (cmd == "jobs") return jobs();
     if (cmd == "models") {
-      if (args_.positional.size() > 1) {
-        absl::StatusOr<v1::ModelInfo> m = client_.getModel(args_.positional[1]);
+      if (args_.positional().size() > 1) {
+        absl::StatusOr<v1::ModelInfo> m = client_.getModel(args_.positional()[1]);
         if (!m.ok()) return fail(m.status());
         std::cout << toJson(*m) << "\n";
         return 0;
@@ -482,7 +477,11 @@ class Cli {
 
  private:
   client::Client& client_;
-  const Args& args_;
+  const tools::CommandLine& args_;
+  int usage() const {
+    std::cerr << args_.usage();
+    return 2;
+  }
   bool json_;
   tools::ProgressBar bar_;
 };
@@ -490,18 +489,15 @@ class Cli {
 }  // namespace
 
 int main(int argc, char** argv) {
-  const Args args = parse(argc, argv);
-  if (args.positional.empty() || args.has("help")) return usage();
   client::ClientOptions o;
-  o.target = args.get("server", "localhost:50051");
-  o.token = args.get("token");
-  o.tls_ca = args.get("tls-ca");
-  o.tls_cert = args.get("tls-cert");
-  o.tls_key = args.get("tls-key");
-  o.tls_server_name = args.get("tls-server-name");
-  if (args.has("timeout") && !absl::SimpleAtod(args.get("timeout"), &o.timeout_seconds)) return usage();
+  tools::CommandLine cl = commandLine(o);
+  if (std::optional<int> exit = cl.parseOrExit(argc, argv)) return *exit;
+  if (cl.positional().empty()) {
+    std::cerr << cl.usage();
+    return 2;
+  }
   absl::StatusOr<std::unique_ptr<client::Client>> c = client::Client::connect(o);
   if (!c.ok()) return fail(c.status());
-  Cli cli(**c, args);
+  Cli cli(**c, cl);
   return cli.run();
 }

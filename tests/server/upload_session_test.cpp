@@ -2,7 +2,7 @@
 
 #include <gtest/gtest.h>
 
-#include "server/status_details.h"
+#include "worker/runtime/status_details.h"
 
 namespace meshattn::server {
 namespace {
@@ -32,7 +32,7 @@ TEST(UploadSession, LimitsAreCheckedAsBytesArrive) {
   ASSERT_TRUE(s.begin(spec).ok());
   const absl::Status big = s.append(std::string(9, 'x'));
   EXPECT_EQ(big.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(fieldOf(big), std::optional<std::string>("chunk"));
+  EXPECT_EQ(runtime::fieldOf(big), std::optional<std::string>("chunk"));
   for (int i = 0; i < 2; ++i) ASSERT_TRUE(s.append(std::string(8, 'x')).ok());
   EXPECT_EQ(s.append(std::string(8, 'x')).code(), absl::StatusCode::kResourceExhausted);
 }
@@ -67,7 +67,7 @@ TEST(UploadSession, NamesAreBounded) {
   spec.name = std::string(9, 'n');
   const absl::Status st = s.begin(spec);
   EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(fieldOf(st), std::optional<std::string>("metadata.name"));
+  EXPECT_EQ(runtime::fieldOf(st), std::optional<std::string>("metadata.name"));
   spec.name = std::string(8, 'n');
   EXPECT_TRUE(UploadSession(limits).begin(spec).ok());
 }
@@ -83,7 +83,7 @@ TEST(UploadBudget, BoundsOpenUploadsAndTheirBytesAndReleasesThem) {
     UploadSession b(UploadLimits{}, *budget.open());
     const absl::Status third = budget.open().status();
     EXPECT_EQ(third.code(), absl::StatusCode::kResourceExhausted);
-    EXPECT_EQ(retryDelayOf(third), std::optional<double>(2));
+    EXPECT_EQ(runtime::retryDelayOf(third), std::optional<double>(2));
     ASSERT_TRUE(a.begin(UploadSpec{}).ok());
     ASSERT_TRUE(b.begin(UploadSpec{}).ok());
     EXPECT_TRUE(a.append("123456").ok());
@@ -110,13 +110,14 @@ TEST(UploadSession, CheckPointStopsTheParse) {
 }
 
 TEST(StatusDetails, RoundTrip) {
-  absl::Status s = withRetryDelay(withReason(invalidField("pose", "wrong length"), "BAD_POSE"), 1.5);
+  absl::Status s =
+      runtime::withRetryDelay(runtime::withReason(runtime::invalidField("pose", "wrong length"), "BAD_POSE"), 1.5);
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(s.message(), "pose: wrong length");
-  EXPECT_EQ(fieldOf(s), std::optional<std::string>("pose"));
-  EXPECT_EQ(reasonOf(s), std::optional<std::string>("BAD_POSE"));
-  EXPECT_EQ(retryDelayOf(s), std::optional<double>(1.5));
-  EXPECT_FALSE(fieldOf(absl::InternalError("x")).has_value());
+  EXPECT_EQ(runtime::fieldOf(s), std::optional<std::string>("pose"));
+  EXPECT_EQ(runtime::reasonOf(s), std::optional<std::string>("BAD_POSE"));
+  EXPECT_EQ(runtime::retryDelayOf(s), std::optional<double>(1.5));
+  EXPECT_FALSE(runtime::fieldOf(absl::InternalError("x")).has_value());
 }
 
 }  // namespace

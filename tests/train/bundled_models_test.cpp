@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "train/model_evaluation.h"
 #include "train/training_config.h"
 #include "train/training_example.h"
+#include "train/training_record.h"
 #include "worker/tasks/model_registry.h"
 
 namespace meshattn::train {
@@ -46,6 +49,29 @@ TEST(BundledModels, LoadWithCompleteCardsOneDefaultPerTaskAndFitTheSizeBudget) {
   for (const auto& entry : fs::recursive_directory_iterator(MESHATTN_MODELS_DIR))
     if (entry.is_regular_file()) bytes += entry.file_size();
   EXPECT_LT(bytes, 30u * 1024 * 1024);
+}
+
+// Every card's record reads back as a TrainingRecord that writes every one of its fields with the
+// same value (an older record may lack an optional field, which is then written with its default),
+// and the committed Markdown card is what markdownCard makes of it.
+TEST(BundledModels, RecordsRoundTripAndTheMarkdownCardsMatch) {
+  for (const auto& m : registry().models()) {
+    SCOPED_TRACE(m->card.name);
+    absl::StatusOr<TrainingRecord> r = trainingRecordOf(m->card);
+    ASSERT_TRUE(r.ok()) << r.status();
+    const json written = json::parse(trainingRecordToJson(*r));
+    const json original = json::parse(m->card.training_json);
+    for (const auto& [key, value] : original.items()) EXPECT_EQ(written.at(key), value) << key;
+    for (const auto& [key, value] : written.items()) {
+      if (!original.contains(key)) {
+        EXPECT_TRUE(key == "record_version" || key == "skipped_steps") << key;
+      }
+    }
+    std::ifstream in(fs::path(MESHATTN_MODELS_DIR) / (m->card.name + ".md"));
+    std::stringstream md;
+    md << in.rdbuf();
+    EXPECT_EQ(markdownCard(m->card, *r), md.str());
+  }
 }
 
 TEST(BundledModels, ReproduceTheirCardsTestMetricsOnTheFirstTestMeshes) {

@@ -65,5 +65,34 @@ TEST(EvaluationMetrics, VertexMseOverAllVerticesAndASubset) {
   EXPECT_THROW(vertexMse(P, T, {1}), std::invalid_argument);
 }
 
+// The area-weighted MSE is a quadrature: uniform masses give the per-vertex mean, and a mesh
+// whose first half is meshed three times as densely (three vertices of a third of the mass each)
+// scores the same error field as the uniform mesh, where the per-vertex mean counts that half 3x.
+TEST(EvaluationMetrics, AreaWeightedErrorIsAQuadratureOverTheSurface) {
+  Eigen::MatrixXd T = Eigen::MatrixXd::Zero(4, 2), P = T;
+  P.row(0).setConstant(1.0);  // error 1 in both channels on the first half (vertex 0)
+  const Eigen::VectorXd uniform = Eigen::VectorXd::Constant(4, 0.25);
+  EXPECT_DOUBLE_EQ(areaMeanSquaredError(P, T, uniform), meanSquaredError(P, T));
+  EXPECT_DOUBLE_EQ(areaMeanSquaredError(P, T, 7.0 * uniform), meanSquaredError(P, T));  // scale-free
+  // Two halves of equal area; the first half at three vertices, the second at one.
+  Eigen::MatrixXd Td = Eigen::MatrixXd::Zero(4, 2), Pd = Td;
+  Pd.topRows(3).setConstant(1.0);
+  Eigen::VectorXd dense(4);
+  dense << 1.0 / 6, 1.0 / 6, 1.0 / 6, 0.5;
+  Eigen::MatrixXd T2 = Eigen::MatrixXd::Zero(2, 2), P2 = T2;
+  P2.row(0).setConstant(1.0);
+  EXPECT_DOUBLE_EQ(areaMeanSquaredError(Pd, Td, dense),
+                   areaMeanSquaredError(P2, T2, Eigen::VectorXd::Constant(2, 0.5)));
+  EXPECT_DOUBLE_EQ(areaMeanSquaredError(Pd, Td, dense), 0.5);
+  EXPECT_DOUBLE_EQ(meanSquaredError(Pd, Td), 0.75);  // the per-vertex mean depends on the meshing
+  T.col(0) << 0.0, 1.0, 2.0, 3.0;                    // range 3
+  P = T;
+  P(3, 1) = 1.0;
+  EXPECT_NEAR(areaPsnr(P, T, uniform), 10.0 * std::log10(9.0 / (0.25 / 2.0)), 1e-12);
+  EXPECT_THROW(areaMeanSquaredError(P, T, Eigen::VectorXd::Ones(3)), std::invalid_argument);
+  EXPECT_THROW(areaMeanSquaredError(P, T, Eigen::VectorXd::Zero(4)), std::invalid_argument);
+  EXPECT_THROW(areaMeanSquaredError(P, T, -uniform), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace meshattn::train

@@ -7,7 +7,9 @@
 #include <set>
 
 #include "absl/strings/str_format.h"
+#include "train/evaluation_metrics.h"
 #include "train/model_evaluation.h"
+#include "train/training_loss.h"
 
 namespace meshattn::train {
 namespace {
@@ -176,6 +178,32 @@ TEST(Trainer, SkippedStepsInARowEndTheRunAsDiverged) {
   EXPECT_EQ(off.stepsTaken(), c.training.steps);
   EXPECT_EQ(off.skippedSteps(), c.training.steps - 20);
   EXPECT_TRUE(off.health().ok());
+}
+
+}  // namespace
+}  // namespace meshattn::train
+
+namespace meshattn::train {
+namespace {
+
+// The loss options: per vertex, the plain MSE; by area, the mass-weighted MSE of evaluation_metrics.
+TEST(TrainingLoss, AreaWeightingIsTheMassWeightedMse) {
+  torch::manual_seed(4);
+  TrainingConfig c = tiny(tasks::ModelTask::kSignals);
+  const TrainingExample& e = sets(tasks::ModelTask::kSignals).train.at(1);  // a re-meshed instance
+  nn::MeshModel model(c.model);
+  torch::NoGradGuard no_grad;
+  const nn::ModelOutput out = model->forward({modelInput(e)})[0];
+  const Eigen::MatrixXd P = toMatrix(out.values), T = toMatrix(e.target);
+  const Eigen::VectorXd mass = toMatrix(e.input.tensors->mass.reshape({-1, 1})).col(0);
+  const LossTerms vertex = exampleLoss(c, e, out);
+  c.training.loss_weighting = LossWeighting::kArea;
+  const LossTerms area = exampleLoss(c, e, out);
+  const double want_vertex = meanSquaredError(P, T), want_area = areaMeanSquaredError(P, T, mass);
+  EXPECT_NEAR(vertex.parts.at("mse"), want_vertex, 1e-5 * want_vertex);
+  EXPECT_NEAR(area.parts.at("area_mse"), want_area, 1e-5 * want_area);
+  EXPECT_NEAR(area.total.item<double>(), want_area, 1e-5 * want_area);
+  EXPECT_NE(want_area, want_vertex);
 }
 
 }  // namespace

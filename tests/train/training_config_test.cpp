@@ -22,6 +22,11 @@ TEST(TrainingConfig, ParsesFieldsAndKeepsDefaults) {
   EXPECT_EQ(c.data.train, 48);
   EXPECT_EQ(c.training.max_skipped_in_a_row, 50);  // default
   EXPECT_EQ(parseTrainingConfig(config(R"({"max_skipped_in_a_row": 0})"))->training.max_skipped_in_a_row, 0);
+  EXPECT_EQ(c.training.loss_weighting, LossWeighting::kVertex);  // default
+  EXPECT_EQ(parseTrainingConfig(config(R"({"loss_weighting": "area"})"))->training.loss_weighting,
+            LossWeighting::kArea);
+  EXPECT_EQ(parseTrainingConfig(config(R"({"loss_weighting": "faces"})")).status().message(),
+            "training.loss_weighting: 'faces' is not vertex or area");
 }
 
 TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {

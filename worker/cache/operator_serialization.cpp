@@ -3,12 +3,13 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
+#include "worker/cache/checksummed_file.h"
 
 namespace meshattn::cache {
 namespace {
 
 constexpr char kMagic[8] = {'M', 'S', 'H', 'A', 'O', 'P', 'S', '\0'};
-constexpr size_t kHeaderSize = 8 + 4 + 4 + 32 + 8 + 32;
+constexpr size_t kHeaderSize = 4 + 4 + 32;  // version, reserved, key
 
 class Writer {
  public:
@@ -107,47 +108,30 @@ std::string encodeOperatorSet(const geometry::OperatorSet& ops, const Digest& ke
   const geometry::OperatorTimings& t = ops.timings;
   for (double s : {t.laplacian, t.mass, t.face_gradient, t.frames_gradients, t.eigenpairs}) payload.value(s);
 
-  Writer file;
-  file.raw(kMagic, sizeof kMagic);
-  file.value<uint32_t>(kOperatorFormatVersion);
-  file.value<uint32_t>(0);
-  file.raw(key.data(), key.size());
-  file.value<uint64_t>(payload.bytes().size());
-  const Digest checksum = sha256(payload.bytes());
-  file.raw(checksum.data(), checksum.size());
-  file.bytes().append(payload.bytes());
-  return std::move(file.bytes());
+  Writer header;
+  header.value<uint32_t>(kOperatorFormatVersion);
+  header.value<uint32_t>(0);
+  header.raw(key.data(), key.size());
+  return sealChecksummed(std::string_view(kMagic, sizeof kMagic), header.bytes() + payload.bytes());
 }
 
 absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, const Digest& expected_key) {
-  if (bytes.size() < kHeaderSize) {
-    return absl::DataLossError(
-        absl::StrCat("operator cache entry is truncated: ", bytes.size(), " bytes, the header alone is ", kHeaderSize));
-  }
-  Reader header(bytes.substr(0, kHeaderSize));
-  char magic[8];
+  absl::StatusOr<std::string_view> sealed =
+      unsealChecksummed(bytes, std::string_view(kMagic, sizeof kMagic), "operator cache entry");
+  if (!sealed.ok()) return sealed.status();
+  if (sealed->size() < kHeaderSize) return absl::DataLossError("operator cache entry has no header");
+  Reader header(sealed->substr(0, kHeaderSize));
   uint32_t version = 0, reserved = 0;
-  Digest key{}, checksum{};
-  uint64_t size = 0;
-  header.raw(magic, sizeof magic);
+  Digest key{};
   header.value(version);
   header.value(reserved);
   header.raw(key.data(), key.size());
-  header.value(size);
-  header.raw(checksum.data(), checksum.size());
-  if (std::memcmp(magic, kMagic, sizeof magic) != 0)
-    return absl::DataLossError("operator cache entry has a bad magic number");
   if (version != kOperatorFormatVersion) {
     return absl::DataLossError(
         absl::StrCat("operator cache entry has format version ", version, ", expected ", kOperatorFormatVersion));
   }
   if (key != expected_key) return absl::DataLossError("operator cache entry belongs to another key");
-  const std::string_view payload = bytes.substr(kHeaderSize);
-  if (payload.size() != size) {
-    return absl::DataLossError(
-        absl::StrCat("operator cache entry is truncated: payload has ", payload.size(), " of ", size, " bytes"));
-  }
-  if (sha256(payload) != checksum) return absl::DataLossError("operator cache entry fails its checksum");
+  const std::string_view payload = sealed->substr(kHeaderSize);
 
   geometry::OperatorSet ops;
   Reader r(payload);

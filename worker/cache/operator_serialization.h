@@ -1,11 +1,11 @@
 // Binary serialisation of an OperatorSet, for the on-disk cache.
 //
-// Layout (little-endian, native doubles):
-//   header: magic "MSHAOPS\0" (8) | format version u32 | reserved u32 | key (32) |
-//           payload size u64 | payload SHA-256 (32)
-//   payload: the operator set's fields in a fixed order; sparse matrices as CSC arrays.
-// `decodeOperatorSet` verifies magic, version, key, size and checksum before it trusts a byte, so
-// a truncated or corrupt entry is reported (DATA_LOSS) and never returned.
+// A checksummed file (checksummed_file.h) with the magic "MSHAOPS\0" whose payload is
+// (little-endian, native doubles):
+//   format version u32 | reserved u32 | key (32) | the operator set's fields in a fixed order,
+//   sparse matrices as CSC arrays.
+// `decodeOperatorSet` verifies magic, checksum, version and key before it trusts a byte, so a
+// truncated or corrupt entry is reported (DATA_LOSS) and never returned.
 #pragma once
 
 #include <string>
@@ -17,7 +17,7 @@
 
 namespace meshattn::cache {
 
-inline constexpr uint32_t kOperatorFormatVersion = 1;
+inline constexpr uint32_t kOperatorFormatVersion = 2;
 
 std::string encodeOperatorSet(const geometry::OperatorSet& ops, const Digest& key);
 absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, const Digest& expected_key);

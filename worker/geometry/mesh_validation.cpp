@@ -24,27 +24,31 @@ std::string listed(const std::vector<int64_t>& list, int64_t count) {
   return s;
 }
 
-}  // namespace
+// Half-edges (min, max, face, corner, forward) sorted by edge: groups give edge face counts.
+struct HalfEdge {
+  int32_t lo, hi;
+  int64_t face;
+  int8_t corner;  // corner of `face` at which the half-edge starts
+  bool forward;   // traversed lo -> hi
+};
 
-ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& options) {
-  ValidationReport r;
-  const int64_t nv = mesh.numVertices();
-  const int64_t nf = mesh.numFaces();
-  r.num_vertices = nv;
-  r.num_faces = nf;
-
-  for (int64_t v = 0; v < nv; ++v) {
+void checkVertices(const SurfaceMesh& mesh, const ValidationOptions& options, ValidationReport& r) {
+  for (int64_t v = 0; v < mesh.numVertices(); ++v) {
     if (!mesh.V.row(v).allFinite()) {
       ++r.non_finite_vertices;
       note(r.non_finite_vertex_list, v, options);
     }
   }
   r.bounding_box = boundingBox(mesh.V);
-  const double diag = r.non_finite_vertices ? 0.0 : r.bounding_box.diagonal();
+}
 
-  // Faces that can enter the topology pass: indices in range and distinct.
+// Index, area and shape checks per face. Returns which faces can enter the topology pass (indices
+// in range and distinct) and marks the vertices they reference.
+std::vector<char> checkFaces(const SurfaceMesh& mesh, const ValidationOptions& options, ValidationReport& r,
+                             std::vector<char>& referenced) {
+  const int64_t nv = mesh.numVertices(), nf = mesh.numFaces();
+  const double diag = r.non_finite_vertices ? 0.0 : r.bounding_box.diagonal();
   std::vector<char> valid(nf, 1);
-  std::vector<char> referenced(nv, 0);
   for (int64_t f = 0; f < nf; ++f) {
     const int32_t a = mesh.F(f, 0), b = mesh.F(f, 1), c = mesh.F(f, 2);
     for (int k = 0; k < 3; ++k) {
@@ -85,17 +89,13 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
   }
   if (nf == 0) r.min_face_quality = 0.0;
   for (int64_t v = 0; v < nv; ++v) r.unreferenced_vertices += referenced[v] ? 0 : 1;
+  return valid;
+}
 
-  // Half-edges (min, max, face, corner, forward) sorted by edge: groups give edge face counts.
-  struct HalfEdge {
-    int32_t lo, hi;
-    int64_t face;
-    int8_t corner;  // corner of `face` at which the half-edge starts
-    bool forward;   // traversed lo -> hi
-  };
+std::vector<HalfEdge> sortedHalfEdges(const SurfaceMesh& mesh, const std::vector<char>& valid) {
   std::vector<HalfEdge> half;
-  half.reserve(static_cast<size_t>(3 * nf));
-  for (int64_t f = 0; f < nf; ++f) {
+  half.reserve(static_cast<size_t>(3 * mesh.numFaces()));
+  for (int64_t f = 0; f < mesh.numFaces(); ++f) {
     if (!valid[f]) continue;
     for (int k = 0; k < 3; ++k) {
       const int32_t u = mesh.F(f, k), w = mesh.F(f, (k + 1) % 3);
@@ -105,12 +105,24 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
   std::sort(half.begin(), half.end(), [](const HalfEdge& x, const HalfEdge& y) {
     return std::tie(x.lo, x.hi, x.face) < std::tie(y.lo, y.hi, y.face);
   });
+  return half;
+}
 
-  // Corner sets: two corners at one vertex are joined when their faces share a manifold edge
-  // through it. A vertex whose corners form more than one set is a non-manifold (bow-tie) vertex.
+// Edges, boundary edges and loops, orientation, non-manifold edges and vertices. Corner sets: two
+// corners at one vertex are joined when their faces share a manifold edge through it; a vertex
+// whose corners form more than one set is a non-manifold (bow-tie) vertex.
+void checkEdges(const SurfaceMesh& mesh, const std::vector<char>& valid, const ValidationOptions& options,
+                ValidationReport& r) {
+  const int64_t nv = mesh.numVertices(), nf = mesh.numFaces();
+  const std::vector<HalfEdge> half = sortedHalfEdges(mesh, valid);
   DisjointSets corners(3 * nf);
   DisjointSets boundary(nv);
   std::vector<char> on_boundary(nv, 0);
+  auto corner_at = [&](const HalfEdge& h, int32_t vertex) {  // the corner of h's face at `vertex`
+    for (int k = 0; k < 3; ++k)
+      if (mesh.F(h.face, k) == vertex) return 3 * h.face + k;
+    return int64_t{-1};
+  };
   for (size_t i = 0; i < half.size();) {
     size_t j = i;
     while (j < half.size() && half[j].lo == half[i].lo && half[j].hi == half[i].hi) ++j;
@@ -124,12 +136,6 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
       const HalfEdge& x = half[i];
       const HalfEdge& y = half[i + 1];
       if (x.forward == y.forward) ++r.inconsistently_oriented_edges;
-      // Corner of each face at vertex lo and at vertex hi.
-      auto corner_at = [&](const HalfEdge& h, int32_t vertex) {
-        for (int k = 0; k < 3; ++k)
-          if (mesh.F(h.face, k) == vertex) return 3 * h.face + k;
-        return int64_t{-1};
-      };
       corners.unite(corner_at(x, x.lo), corner_at(y, x.lo));
       corners.unite(corner_at(x, x.hi), corner_at(y, x.hi));
     } else {
@@ -140,69 +146,71 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
     }
     i = j;
   }
-  {
-    std::vector<int64_t> first_root(nv, -1);
-    std::vector<char> flagged(nv, 0);
-    for (int64_t f = 0; f < nf; ++f) {
-      if (!valid[f]) continue;
-      for (int k = 0; k < 3; ++k) {
-        const int32_t v = mesh.F(f, k);
-        const int64_t root = corners.find(3 * f + k);
-        if (first_root[v] < 0) {
-          first_root[v] = root;
-        } else if (first_root[v] != root && !flagged[v]) {
-          flagged[v] = 1;
-          ++r.non_manifold_vertices;
-          note(r.non_manifold_vertex_list, v, options);
-        }
+  std::vector<int64_t> first_root(nv, -1);
+  std::vector<char> flagged(nv, 0);
+  for (int64_t f = 0; f < nf; ++f) {
+    if (!valid[f]) continue;
+    for (int k = 0; k < 3; ++k) {
+      const int32_t v = mesh.F(f, k);
+      const int64_t root = corners.find(3 * f + k);
+      if (first_root[v] < 0) {
+        first_root[v] = root;
+      } else if (first_root[v] != root && !flagged[v]) {
+        flagged[v] = 1;
+        ++r.non_manifold_vertices;
+        note(r.non_manifold_vertex_list, v, options);
       }
     }
   }
-  {
-    std::vector<char> seen_root(nv, 0);
-    for (int64_t v = 0; v < nv; ++v) {
-      if (!on_boundary[v]) continue;
-      const int64_t root = boundary.find(v);
-      if (!seen_root[root]) {
-        seen_root[root] = 1;
-        ++r.boundary_loops;
-      }
+  std::vector<char> seen_root(nv, 0);
+  for (int64_t v = 0; v < nv; ++v) {
+    if (!on_boundary[v]) continue;
+    const int64_t root = boundary.find(v);
+    if (!seen_root[root]) {
+      seen_root[root] = 1;
+      ++r.boundary_loops;
     }
   }
-  {
-    // Duplicate faces: same sorted vertex triple.
-    std::vector<std::array<int32_t, 3>> keys;
-    keys.reserve(static_cast<size_t>(nf));
-    for (int64_t f = 0; f < nf; ++f) {
-      if (!valid[f]) continue;
-      std::array<int32_t, 3> t{mesh.F(f, 0), mesh.F(f, 1), mesh.F(f, 2)};
-      std::sort(t.begin(), t.end());
-      keys.push_back(t);
-    }
-    std::sort(keys.begin(), keys.end());
-    for (size_t i = 1; i < keys.size(); ++i) r.duplicate_faces += keys[i] == keys[i - 1] ? 1 : 0;
-  }
+}
 
-  // Components of the valid faces.
+// Faces with the same sorted vertex triple.
+int64_t duplicateFaces(const SurfaceMesh& mesh, const std::vector<char>& valid) {
+  std::vector<std::array<int32_t, 3>> keys;
+  keys.reserve(static_cast<size_t>(mesh.numFaces()));
+  for (int64_t f = 0; f < mesh.numFaces(); ++f) {
+    if (!valid[f]) continue;
+    std::array<int32_t, 3> t{mesh.F(f, 0), mesh.F(f, 1), mesh.F(f, 2)};
+    std::sort(t.begin(), t.end());
+    keys.push_back(t);
+  }
+  std::sort(keys.begin(), keys.end());
+  int64_t duplicates = 0;
+  for (size_t i = 1; i < keys.size(); ++i) duplicates += keys[i] == keys[i - 1] ? 1 : 0;
+  return duplicates;
+}
+
+// Components of the valid faces, the Euler characteristic and, for a closed or bounded oriented
+// manifold, the genus.
+void checkTopology(const SurfaceMesh& mesh, const std::vector<char>& valid, const std::vector<char>& referenced,
+                   ValidationReport& r) {
+  const int64_t nv = mesh.numVertices();
   DisjointSets comps(nv);
   int64_t valid_faces = 0;
-  for (int64_t f = 0; f < nf; ++f) {
+  for (int64_t f = 0; f < mesh.numFaces(); ++f) {
     if (!valid[f]) continue;
     ++valid_faces;
     comps.unite(mesh.F(f, 0), mesh.F(f, 1));
     comps.unite(mesh.F(f, 0), mesh.F(f, 2));
   }
   int64_t referenced_count = 0;
-  {
-    std::vector<char> seen(nv, 0);
-    for (int64_t v = 0; v < nv; ++v) {
-      if (!referenced[v]) continue;
-      ++referenced_count;
-      const int64_t root = comps.find(v);
-      if (!seen[root]) {
-        seen[root] = 1;
-        ++r.connected_components;
-      }
+  std::vector<char> seen(nv, 0);
+  for (int64_t v = 0; v < nv; ++v) {
+    if (!referenced[v]) continue;
+    ++referenced_count;
+    const int64_t root = comps.find(v);
+    if (!seen[root]) {
+      seen[root] = 1;
+      ++r.connected_components;
     }
   }
   r.euler_characteristic = referenced_count - r.num_edges + valid_faces;
@@ -212,6 +220,20 @@ ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& 
     const int64_t twice = 2 * r.connected_components - r.boundary_loops - r.euler_characteristic;
     if (twice >= 0 && twice % 2 == 0) r.genus = twice / 2;
   }
+}
+
+}  // namespace
+
+ValidationReport validateMesh(const SurfaceMesh& mesh, const ValidationOptions& options) {
+  ValidationReport r;
+  r.num_vertices = mesh.numVertices();
+  r.num_faces = mesh.numFaces();
+  checkVertices(mesh, options, r);
+  std::vector<char> referenced(mesh.numVertices(), 0);
+  const std::vector<char> valid = checkFaces(mesh, options, r, referenced);
+  checkEdges(mesh, valid, options, r);
+  r.duplicate_faces = duplicateFaces(mesh, valid);
+  checkTopology(mesh, valid, referenced, r);
   return r;
 }
 

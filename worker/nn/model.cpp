@@ -4,6 +4,9 @@
 
 #include <algorithm>
 #include <nlohmann/json.hpp>
+#include <type_traits>
+#include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "worker/nn/cross_attention.h"
@@ -18,89 +21,88 @@ namespace {
 
 using nlohmann::json;
 
+// The JSON names of the enums' values.
+template <typename E>
+using EnumNames = std::vector<std::pair<E, const char*>>;
+const EnumNames<Backbone>& names(Backbone) {
+  static const EnumNames<Backbone> n = {{Backbone::kPoissonNet, "poissonnet"},
+                                        {Backbone::kDiffusionNet, "diffusionnet"}};
+  return n;
+}
+const EnumNames<InputFeatures>& names(InputFeatures) {
+  static const EnumNames<InputFeatures> n = {
+      {InputFeatures::kXyz, "xyz"}, {InputFeatures::kHks, "hks"}, {InputFeatures::kCustom, "custom"}};
+  return n;
+}
+const EnumNames<HeadType>& names(HeadType) {
+  static const EnumNames<HeadType> n = {{HeadType::kLinear, "linear"}, {HeadType::kNjf, "njf"}};
+  return n;
+}
+
+// Every field of ModelConfig with its JSON name, declared once: parsing, writing and the
+// unknown-field check all walk this list.
+template <typename Config, typename Visit>
+void visitFields(Config& c, Visit&& visit) {
+  visit("backbone", c.backbone);
+  visit("input", c.input);
+  visit("in_channels", c.in_channels);
+  visit("width", c.width);
+  visit("blocks", c.blocks);
+  visit("self_attention_blocks", c.self_attention_blocks);
+  visit("cross_attention_blocks", c.cross_attention_blocks);
+  visit("self_attention_layers", c.self_attention_layers);
+  visit("self_attention_width", c.self_attention_width);
+  visit("self_attention_norm", c.self_attention_norm);
+  visit("attention_heads", c.attention_heads);
+  visit("naive_attention", c.naive_attention);
+  visit("pose_joints", c.pose_joints);
+  visit("concat_pose", c.concat_pose);
+  visit("token_channels", c.token_channels);
+  visit("cross_attention_width", c.cross_attention_width);
+  visit("head", c.head);
+  visit("out_channels", c.out_channels);
+  visit("complex_layers", c.complex_layers);
+}
+
 template <typename T>
 absl::Status readField(const json& j, const char* name, T* out) {
   if (!j.contains(name)) return absl::OkStatus();
-  try {
-    *out = j.at(name).get<T>();
-  } catch (const json::exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("model config field '", name, "': ", e.what()));
+  if constexpr (std::is_enum_v<T>) {
+    std::string value;
+    if (absl::Status s = readField(j, name, &value); !s.ok()) return s;
+    std::string choices;
+    for (const auto& [e, text] : names(T{})) {
+      if (value == text) {
+        *out = e;
+        return absl::OkStatus();
+      }
+      choices += choices.empty() ? text : absl::StrCat(", ", text);
+    }
+    return absl::InvalidArgumentError(absl::StrCat("model config: ", name, " '", value, "' is not one of ", choices));
+  } else {
+    try {
+      *out = j.at(name).get<T>();
+    } catch (const json::exception& e) {
+      return absl::InvalidArgumentError(absl::StrCat("model config field '", name, "': ", e.what()));
+    }
+    return absl::OkStatus();
   }
-  return absl::OkStatus();
 }
 
-}  // namespace
-
-absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat("model config is not valid JSON: ", e.what()));
-  }
-  if (!j.is_object()) return absl::InvalidArgumentError("model config must be a JSON object");
-  static const std::vector<std::string> kKnown = {"backbone",
-                                                  "input",
-                                                  "in_channels",
-                                                  "width",
-                                                  "blocks",
-                                                  "self_attention_blocks",
-                                                  "cross_attention_blocks",
-                                                  "self_attention_layers",
-                                                  "self_attention_width",
-                                                  "self_attention_norm",
-                                                  "attention_heads",
-                                                  "naive_attention",
-                                                  "pose_joints",
-                                                  "concat_pose",
-                                                  "token_channels",
-                                                  "cross_attention_width",
-                                                  "head",
-                                                  "out_channels",
-                                                  "complex_layers"};
-  for (const auto& [key, value] : j.items()) {
-    if (std::find(kKnown.begin(), kKnown.end(), key) == kKnown.end()) {
-      return absl::InvalidArgumentError(absl::StrCat("model config has an unknown field '", key, "'"));
+template <typename T>
+json fieldJson(const T& value) {
+  if constexpr (std::is_enum_v<T>) {
+    for (const auto& [e, text] : names(T{})) {
+      if (e == value) return text;
     }
+    return nullptr;
+  } else {
+    return value;
   }
-  ModelConfig c;
-  std::string backbone = "poissonnet", input = "xyz", head = "linear";
-  for (absl::Status s :
-       {readField(j, "backbone", &backbone), readField(j, "input", &input), readField(j, "head", &head),
-        readField(j, "in_channels", &c.in_channels), readField(j, "width", &c.width), readField(j, "blocks", &c.blocks),
-        readField(j, "self_attention_blocks", &c.self_attention_blocks),
-        readField(j, "cross_attention_blocks", &c.cross_attention_blocks),
-        readField(j, "self_attention_layers", &c.self_attention_layers),
-        readField(j, "self_attention_width", &c.self_attention_width),
-        readField(j, "self_attention_norm", &c.self_attention_norm),
-        readField(j, "attention_heads", &c.attention_heads), readField(j, "naive_attention", &c.naive_attention),
-        readField(j, "pose_joints", &c.pose_joints), readField(j, "concat_pose", &c.concat_pose),
-        readField(j, "token_channels", &c.token_channels),
-        readField(j, "cross_attention_width", &c.cross_attention_width), readField(j, "out_channels", &c.out_channels),
-        readField(j, "complex_layers", &c.complex_layers)}) {
-    if (!s.ok()) return s;
-  }
-  if (backbone == "poissonnet")
-    c.backbone = Backbone::kPoissonNet;
-  else if (backbone == "diffusionnet")
-    c.backbone = Backbone::kDiffusionNet;
-  else
-    return absl::InvalidArgumentError(
-        absl::StrCat("model config: backbone '", backbone, "' is not poissonnet or diffusionnet"));
-  if (input == "xyz")
-    c.input = InputFeatures::kXyz;
-  else if (input == "hks")
-    c.input = InputFeatures::kHks;
-  else if (input == "custom")
-    c.input = InputFeatures::kCustom;
-  else
-    return absl::InvalidArgumentError(absl::StrCat("model config: input '", input, "' is not xyz, hks or custom"));
-  if (head == "linear")
-    c.head = HeadType::kLinear;
-  else if (head == "njf")
-    c.head = HeadType::kNjf;
-  else
-    return absl::InvalidArgumentError(absl::StrCat("model config: head '", head, "' is not linear or njf"));
+}
+
+// The checks of a config whose fields all parsed.
+absl::Status checkModelConfig(const ModelConfig& c) {
   if (c.in_channels < 1) return absl::InvalidArgumentError("model config: in_channels must be at least 1");
   if (c.input == InputFeatures::kXyz && c.in_channels != 3)
     return absl::InvalidArgumentError("model config: xyz input has 3 channels");
@@ -146,30 +148,39 @@ absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
   if (c.head == HeadType::kLinear && c.out_channels < 1)
     return absl::InvalidArgumentError("model config: out_channels must be at least 1");
   if (c.complex_layers < 1) return absl::InvalidArgumentError("model config: complex_layers must be at least 1");
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<ModelConfig> parseModelConfig(const std::string& text) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("model config is not valid JSON: ", e.what()));
+  }
+  if (!j.is_object()) return absl::InvalidArgumentError("model config must be a JSON object");
+  ModelConfig c;
+  std::vector<std::string> known;
+  visitFields(c, [&](const char* name, auto&) { known.push_back(name); });
+  for (const auto& [key, value] : j.items()) {
+    if (std::find(known.begin(), known.end(), key) == known.end()) {
+      return absl::InvalidArgumentError(absl::StrCat("model config has an unknown field '", key, "'"));
+    }
+  }
+  absl::Status status;
+  visitFields(c, [&](const char* name, auto& field) {
+    if (status.ok()) status = readField(j, name, &field);
+  });
+  if (!status.ok()) return status;
+  if (absl::Status s = checkModelConfig(c); !s.ok()) return s;
   return c;
 }
 
 std::string modelConfigToJson(const ModelConfig& c) {
   json j;
-  j["backbone"] = c.backbone == Backbone::kPoissonNet ? "poissonnet" : "diffusionnet";
-  j["input"] = c.input == InputFeatures::kXyz ? "xyz" : c.input == InputFeatures::kHks ? "hks" : "custom";
-  j["in_channels"] = c.in_channels;
-  j["width"] = c.width;
-  j["blocks"] = c.blocks;
-  j["self_attention_blocks"] = c.self_attention_blocks;
-  j["cross_attention_blocks"] = c.cross_attention_blocks;
-  j["self_attention_layers"] = c.self_attention_layers;
-  j["self_attention_width"] = c.self_attention_width;
-  j["self_attention_norm"] = c.self_attention_norm;
-  j["attention_heads"] = c.attention_heads;
-  j["naive_attention"] = c.naive_attention;
-  j["pose_joints"] = c.pose_joints;
-  j["concat_pose"] = c.concat_pose;
-  j["token_channels"] = c.token_channels;
-  j["cross_attention_width"] = c.cross_attention_width;
-  j["head"] = c.head == HeadType::kLinear ? "linear" : "njf";
-  j["out_channels"] = c.out_channels;
-  j["complex_layers"] = c.complex_layers;
+  visitFields(c, [&](const char* name, const auto& field) { j[name] = fieldJson(field); });
   return j.dump();
 }
 

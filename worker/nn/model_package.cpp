@@ -8,7 +8,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
-#include "worker/storage/atomic_file.h"
+#include "worker/cache/checksummed_file.h"
 
 namespace meshattn::nn {
 namespace {
@@ -28,12 +28,12 @@ absl::Status saveModel(const std::string& path, MeshModel& model) {
   const std::string config = modelConfigToJson(model->config);
   const uint32_t version = kModelFormatVersion;
   const uint64_t length = config.size();
-  std::string bytes(kMagic, kMagicSize);
-  bytes.append(reinterpret_cast<const char*>(&version), sizeof version);
-  bytes.append(reinterpret_cast<const char*>(&length), sizeof length);
-  bytes += config;
-  bytes += weights.str();
-  return storage::writeFileAtomically(path, bytes);
+  std::string payload;
+  payload.append(reinterpret_cast<const char*>(&version), sizeof version);
+  payload.append(reinterpret_cast<const char*>(&length), sizeof length);
+  payload += config;
+  payload += weights.str();
+  return cache::writeChecksummedFile(path, std::string_view(kMagic, kMagicSize), payload);
 }
 
 absl::StatusOr<MeshModel> loadModel(const std::string& path) {
@@ -48,9 +48,15 @@ absl::StatusOr<MeshModel> loadModel(const std::string& path) {
   uint64_t length = 0;
   std::memcpy(&version, bytes.data() + kMagicSize, sizeof version);
   std::memcpy(&length, bytes.data() + kMagicSize + sizeof version, sizeof length);
-  if (version != kModelFormatVersion) {
+  if (version != 1 && version != kModelFormatVersion) {
     return absl::InvalidArgumentError(absl::StrCat("'", path, "' has model format version ", version,
-                                                   "; this build reads version ", kModelFormatVersion));
+                                                   "; this build reads versions 1 to ", kModelFormatVersion));
+  }
+  if (version >= 2) {  // checksummed: verified before a byte of it is used, then the digest dropped
+    absl::StatusOr<std::string_view> payload =
+        cache::unsealChecksummed(bytes, std::string_view(kMagic, kMagicSize), "'" + path + "'");
+    if (!payload.ok()) return payload.status();
+    bytes.resize(kMagicSize + payload->size());
   }
   if (length > bytes.size() - header) return absl::InvalidArgumentError(absl::StrCat("'", path, "' is truncated"));
   absl::StatusOr<ModelConfig> config = parseModelConfig(bytes.substr(header, length));

@@ -9,6 +9,7 @@
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/heat_kernel_signature.h"
 #include "worker/runtime/memory_limit.h"
+#include "worker/runtime/status_details.h"
 #include "worker/tasks/model_inputs.h"
 #include "worker/tasks/nearest_neighbors.h"
 
@@ -18,13 +19,6 @@ namespace {
 
 using geometry::GeometryError;
 using geometry::GeometryErrorKind;
-
-// A Status thrown through the task code and caught once in run().
-struct StatusError {
-  absl::Status status;
-};
-
-[[noreturn]] void fail(absl::Status status) { throw StatusError{std::move(status)}; }
 
 double secondsSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -58,10 +52,9 @@ void setMesh(TaskResult* r, const std::string& id, const geometry::OperatorSet& 
   r->num_faces = ops.faces.rows();
 }
 
-void requireEigenpairs(const geometry::OperatorSet& ops, const char* what) {
-  if (ops.eigenbasis.values.size() < 2) {
-    fail(absl::InvalidArgumentError(absl::StrCat(what, " needs eigenpairs: set operators.eigenpairs >= 2")));
-  }
+absl::Status requireEigenpairs(const geometry::OperatorSet& ops, const char* what) {
+  if (ops.eigenbasis.values.size() >= 2) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(what, " needs eigenpairs: set operators.eigenpairs >= 2"));
 }
 
 // log HKS standardised by the reference's column statistics: comparable across meshes, local
@@ -162,24 +155,27 @@ void TaskRunner::prepareThread(int threads) {
 absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
   const OperatorRequest& ops = std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
   if (ops.eigenpairs < 0 || ops.eigenpairs > options_.max_eigenpairs) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("operators.eigenpairs: ", ops.eigenpairs, " is outside [0, ", options_.max_eigenpairs, "]"));
+    return runtime::invalidField("operators.eigenpairs",
+                                 absl::StrCat(ops.eigenpairs, " is outside [0, ", options_.max_eigenpairs, "]"));
   }
   auto needModel = [&](const std::string& name, ModelTask task, const char* field) -> absl::Status {
     absl::StatusOr<std::shared_ptr<const ServedModel>> m = models_.resolve(name, task);
-    if (!m.ok()) return absl::Status(m.status().code(), absl::StrCat(field, ": ", m.status().message()));
+    if (!m.ok()) {
+      return runtime::withField(absl::Status(m.status().code(), absl::StrCat(field, ": ", m.status().message())),
+                                field);
+    }
     if ((*m)->model->config.backbone == nn::Backbone::kDiffusionNet && ops.eigenpairs < 2) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name, "\" is a DiffusionNet and needs eigenpairs"));
+      return runtime::invalidField("operators.eigenpairs", absl::StrCat("model \"", (*m)->card.name,
+                                                                        "\" is a DiffusionNet and needs eigenpairs"));
     }
     if ((*m)->model->config.input == nn::InputFeatures::kHks && ops.eigenpairs < 2) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("operators.eigenpairs: model \"", (*m)->card.name, "\" takes HKS input and needs eigenpairs"));
+      return runtime::invalidField(
+          "operators.eigenpairs", absl::StrCat("model \"", (*m)->card.name, "\" takes HKS input and needs eigenpairs"));
     }
     return absl::OkStatus();
   };
   auto needMesh = [](const MeshRef& m, const char* field) -> absl::Status {
-    if (!m.mesh) return absl::InvalidArgumentError(absl::StrCat(field, ": no mesh"));
+    if (!m.mesh) return runtime::invalidField(field, "no mesh");
     return absl::OkStatus();
   };
   if (const auto* t = std::get_if<ComputeOperatorsTask>(&spec)) return needMesh(t->mesh, "mesh_id");
@@ -188,10 +184,10 @@ absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
     switch (t->kind) {
       case DescriptorKind::kExactHks:
         if (t->hks_times < 1 || t->hks_times > options_.max_hks_times) {
-          return absl::InvalidArgumentError(
-              absl::StrCat("hks_times: ", t->hks_times, " is outside [1, ", options_.max_hks_times, "]"));
+          return runtime::invalidField("hks_times",
+                                       absl::StrCat(t->hks_times, " is outside [1, ", options_.max_hks_times, "]"));
         }
-        if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: exact HKS needs at least 2");
+        if (ops.eigenpairs < 2) return runtime::invalidField("operators.eigenpairs", "exact HKS needs at least 2");
         return absl::OkStatus();
       case DescriptorKind::kPredictedHks:
         return needModel(t->model, ModelTask::kHks, "model");
@@ -206,12 +202,12 @@ absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
     const auto model = *models_.resolve(t->model, ModelTask::kDeform);
     const int64_t want = model->poseLength();
     if (int64_t(t->pose.size()) != want) {
-      return absl::InvalidArgumentError(absl::StrCat("pose: model \"", model->card.name, "\" takes ", want,
-                                                     " pose values (", want / 3, " joints x 3), got ", t->pose.size()));
+      return runtime::invalidField(
+          "pose", absl::StrCat("model \"", model->card.name, "\" takes ", want, " pose values (", want / 3,
+                               " joints x 3), got ", t->pose.size()));
     }
     for (size_t i = 0; i < t->pose.size(); ++i) {
-      if (!std::isfinite(t->pose[i]))
-        return absl::InvalidArgumentError(absl::StrCat("pose: value ", i, " is not finite"));
+      if (!std::isfinite(t->pose[i])) return runtime::invalidField("pose", absl::StrCat("value ", i, " is not finite"));
     }
     return absl::OkStatus();
   }
@@ -219,10 +215,10 @@ absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
   if (absl::Status s = needMesh(t.source, "source_mesh_id"); !s.ok()) return s;
   if (absl::Status s = needMesh(t.target, "target_mesh_id"); !s.ok()) return s;
   if (t.use_hks) {
-    if (ops.eigenpairs < 2) return absl::InvalidArgumentError("operators.eigenpairs: HKS features need at least 2");
+    if (ops.eigenpairs < 2) return runtime::invalidField("operators.eigenpairs", "HKS features need at least 2");
     if (t.hks_times < 1 || t.hks_times > options_.max_hks_times) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("hks_times: ", t.hks_times, " is outside [1, ", options_.max_hks_times, "]"));
+      return runtime::invalidField("hks_times",
+                                   absl::StrCat(t.hks_times, " is outside [1, ", options_.max_hks_times, "]"));
     }
     return absl::OkStatus();
   }
@@ -234,8 +230,8 @@ absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry:
   const auto start = std::chrono::steady_clock::now();
   try {
     torch::NoGradGuard no_grad;
-    TaskResult result = std::visit(
-        [&](const auto& task) -> TaskResult {
+    absl::StatusOr<TaskResult> result = std::visit(
+        [&](const auto& task) -> absl::StatusOr<TaskResult> {
           using T = std::decay_t<decltype(task)>;
           if constexpr (std::is_same_v<T, ComputeOperatorsTask>) return computeOperators(task, progress);
           if constexpr (std::is_same_v<T, DescribeTask>) return describe(task, progress);
@@ -243,10 +239,8 @@ absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry:
           if constexpr (std::is_same_v<T, CorrespondTask>) return correspond(task, progress);
         },
         spec);
-    result.compute_seconds = secondsSince(start);
+    if (result.ok()) result->compute_seconds = secondsSince(start);
     return result;
-  } catch (const StatusError& e) {
-    return e.status;
   } catch (const GeometryError& e) {
     return geometry::toStatus(e);
   } catch (const c10::Error& e) {
@@ -256,8 +250,8 @@ absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry:
   }
 }
 
-TaskRunner::Prepared TaskRunner::operators(const MeshRef& mesh, const OperatorRequest& request,
-                                           const geometry::Progress& progress, TaskResult* result) {
+absl::StatusOr<TaskRunner::Prepared> TaskRunner::operators(const MeshRef& mesh, const OperatorRequest& request,
+                                                           const geometry::Progress& progress, TaskResult* result) {
   const auto start = std::chrono::steady_clock::now();
   const geometry::OperatorOptions options = operatorOptions(request);
   Prepared p;
@@ -267,7 +261,7 @@ TaskRunner::Prepared TaskRunner::operators(const MeshRef& mesh, const OperatorRe
     p.ops = *hit;
   } else {
     absl::StatusOr<cache::OperatorSetPtr> got = cache_.get(*mesh.mesh, options, progress);
-    if (!got.ok()) fail(got.status());
+    if (!got.ok()) return got.status();
     p.ops = *got;
     result->operators_cached = false;
     const geometry::OperatorTimings& t = p.ops->timings;
@@ -318,9 +312,12 @@ torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh,
   return out[0].values;
 }
 
-TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress) {
+absl::StatusOr<TaskResult> TaskRunner::computeOperators(const ComputeOperatorsTask& task,
+                                                        const geometry::Progress& progress) {
   TaskResult r;
-  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  if (!prepared.ok()) return prepared.status();
+  const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
   if (task.return_eigenvalues) {
     r.eigenvalues.assign(p.ops->eigenbasis.values.data(),
@@ -335,14 +332,16 @@ TaskResult TaskRunner::computeOperators(const ComputeOperatorsTask& task, const 
   return r;
 }
 
-TaskResult TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
+absl::StatusOr<TaskResult> TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  if (!prepared.ok()) return prepared.status();
+  const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
   progress.check("describe", 0.0);
   switch (task.kind) {
     case DescriptorKind::kExactHks: {
-      requireEigenpairs(*p.ops, "exact HKS");
+      if (absl::Status s = requireEigenpairs(*p.ops, "exact HKS"); !s.ok()) return s;
       const Eigen::VectorXd times = geometry::hksTimes(p.ops->eigenbasis.values, task.hks_times);
       geometry::HksOptions o;
       o.scaled = task.hks_scaled;
@@ -370,9 +369,11 @@ TaskResult TaskRunner::describe(const DescribeTask& task, const geometry::Progre
   return r;
 }
 
-TaskResult TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
+absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  const Prepared p = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  if (!prepared.ok()) return prepared.status();
+  const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
   const auto model = *models_.resolve(task.model, ModelTask::kDeform);
   const torch::Tensor pose =
@@ -389,15 +390,19 @@ TaskResult TaskRunner::deform(const DeformTask& task, const geometry::Progress& 
   return r;
 }
 
-TaskResult TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
+absl::StatusOr<TaskResult> TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  const Prepared src = operators(task.source, task.operators, progress, &r);
-  const Prepared tgt = operators(task.target, task.operators, progress, &r);
+  absl::StatusOr<Prepared> source = operators(task.source, task.operators, progress, &r);
+  if (!source.ok()) return source.status();
+  absl::StatusOr<Prepared> target = operators(task.target, task.operators, progress, &r);
+  if (!target.ok()) return target.status();
+  const Prepared &src = *source, &tgt = *target;
   setMesh(&r, task.target.id, *tgt.ops);
   torch::Tensor fs, ft;
   if (task.use_hks) {
-    requireEigenpairs(*src.ops, "HKS correspondence");
-    requireEigenpairs(*tgt.ops, "HKS correspondence");
+    for (const Prepared* m : {&src, &tgt}) {
+      if (absl::Status s = requireEigenpairs(*m->ops, "HKS correspondence"); !s.ok()) return s;
+    }
     std::tie(fs, ft) = hksFeatures(*src.ops, *tgt.ops, task.hks_times);
   } else {
     const auto model = *models_.resolve(task.model, ModelTask::kSignals);

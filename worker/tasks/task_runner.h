@@ -59,16 +59,17 @@ class TaskRunner : public pool::JobExecutor {
     std::string key;  // operator cache key (hex)
     cache::OperatorSetPtr ops;
   };
-  Prepared operators(const MeshRef& mesh, const OperatorRequest& request, const geometry::Progress& progress,
-                     TaskResult* result);
+  // The task code returns statuses; what geometry and LibTorch throw is mapped once, in run().
+  absl::StatusOr<Prepared> operators(const MeshRef& mesh, const OperatorRequest& request,
+                                     const geometry::Progress& progress, TaskResult* result);
   std::shared_ptr<const nn::MeshTensors> tensorsFor(const MeshRef& mesh, const Prepared& prepared);
   torch::Tensor predict(const ServedModel& model, const MeshRef& mesh, const Prepared& prepared,
                         const torch::Tensor& pose, const geometry::Progress& progress, TaskResult* result);
 
-  TaskResult computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress);
-  TaskResult describe(const DescribeTask& task, const geometry::Progress& progress);
-  TaskResult deform(const DeformTask& task, const geometry::Progress& progress);
-  TaskResult correspond(const CorrespondTask& task, const geometry::Progress& progress);
+  absl::StatusOr<TaskResult> computeOperators(const ComputeOperatorsTask& task, const geometry::Progress& progress);
+  absl::StatusOr<TaskResult> describe(const DescribeTask& task, const geometry::Progress& progress);
+  absl::StatusOr<TaskResult> deform(const DeformTask& task, const geometry::Progress& progress);
+  absl::StatusOr<TaskResult> correspond(const CorrespondTask& task, const geometry::Progress& progress);
 
   cache::OperatorCache& cache_;
   const ModelRegistry& models_;

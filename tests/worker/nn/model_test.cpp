@@ -5,6 +5,8 @@
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <cstring>
+#include <fstream>
 
 #include "tests/worker/nn/nn_test_meshes.h"
 #include "worker/nn/mass_attention.h"
@@ -128,6 +130,47 @@ TEST(Model, SaveAndLoadGiveIdenticalOutputs) {
   EXPECT_THAT(std::string(loadModel(path).status().message()), HasSubstr("format version 99"));
   std::remove(path.c_str());
   EXPECT_EQ(loadModel("/nonexistent.model").status().code(), absl::StatusCode::kNotFound);
+}
+
+std::string readBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+void writeBytes(const std::string& path, const std::string& bytes) {
+  std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes;
+}
+
+// Version 2 packages carry a checksum: one flipped bit of the weights is DATA_LOSS, not a model
+// with a wrong weight. Version 1 packages (no checksum; every package made before it) still load.
+TEST(Model, PackagesAreChecksummedAndVersionOneStillLoads) {
+  torch::manual_seed(3);
+  const MeshTensors m = testing::meshTensors(geometry::icosphere(2));
+  MeshModel model(config(R"({"blocks": 1, "width": 8, "out_channels": 3})"));
+  const std::string path = "/tmp/meshattn_model_test_v_" + std::to_string(::getpid()) + ".model";
+  ASSERT_TRUE(saveModel(path, model).ok());
+  const std::string v2 = readBytes(path);
+  uint32_t version = 0;
+  std::memcpy(&version, v2.data() + 15, sizeof version);
+  EXPECT_EQ(version, 2u);
+
+  std::string flipped = v2;
+  flipped[v2.size() - 100] ^= 0x10;
+  writeBytes(path, flipped);
+  absl::StatusOr<MeshModel> damaged = loadModel(path);
+  EXPECT_EQ(damaged.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(std::string(damaged.status().message()), HasSubstr("fails its checksum"));
+
+  std::string v1 = v2.substr(0, v2.size() - 32);  // the same bytes without the digest, as version 1
+  const uint32_t one = 1;
+  std::memcpy(v1.data() + 15, &one, sizeof one);
+  writeBytes(path, v1);
+  absl::StatusOr<MeshModel> old = loadModel(path);
+  ASSERT_TRUE(old.ok()) << old.status();
+  torch::NoGradGuard no_grad;
+  EXPECT_TRUE(torch::equal(model->forward({{&m, m.positions, {}}})[0].values,
+                           (*old)->forward({{&m, m.positions, {}}})[0].values));
+  std::remove(path.c_str());
 }
 
 TEST(Model, BadInputsAreRefused) {

@@ -1,6 +1,7 @@
-// Error details carried inside absl::Status, so plain classes can say which field was wrong or
-// when to retry without depending on gRPC. status_mapping.h turns them into the standard
-// google.rpc.BadRequest / RetryInfo / ErrorInfo details of the gRPC status.
+// Error details carried inside absl::Status, so plain classes (the task runner's validation, the
+// service's admission) can say which field was wrong or when to retry without depending on gRPC.
+// server/status_mapping.h turns them into the standard google.rpc.BadRequest / RetryInfo /
+// ErrorInfo details of the gRPC status.
 #pragma once
 
 #include <optional>
@@ -9,7 +10,7 @@
 
 #include "absl/status/status.h"
 
-namespace meshattn::server {
+namespace meshattn::runtime {
 
 // INVALID_ARGUMENT naming `field` (a request field path, e.g. "pose").
 absl::Status invalidField(std::string_view field, std::string_view message);
@@ -24,4 +25,4 @@ std::optional<std::string> fieldOf(const absl::Status& status);
 std::optional<double> retryDelayOf(const absl::Status& status);
 std::optional<std::string> reasonOf(const absl::Status& status);
 
-}  // namespace meshattn::server
+}  // namespace meshattn::runtime

@@ -1,10 +1,10 @@
-#include "server/status_details.h"
+#include "worker/runtime/status_details.h"
 
 #include <string>
 
 #include "absl/strings/numbers.h"
 
-namespace meshattn::server {
+namespace meshattn::runtime {
 
 namespace {
 constexpr char kFieldUrl[] = "meshattn/field";
@@ -47,4 +47,4 @@ std::optional<double> retryDelayOf(const absl::Status& status) {
   return v;
 }
 
-}  // namespace meshattn::server
+}  // namespace meshattn::runtime

@@ -1,0 +1,202 @@
+// The training run and the evaluation protocols as library code, on a tiny signals model of the
+// hand: what the run writes (package, card, record, Markdown, log), how it resumes, and what each
+// table measures, each metric recomputed here from the model's own predictions.
+#include "train/training_run.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "tests/scratch_directory.h"
+#include "train/evaluation_metrics.h"
+#include "train/evaluation_protocols.h"
+
+namespace meshattn::train {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+std::string readFile(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// 4 test instances: one of each re-triangulation kind (index % 4), so every robustness column has one.
+constexpr char kTinyConfig[] = R"({"task": "signals", "name": "tiny", "description": "a tiny test model",
+  "model": {"backbone": "poissonnet", "width": 16, "blocks": 2, "self_attention_blocks": [1],
+            "head": "linear", "out_channels": 8},
+  "data": {"character": "characters/hand/left.glb", "train": 4, "validation": 2, "test": 4, "seed": 3},
+  "training": {"steps": 6, "batch_meshes": 2, "learning_rate": 0.01, "warmup_steps": 2, "threads": 1,
+               "validate_every": 3, "checkpoint_every": 3, "log_every": 2}})";
+
+class TrainingRun : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(testing::scratchDirectory("training_run"));
+    options_ = new TrainingRunOptions;
+    options_->config_path = *dir_ + "/tiny.json";
+    std::ofstream(options_->config_path) << kTinyConfig;
+    options_->task = "signals";
+    options_->out = *dir_ + "/models";
+    options_->data = MESHATTN_DATA_DIR;
+    options_->cache = "";
+    options_->work = *dir_ + "/work";
+    absl::StatusOr<TrainingConfig> config = loadTrainingRunConfig(*options_);
+    ASSERT_TRUE(config.ok()) << config.status();
+    absl::StatusOr<TrainingRunResult> run = runTraining(*config, *options_, 1);
+    ASSERT_TRUE(run.ok()) << run.status();
+    result_ = new TrainingRunResult(*std::move(run));
+  }
+  static void TearDownTestSuite() {
+    delete result_;
+    delete options_;
+    delete dir_;
+  }
+  static std::string* dir_;
+  static TrainingRunOptions* options_;
+  static TrainingRunResult* result_;
+};
+std::string* TrainingRun::dir_ = nullptr;
+TrainingRunOptions* TrainingRun::options_ = nullptr;
+TrainingRunResult* TrainingRun::result_ = nullptr;
+
+TEST_F(TrainingRun, WritesThePackageTheCardsAndARecordThatRoundTrips) {
+  const TrainingRecord& r = result_->record;
+  EXPECT_EQ(r.command, "build/bin/meshattn-train --task signals --config " + options_->config_path);
+  EXPECT_EQ(r.steps, 6);
+  EXPECT_GE(r.best_step, 1);
+  EXPECT_LE(r.best_step, 6);
+  EXPECT_EQ(r.split.train, 4);
+  EXPECT_EQ(r.split.validation, 2);
+  EXPECT_EQ(r.split.test, 4);
+  EXPECT_EQ(r.data.source, "characters/hand/left.glb");
+  EXPECT_EQ(r.data.seed, 3u);
+  EXPECT_EQ(r.architecture, "poissonnet+sa");
+  EXPECT_EQ(r.test_examples.size(), 3u);
+  EXPECT_EQ(r.config["model"]["width"], 16);
+  EXPECT_TRUE(fs::exists(fs::path(options_->out) / "tiny.meshattn"));
+  EXPECT_EQ(readFile(fs::path(options_->out) / "tiny.md"), markdownCard(result_->card, r));
+  EXPECT_EQ(result_->card.metrics.at("test_psnr_db"), r.test_metrics.at("psnr_db"));
+
+  // The card as the server loads it carries the same record.
+  absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> registry = tasks::ModelRegistry::load(options_->out);
+  ASSERT_TRUE(registry.ok()) << registry.status();
+  absl::StatusOr<std::shared_ptr<const tasks::ServedModel>> m = (*registry)->find("tiny");
+  ASSERT_TRUE(m.ok());
+  EXPECT_EQ((*m)->parameters, r.parameters);
+  absl::StatusOr<TrainingRecord> back = trainingRecordOf((*m)->card);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(trainingRecordToJson(*back), trainingRecordToJson(r));
+  EXPECT_EQ(json::parse(trainingRecordToJson(r))["record_version"], TrainingRecord::kVersion);
+
+  // The log: steps every 2, validations every 3, then the final evaluation.
+  std::ifstream log(fs::path(options_->work) / "tiny.log.jsonl");
+  std::map<std::string, int> events;
+  for (std::string line; std::getline(log, line);) ++events[json::parse(line)["event"].get<std::string>()];
+  EXPECT_EQ(events["step"], 3);
+  EXPECT_EQ(events["validation"], 2);
+  EXPECT_EQ(events["done"], 1);
+}
+
+TEST_F(TrainingRun, AResumedFinishedRunTakesNoStepAndWritesTheSameModel) {
+  TrainingRunOptions again = *options_;
+  again.resume = true;
+  again.out = *dir_ + "/again";
+  absl::StatusOr<TrainingConfig> config = loadTrainingRunConfig(again);
+  ASSERT_TRUE(config.ok());
+  absl::StatusOr<TrainingRunResult> run = runTraining(*config, again, 1);
+  ASSERT_TRUE(run.ok()) << run.status();
+  EXPECT_EQ(run->record.best_step, result_->record.best_step);
+  EXPECT_EQ(run->record.test_metrics, result_->record.test_metrics);
+}
+
+TEST_F(TrainingRun, ConfigProblemsAreNamed) {
+  TrainingRunOptions o = *options_;
+  o.task = "deform";
+  EXPECT_EQ(loadTrainingRunConfig(o).status().message(), "--task deform but " + o.config_path + " is a signals config");
+  o = *options_;
+  o.steps = 0;
+  EXPECT_EQ(loadTrainingRunConfig(o).status().message(), "--steps must be a positive integer");
+  o = *options_;
+  o.config_path = *dir_ + "/missing.json";
+  EXPECT_EQ(loadTrainingRunConfig(o).status().code(), absl::StatusCode::kNotFound);
+  o = *options_;
+  o.steps = 9;
+  absl::StatusOr<TrainingConfig> c = loadTrainingRunConfig(o);
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->training.steps, 9);
+  EXPECT_EQ(trainingRunCommand(o), "build/bin/meshattn-train --task signals --config " + o.config_path + " --steps 9");
+}
+
+TEST(TrainingRecord, RefusesNewerVersionsAndNamesMissingFields) {
+  EXPECT_EQ(parseTrainingRecord(R"({"record_version": 2})").status().message(),
+            "training record: version 2 is not known (newest 1)");
+  EXPECT_EQ(parseTrainingRecord(R"({"record_version": 1})").status().message(), "training record: no \"command\"");
+  EXPECT_EQ(parseTrainingRecord("[1]").status().message(), "training record: not a JSON object");
+  tasks::ModelCard untrained;
+  untrained.name = "u";
+  EXPECT_EQ(trainingRecordOf(untrained).status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+// Each table's numbers recomputed from the model's own predictions on its test split.
+TEST_F(TrainingRun, TablesMeasureWhatTheySay) {
+  EvaluationOptions eo;
+  eo.models = options_->out;
+  eo.data = MESHATTN_DATA_DIR;
+  eo.cache = "";
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  ASSERT_TRUE(ev.ok()) << ev.status();
+  absl::StatusOr<ModelEvaluator::ModelResult> r = (*ev)->evaluate("tiny");
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_EQ(r->sets->test.size(), 4u);
+  std::set<std::string> variants;
+  double mse = 0, psnr = 0;
+  for (size_t i = 0; i < r->examples.size(); ++i) {
+    variants.insert(r->examples[i].variant);
+    const Eigen::MatrixXd P = toMatrix(r->examples[i].prediction), T = toMatrix(r->sets->test[i].target);
+    const double m = (P - T).squaredNorm() / double(P.size());
+    EXPECT_NEAR(r->examples[i].metrics.at("mse"), m, 1e-6 * m);
+    mse += m / 4;
+    psnr += r->examples[i].metrics.at("psnr_db") / 4;
+  }
+  EXPECT_EQ(variants, (std::set<std::string>{"original", "coarsened", "subdivided", "variable_density"}));
+  for (const ExampleEvaluation& e : r->examples) {
+    EXPECT_EQ(r->means.at("psnr_db/" + e.variant), e.metrics.at("psnr_db"));  // one instance per variant
+  }
+
+  absl::StatusOr<ResultsTable> signals = evaluationTable(**ev, EvaluationTable::kSignals, {"tiny"});
+  ASSERT_TRUE(signals.ok()) << signals.status();
+  ASSERT_EQ(signals->rows.size(), 1u);
+  ASSERT_EQ(signals->rows[0].values.size(), signals->columns.size());
+  EXPECT_EQ(signals->rows[0].label, "tiny (poissonnet+sa)");
+  EXPECT_NEAR(signals->rows[0].values[0], mse, 1e-6 * mse);
+  EXPECT_NEAR(signals->rows[0].values[1], psnr, 1e-9);
+  EXPECT_EQ(signals->rows[0].values[3], r->means.at("area_psnr_db"));
+  EXPECT_EQ(signals->rows[0].values.back(), double(result_->record.parameters));
+
+  absl::StatusOr<ResultsTable> robust = evaluationTable(**ev, EvaluationTable::kRobustness, {"tiny"});
+  ASSERT_TRUE(robust.ok()) << robust.status();
+  const std::vector<double>& v = robust->rows.at(0).values;
+  ASSERT_EQ(v.size(), 10u);
+  EXPECT_EQ(v[0], r->means.at("psnr_db/original"));
+  EXPECT_EQ(v[4], v[0] - std::min({v[1], v[2], v[3]}));  // largest drop: original minus the worst variant
+  EXPECT_EQ(v[5], r->means.at("area_psnr_db/original"));
+  EXPECT_EQ(v[9], v[5] - std::min({v[6], v[7], v[8]}));
+  EXPECT_NE(v[8], v[3]);  // variable density: the area weighting changes what is measured
+
+  EXPECT_EQ(evaluationTable(**ev, EvaluationTable::kSignals, {"nope"}).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(evaluationTable(**ev, EvaluationTable::kSignals, {}).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(parseEvaluationTable("tables").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(*parseEvaluationTable("correspondence"), EvaluationTable::kCorrespondence);
+}
+
+}  // namespace
+}  // namespace meshattn::train

@@ -1,0 +1,25 @@
+// Checksummed files: magic | payload | SHA-256 of the magic and the payload. The one format of
+// meshattn's files that must detect damage (stored meshes, operator cache entries, dataset caches,
+// model packages): a truncated, overwritten or foreign file is DATA_LOSS, never read as data.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include "absl/status/statusor.h"
+
+namespace meshattn::cache {
+
+// The sealed bytes of `payload`.
+std::string sealChecksummed(std::string_view magic, std::string_view payload);
+// The payload of sealed bytes (a view into them). DATA_LOSS: "<what> has a bad magic number",
+// "<what> is truncated: N bytes", "<what> fails its checksum".
+absl::StatusOr<std::string_view> unsealChecksummed(std::string_view bytes, std::string_view magic,
+                                                   std::string_view what);
+
+// Seals and writes atomically (worker/storage/atomic_file.h), creating the folder.
+absl::Status writeChecksummedFile(const std::string& path, std::string_view magic, std::string_view payload);
+// Reads and unseals; NOT_FOUND for a missing file, DATA_LOSS naming the path for a damaged one.
+absl::StatusOr<std::string> readChecksummedFile(const std::string& path, std::string_view magic);
+
+}  // namespace meshattn::cache
