@@ -97,7 +97,8 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("max_removed", &d.max_removed)
       .field("hks_eigenpairs", &d.hks_eigenpairs)
       .field("hks_min_vertices", &d.hks_min_vertices)
-      .field("hks_max_vertices", &d.hks_max_vertices);
+      .field("hks_max_vertices", &d.hks_max_vertices)
+      .field("targets", &d.targets);
   if (absl::Status s = ds.finish(); !s.ok()) return s;
   if (!remeshing.empty()) {
     d.train_remeshing.clear();

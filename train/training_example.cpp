@@ -44,7 +44,7 @@ torch::Tensor poseTensor(const Pose& pose) { return nn::toTensor(Eigen::MatrixXd
 absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& character, const std::string& data_folder,
                         const std::string& cache, const geometry::Progress& progress, TrainingSets* sets) {
   SignalsDatasetOptions o;
-  o.targets_folder = (fs::path(data_folder) / "targets").string();
+  if (!c.data.targets.empty()) o.targets_folder = (fs::path(data_folder) / c.data.targets).string();
   o.signals = int(c.model.out_channels);
   o.sampling = samplingOf(c.data);
   o.train_remeshing = c.data.train_remeshing;
@@ -209,6 +209,7 @@ std::string testSetsKey(const TrainingConfig& c) {
                               {"hks_eigenpairs", d.hks_eigenpairs},
                               {"hks_min_vertices", d.hks_min_vertices},
                               {"hks_max_vertices", d.hks_max_vertices},
+                              {"targets", d.targets},
                               {"backbone", int(c.model.backbone)},
                               {"input", int(c.model.input)},
                               {"in_channels", c.model.in_channels},

@@ -25,7 +25,7 @@ TrainingConfig tiny(tasks::ModelTask task = tasks::ModelTask::kSignals) {
                           : R"({"backbone": "poissonnet", "width": 16, "blocks": 2, "cross_attention_blocks": [1],
                                 "pose_joints": 25, "token_channels": 16, "cross_attention_width": 16, "head": "njf"})";
   const std::string text = std::string(R"({"task": ")") + tasks::toString(task) + R"(", "name": "tiny", "model": )" +
-                           model + R"(, "data": {"character": "characters/hand/left.glb", "train": )" +
+                           model + R"(, "data": {"character": "characters/hand/left.glb", "targets": "", "train": )" +
                            (signals ? "6" : "2") + R"(, "validation": 2, "test": 2, "seed": 3},
                               "training": {"steps": 40, "batch_meshes": )" +
                            (signals ? "3" : "2") + R"(, "learning_rate": )" + (signals ? "0.01" : "0.05") +

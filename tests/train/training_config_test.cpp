@@ -23,6 +23,7 @@ TEST(TrainingConfig, ParsesFieldsAndKeepsDefaults) {
   EXPECT_EQ(c.training.max_skipped_in_a_row, 50);  // default
   EXPECT_EQ(parseTrainingConfig(config(R"({"max_skipped_in_a_row": 0})"))->training.max_skipped_in_a_row, 0);
   EXPECT_EQ(c.training.loss_weighting, LossWeighting::kVertex);  // default
+  EXPECT_EQ(c.data.targets, "targets");                          // default: data/targets
   EXPECT_EQ(parseTrainingConfig(config(R"({"loss_weighting": "area"})"))->training.loss_weighting,
             LossWeighting::kArea);
   EXPECT_EQ(parseTrainingConfig(config(R"({"loss_weighting": "faces"})")).status().message(),

@@ -13,18 +13,23 @@ namespace {
 // A small signals config on the hand (2 test instances), with `data` and `model` fields overridden.
 TrainingConfig config(const nlohmann::json& data = nlohmann::json::object(),
                       const nlohmann::json& model = nlohmann::json::object()) {
-  nlohmann::json j = {
-      {"task", "signals"},
-      {"name", "key"},
-      {"model",
-       {{"backbone", "poissonnet"},
-        {"width", 16},
-        {"blocks", 2},
-        {"self_attention_blocks", {1}},
-        {"head", "linear"},
-        {"out_channels", 8}}},
-      {"data", {{"character", "characters/hand/left.glb"}, {"train", 2}, {"validation", 1}, {"test", 2}, {"seed", 3}}},
-      {"training", {{"steps", 10}}}};
+  nlohmann::json j = {{"task", "signals"},
+                      {"name", "key"},
+                      {"model",
+                       {{"backbone", "poissonnet"},
+                        {"width", 16},
+                        {"blocks", 2},
+                        {"self_attention_blocks", {1}},
+                        {"head", "linear"},
+                        {"out_channels", 8}}},
+                      {"data",
+                       {{"character", "characters/hand/left.glb"},
+                        {"train", 2},
+                        {"validation", 1},
+                        {"test", 2},
+                        {"seed", 3},
+                        {"targets", ""}}},
+                      {"training", {{"steps", 10}}}};
   if (!data.is_null()) j["data"].update(data);  // `{}` converts to null
   if (!model.is_null()) j["model"].update(model);
   absl::StatusOr<TrainingConfig> c = parseTrainingConfig(j.dump());

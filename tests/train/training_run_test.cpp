@@ -33,7 +33,8 @@ std::string readFile(const fs::path& path) {
 constexpr char kTinyConfig[] = R"({"task": "signals", "name": "tiny", "description": "a tiny test model",
   "model": {"backbone": "poissonnet", "width": 16, "blocks": 2, "self_attention_blocks": [1],
             "head": "linear", "out_channels": 8},
-  "data": {"character": "characters/hand/left.glb", "train": 4, "validation": 2, "test": 4, "seed": 3},
+  "data": {"character": "characters/hand/left.glb", "train": 4, "validation": 2, "test": 4, "seed": 3,
+           "targets": ""},
   "training": {"steps": 6, "batch_meshes": 2, "learning_rate": 0.01, "warmup_steps": 2, "threads": 1,
                "validate_every": 3, "checkpoint_every": 3, "log_every": 2}})";
 
