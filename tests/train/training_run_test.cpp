@@ -199,5 +199,73 @@ TEST_F(TrainingRun, TablesMeasureWhatTheySay) {
   EXPECT_EQ(*parseEvaluationTable("correspondence"), EvaluationTable::kCorrespondence);
 }
 
+// The deformation table: the model's row is the mean of its examples' metrics, and the "source
+// unchanged" row scores the undeformed source against the same targets.
+TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
+  const std::string dir = testing::scratchDirectory("training_run_deform");
+  TrainingRunOptions o = *options_;
+  o.config_path = dir + "/tiny-deform.json";
+  std::ofstream(o.config_path) << R"({"task": "deform", "name": "tiny-deform",
+    "model": {"backbone": "poissonnet", "width": 16, "blocks": 2, "cross_attention_blocks": [1],
+              "pose_joints": 25, "token_channels": 16, "cross_attention_width": 16, "head": "njf"},
+    "data": {"character": "characters/hand/left.glb", "train": 2, "validation": 1, "test": 3, "seed": 3},
+    "training": {"steps": 2, "batch_meshes": 2, "threads": 1, "validate_every": 2, "checkpoint_every": 2}})";
+  o.task = "deform";
+  o.out = dir + "/models";
+  o.work = dir + "/work";
+  absl::StatusOr<TrainingConfig> config = loadTrainingRunConfig(o);
+  ASSERT_TRUE(config.ok()) << config.status();
+  ASSERT_TRUE(runTraining(*config, o, 1).ok());
+  EvaluationOptions eo;
+  eo.models = o.out;
+  eo.data = MESHATTN_DATA_DIR;
+  eo.cache = "";
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  ASSERT_TRUE(ev.ok()) << ev.status();
+  absl::StatusOr<ModelEvaluator::ModelResult> r = (*ev)->evaluate("tiny-deform");
+  ASSERT_TRUE(r.ok()) << r.status();
+  absl::StatusOr<ResultsTable> t = evaluationTable(**ev, EvaluationTable::kDeform, {"tiny-deform"});
+  ASSERT_TRUE(t.ok()) << t.status();
+  ASSERT_EQ(t->rows.size(), 2u);
+  EXPECT_EQ(t->rows[0].label, "tiny-deform (poissonnet+ca+njf), single source");
+  double vertex = 0, unchanged = 0;
+  for (size_t i = 0; i < r->examples.size(); ++i) {
+    const TrainingExample& e = r->sets->test[i];
+    vertex += r->examples[i].metrics.at("vertex_mse") / double(r->examples.size());
+    unchanged += exampleMetrics(tasks::ModelTask::kDeform, e, e.input.tensors->positions).at("vertex_mse") /
+                 double(r->examples.size());
+  }
+  EXPECT_NEAR(t->rows[0].values[2], vertex, 1e-12);
+  EXPECT_EQ(t->rows[1].label, "source unchanged (no model), hand, single source");
+  EXPECT_NEAR(t->rows[1].values[2], unchanged, 1e-12);
+  EXPECT_TRUE(std::isnan(t->rows[1].values[4]));  // no parameters
+}
+
+// The correspondence table: a full row and two partial rows per model; nothing is removed from
+// the full queries, up to 30% from the partial ones; errors are non-negative distances.
+TEST_F(TrainingRun, CorrespondenceTableCutsOnlyThePartialQueries) {
+  EvaluationOptions eo;
+  eo.models = options_->out;
+  eo.data = MESHATTN_DATA_DIR;
+  eo.cache = "";
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  ASSERT_TRUE(ev.ok()) << ev.status();
+  absl::StatusOr<ResultsTable> t = evaluationTable(**ev, EvaluationTable::kCorrespondence, {"tiny"});
+  ASSERT_TRUE(t.ok()) << t.status();
+  ASSERT_EQ(t->rows.size(), 3u);
+  EXPECT_EQ(t->rows[0].label, "tiny, full");
+  EXPECT_EQ(t->rows[0].values[2], 0.0);
+  for (int i : {1, 2}) {
+    EXPECT_GT(t->rows[i].values[2], 0.0) << t->rows[i].label;
+    EXPECT_LE(t->rows[i].values[2], 30.0) << t->rows[i].label;
+  }
+  for (const ResultsTable::Row& row : t->rows) {
+    EXPECT_GE(row.values[0], 0.0);
+    EXPECT_GE(row.values[1], 0.0);
+    EXPECT_GT(row.values[3], 0.0);  // ms per pair
+  }
+  EXPECT_EQ(t->notes.size(), 3u);  // two partial/full ratios and the protocol
+}
+
 }  // namespace
 }  // namespace meshattn::train

@@ -163,6 +163,100 @@ Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int 
   return out;
 }
 
+// The Lanczos basis Q (in the thread's retained scratch buffer) and the block tridiagonal
+// projection T. They start at the size most problems need (4k + 4b: 440-472 vectors were used at
+// k = 128 on spheres) and grow by half when a problem needs more.
+class KrylovBasis {
+ public:
+  KrylovBasis(int64_t n, int b, Eigen::Index max_columns, Eigen::Index initial)
+      : n_(n),
+        b_(b),
+        max_columns_(max_columns),
+        capacity_(std::min(max_columns, initial)),
+        storage_(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity_, kRetainedBasisBytes),
+        Q(storage_.data(), n, capacity_),
+        T(Eigen::MatrixXd::Zero(capacity_, capacity_)) {}
+
+  // Room for `columns` vectors, keeping the first `used`.
+  void reserve(Eigen::Index columns, Eigen::Index used) {
+    if (capacity_ >= columns) return;
+    capacity_ = std::min<Eigen::Index>(max_columns_, (capacity_ * 3 / 2 + b_ - 1) / b_ * b_);
+    ScratchBuffer grown(ScratchSlot::kKrylovBasis, sizeof(double) * n_ * capacity_, kRetainedBasisBytes);
+    std::memcpy(grown.data(), storage_.data(), sizeof(double) * n_ * used);
+    storage_.swap(grown);  // the smaller buffer goes back to the thread's slot with `grown`
+    new (&Q) Eigen::Map<Eigen::MatrixXd>(storage_.data(), n_, capacity_);  // Eigen's way to re-point a Map
+    T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity_, capacity_));
+  }
+
+ private:
+  int64_t n_;
+  int b_;
+  Eigen::Index max_columns_, capacity_;
+  ScratchBuffer storage_;
+
+ public:
+  Eigen::Map<Eigen::MatrixXd> Q;
+  Eigen::MatrixXd T;
+};
+
+// One block step: W = S Q_j orthogonalised against the basis, its QR factor R (W = Q_{j+1} R).
+// On breakdown (an invariant subspace was found) it continues from fresh directions; the coupling
+// to them is what is left of W, i.e. numerically zero.
+Eigen::MatrixXd lanczosBlock(const SparseCholesky& factor, const Eigen::VectorXd& sqrt_m, KrylovBasis& basis, int j,
+                             int b, const NullSpace* deflate, std::mt19937_64& rng, Eigen::MatrixXd& R) {
+  Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * basis.Q.middleCols(j * b, b));
+  if (deflate) deflate->projectOut(W);  // round-off would bring the null space back
+  const auto done = basis.Q.leftCols((j + 1) * b);
+  basis.T.block(0, j * b, (j + 1) * b, b) = orthogonalize(done, W, 2 * b);
+  if (!cholQR(W, R)) {
+    Eigen::MatrixXd fresh = randomBlock(W.rows(), b, rng);
+    if (deflate) deflate->projectOut(fresh);
+    orthogonalize(done, fresh, 2 * b);
+    if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
+    R = fresh.transpose() * W;
+    W = fresh;
+  }
+  return W;
+}
+
+// When to run the next Rayleigh-Ritz check. The residual falls faster and faster as the basis
+// grows, so extrapolating the last rate overestimates the vectors still needed: rounded up to a
+// block, the next check lands on the first converged size or one block after it.
+struct CheckSchedule {
+  int64_t next_check = 0, last_check_size = 0;
+  double last_worst = 0.0;
+  bool expect_convergence = false;  // the next check should be the last
+
+  void update(int64_t size, double worst, int b, int k, double tolerance) {
+    const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
+    int64_t step = std::max<int64_t>(b, k / 4);
+    expect_convergence = false;
+    if (last_check_size > 0 && worst < last_worst) {
+      const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
+      const double needed = std::ceil(std::log(worst / tolerance) / rate / b) * b;
+      step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
+      expect_convergence = needed <= static_cast<double>(max_step);
+    }
+    last_check_size = size;
+    last_worst = worst;
+    next_check = size + step;
+  }
+};
+
+// Rayleigh-Ritz on the symmetric projection T_m: the `count` smallest of the k largest theta and
+// the worst relative residual among them, |B_last Y(last block, i)| / theta_i.
+double ritzResidual(const Eigen::MatrixXd& Tm, const Eigen::MatrixXd& R, int64_t size, int k, int64_t count, int b,
+                    DenseEigenpairs& ritz) {
+  {
+    ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: threads cost more than they give
+    ritz = symmetricEigen(Tm, size - k, size - k + count - 1);
+  }
+  const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
+  double worst = 0.0;
+  for (int64_t i = 0; i < count; ++i) worst = std::max(worst, coupling.col(i).norm() / std::abs(ritz.values[i]));
+  return worst;
+}
+
 // Block Lanczos for the k smallest pairs; with `deflate`, in the complement of L's null space.
 Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k, const EigenbasisOptions& options,
                              const Progress& progress, const NullSpace* deflate) {
@@ -185,113 +279,49 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
   progress.check("eigenpairs", 0.05);
 
   std::mt19937_64 rng(options.seed);
-  // The basis Q and the projection T start at the size most problems need (4k + 4b: 440-472
-  // vectors were used at k = 128 on spheres) and grow by half when a problem needs more; Q lives
-  // in the thread's retained scratch buffer.
-  const Eigen::Index max_columns = static_cast<Eigen::Index>(max_blocks + 1) * b;
-  Eigen::Index capacity = std::min<Eigen::Index>(max_columns, initialBasisColumns(k, b));
-  ScratchBuffer storage(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
-  Eigen::Map<Eigen::MatrixXd> Q(storage.data(), n, capacity);
-  Eigen::MatrixXd T = Eigen::MatrixXd::Zero(capacity, capacity);
+  KrylovBasis basis(n, b, static_cast<Eigen::Index>(max_blocks + 1) * b, initialBasisColumns(k, b));
   {
     Eigen::MatrixXd W = randomBlock(n, b, rng), R;
     if (deflate) deflate->projectOut(W);
     if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
-    Q.leftCols(b) = W;
+    basis.Q.leftCols(b) = W;
   }
   bool converged = false;
   int blocks = 0;
-  int64_t next_check = 0;
-  int64_t last_check_size = 0;
-  double last_worst = 0.0;
-  bool expect_convergence = false;
-  Eigen::MatrixXd ritz_vectors;
-  Eigen::VectorXd ritz_values;
+  CheckSchedule schedule;
+  DenseEigenpairs ritz;
   for (int j = 0; j < max_blocks && !converged; ++j) {
-    // W = S Q_j
-    Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * Q.middleCols(j * b, b));
-    if (deflate) deflate->projectOut(W);  // round-off would bring the null space back
-
-    out.solves += b;
-    const auto basis = Q.leftCols((j + 1) * b);
-    T.block(0, j * b, (j + 1) * b, b) = orthogonalize(basis, W, 2 * b);
-
     Eigen::MatrixXd R;
-    if (!cholQR(W, R)) {
-      // Breakdown (an invariant subspace was found): continue from fresh directions. The
-      // coupling to them is what is left of W, i.e. numerically zero.
-      Eigen::MatrixXd fresh = randomBlock(n, b, rng);
-      if (deflate) deflate->projectOut(fresh);
-      orthogonalize(basis, fresh, 2 * b);
-      if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
-      R = fresh.transpose() * W;
-      W = fresh;
-    }
-    if (capacity < (j + 2) * b) {
-      capacity = std::min<Eigen::Index>(max_columns, (capacity * 3 / 2 + b - 1) / b * b);
-      ScratchBuffer grown(ScratchSlot::kKrylovBasis, sizeof(double) * n * capacity, kRetainedBasisBytes);
-      std::memcpy(grown.data(), storage.data(), sizeof(double) * n * (j + 1) * b);
-      storage.swap(grown);  // the smaller buffer goes back to the thread's slot with `grown`
-      new (&Q) Eigen::Map<Eigen::MatrixXd>(storage.data(), n, capacity);  // Eigen's way to re-point a Map
-      T.conservativeResizeLike(Eigen::MatrixXd::Zero(capacity, capacity));
-    }
-    Q.middleCols((j + 1) * b, b) = W;
-    T.block((j + 1) * b, j * b, b, b) = R;
+    const Eigen::MatrixXd W = lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, R);
+    out.solves += b;
+    basis.reserve((j + 2) * b, (j + 1) * b);
+    basis.Q.middleCols((j + 1) * b, b) = W;
+    basis.T.block((j + 1) * b, j * b, b, b) = R;
     blocks = j + 1;
 
     const int64_t size = static_cast<int64_t>(blocks) * b;
     progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (3.5 * k)));
     // Rayleigh-Ritz costs O(m^3): it runs at 3k vectors (k = 128 needed 3.6-4.5k on spheres), then
     // where the decay of the residual seen so far predicts convergence.
-    if (size < std::min<int64_t>(max_basis, 3 * k) || (size < next_check && j + 1 < max_blocks)) continue;
+    if (size < std::min<int64_t>(max_basis, 3 * k) || (size < schedule.next_check && j + 1 < max_blocks)) continue;
 
-    // Rayleigh-Ritz on the symmetric projection T_m (m = size). A check that only steers the
-    // schedule computes the kProbePairs slowest pairs (the smallest theta among the wanted ones:
-    // convergence runs from the largest theta down), a third of the cost of all k; the decision
-    // to stop always rests on all k pairs.
-    Eigen::MatrixXd Tm = T.topLeftCorner(size, size);
+    // A check that only steers the schedule computes the kProbePairs slowest pairs (the smallest
+    // theta among the wanted ones: convergence runs from the largest theta down), a third of the
+    // cost of all k; the decision to stop always rests on all k pairs.
+    Eigen::MatrixXd Tm = basis.T.topLeftCorner(size, size);
     Tm = 0.5 * (Tm + Tm.transpose()).eval();
-    DenseEigenpairs ritz;
-    const auto worstResidual = [&](int64_t count) {
-      {
-        ScopedOmpThreads single(1);  // LAPACK on a few hundred rows: 15-20% faster on one thread here
-        ritz = symmetricEigen(Tm, size - k, size - k + count - 1);  // the `count` smallest of the k largest theta
-      }
-      // Residual of pair i: |B_last Y(last block, i)|.
-      const Eigen::MatrixXd coupling = R * ritz.vectors.bottomRows(b);
-      double worst = 0.0;
-      for (int64_t i = 0; i < count; ++i) worst = std::max(worst, coupling.col(i).norm() / std::abs(ritz.values[i]));
-      return worst;
-    };
     const bool last = j + 1 == max_blocks;
     const int64_t probe = std::min<int64_t>(k, kProbePairs);
-    const bool probing = !expect_convergence && !last && probe < k;
-    double worst = probing ? worstResidual(probe) : 0.0;
+    const bool probing = !schedule.expect_convergence && !last && probe < k;
+    double worst = probing ? ritzResidual(Tm, R, size, k, probe, b, ritz) : 0.0;
     const bool full = !probing || worst <= options.tolerance;
-    if (full) worst = worstResidual(k);
+    if (full) worst = ritzResidual(Tm, R, size, k, k, b, ritz);
     out.max_residual = worst;
-
     if (full && (worst <= options.tolerance || last)) {
       converged = worst <= options.tolerance;
-      ritz_vectors = ritz.vectors;
-      ritz_values = ritz.values;
       break;
     }
-    // The residual falls faster and faster as the basis grows, so extrapolating the last rate
-    // overestimates the vectors still needed: rounded up to a block, the next check lands on the
-    // first converged size or one block after it.
-    const int64_t max_step = std::max<int64_t>(2 * b, k / 2);
-    int64_t step = std::max<int64_t>(b, k / 4);
-    expect_convergence = false;
-    if (last_check_size > 0 && worst < last_worst) {
-      const double rate = std::log(last_worst / worst) / static_cast<double>(size - last_check_size);
-      const double needed = std::ceil(std::log(worst / options.tolerance) / rate / b) * b;
-      step = std::clamp<int64_t>(static_cast<int64_t>(needed), b, max_step);
-      expect_convergence = needed <= static_cast<double>(max_step);  // the next check should be the last
-    }
-    last_check_size = size;
-    last_worst = worst;
-    next_check = size + step;
+    schedule.update(size, worst, b, k, options.tolerance);
   }
   if (!converged) {
     throw GeometryError(GeometryErrorKind::kNumerical,
@@ -301,13 +331,13 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
   }
   out.basis_size = blocks * b;
   // Ritz vectors, largest theta first = smallest lambda first.
-  const Eigen::MatrixXd Y = ritz_vectors.rowwise().reverse();
+  const Eigen::MatrixXd Y = ritz.vectors.rowwise().reverse();
   out.vectors = Eigen::MatrixXd::Zero(n, k);  // one #V x k allocation, scaled in place
-  addProduct(out.vectors, Q.leftCols(out.basis_size), Y, 1.0);
+  addProduct(out.vectors, basis.Q.leftCols(out.basis_size), Y, 1.0);
   out.vectors.array().colwise() /= sqrt_m.array();
   // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
   // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
-  out.values = (sigma + ritz_values.reverse().array().inverse()).matrix();
+  out.values = (sigma + ritz.values.reverse().array().inverse()).matrix();
   return out;
 }
 
