@@ -257,6 +257,14 @@ double ritzResidual(const Eigen::MatrixXd& Tm, const Eigen::MatrixXd& R, int64_t
   return worst;
 }
 
+// A random orthonormal start block, outside the null space when one is deflated.
+Eigen::MatrixXd startBlock(int64_t n, int b, std::mt19937_64& rng, const NullSpace* deflate) {
+  Eigen::MatrixXd W = randomBlock(n, b, rng), R;
+  if (deflate) deflate->projectOut(W);
+  if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
+  return W;
+}
+
 // Block Lanczos for the k smallest pairs; with `deflate`, in the complement of L's null space.
 Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k, const EigenbasisOptions& options,
                              const Progress& progress, const NullSpace* deflate) {
@@ -280,12 +288,7 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
 
   std::mt19937_64 rng(options.seed);
   KrylovBasis basis(n, b, static_cast<Eigen::Index>(max_blocks + 1) * b, initialBasisColumns(k, b));
-  {
-    Eigen::MatrixXd W = randomBlock(n, b, rng), R;
-    if (deflate) deflate->projectOut(W);
-    if (!cholQR(W, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: bad start block");
-    basis.Q.leftCols(b) = W;
-  }
+  basis.Q.leftCols(b) = startBlock(n, b, rng, deflate);
   bool converged = false;
   int blocks = 0;
   CheckSchedule schedule;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <optional>
 #include <string>
 
 #include "worker/geometry/geometry_error.h"
@@ -170,58 +171,70 @@ void solveSplit(int V, const SupernodalFactor& f, Lanes* y, Lanes* second) {
 }
 
 // Workspaces up to this size stay with their thread between calls (scratch_buffer.h): a fresh
-// 21 MiB workspace (41k unknowns, 64 columns) cost more in first-touch page faults than the solve.
+// workspace pays a first-touch page fault per page, which on tens of MiB can cost more than the
+// solve itself.
 constexpr size_t kRetainedWorkspaceBytes = size_t{64} << 20;
 
-}  // namespace
+// The elimination tree of the supernodes, with each subtree's first supernode, size and work
+// (columns x rows summed). Empty when the supernodes are not in postorder with contiguous subtrees.
+struct SupernodeTree {
+  std::vector<int64_t> parent, first, size;
+  std::vector<double> work, subtree;
+  std::vector<std::vector<int64_t>> children;
+  double total = 0.0;
+};
 
-SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
-  SupernodalSplit split;
+std::optional<SupernodeTree> supernodeTree(const SupernodalFactor& f) {
   const int64_t S = f.supernodes;
-  if (S < 2) return split;
   std::vector<int64_t> super_of(static_cast<size_t>(f.n));
   for (int64_t s = 0; s < S; ++s)
     for (int64_t c = f.first_column[s]; c < f.first_column[s + 1]; ++c) super_of[c] = s;
-  std::vector<int64_t> parent(S, -1), first(S), size(S, 1);
-  std::vector<double> work(S), subtree(S);
-  std::vector<std::vector<int64_t>> children(S);
+  SupernodeTree t;
+  t.parent.assign(S, -1);
+  t.first.resize(S);
+  t.size.assign(S, 1);
+  t.work.resize(S);
+  t.subtree.resize(S);
+  t.children.resize(S);
   for (int64_t s = 0; s < S; ++s) {
     const int64_t ncols = f.first_column[s + 1] - f.first_column[s];
     const int64_t nrows = f.row_start[s + 1] - f.row_start[s];
-    work[s] = static_cast<double>(ncols) * static_cast<double>(nrows);
-    if (nrows > ncols) parent[s] = super_of[f.rows[f.row_start[s] + ncols]];
-    if (parent[s] >= 0 && parent[s] <= s) return split;  // not a postorder
-    first[s] = s;
-    subtree[s] = work[s];
+    t.work[s] = static_cast<double>(ncols) * static_cast<double>(nrows);
+    if (nrows > ncols) t.parent[s] = super_of[f.rows[f.row_start[s] + ncols]];
+    if (t.parent[s] >= 0 && t.parent[s] <= s) return std::nullopt;  // not a postorder
+    t.first[s] = s;
+    t.subtree[s] = t.work[s];
   }
   for (int64_t s = 0; s < S; ++s) {
-    if (parent[s] < 0) continue;
-    const int64_t p = parent[s];
-    children[p].push_back(s);
-    first[p] = std::min(first[p], first[s]);
-    size[p] += size[s];
-    subtree[p] += subtree[s];
+    if (t.parent[s] < 0) continue;
+    const int64_t p = t.parent[s];
+    t.children[p].push_back(s);
+    t.first[p] = std::min(t.first[p], t.first[s]);
+    t.size[p] += t.size[s];
+    t.subtree[p] += t.subtree[s];
   }
   for (int64_t s = 0; s < S; ++s)
-    if (s - first[s] + 1 != size[s]) return split;  // subtrees are not contiguous ranges
-  double total = 0.0;
-  for (int64_t s = 0; s < S; ++s) total += work[s];
+    if (s - t.first[s] + 1 != t.size[s]) return std::nullopt;  // subtrees are not contiguous ranges
+  for (int64_t s = 0; s < S; ++s) t.total += t.work[s];
+  return t;
+}
 
-  // Grow the top from the roots, heaviest subtree first, and keep the best two-way packing of the
-  // subtrees below it.
+// Grows the top from the roots, heaviest subtree first, and keeps the best two-way packing of the
+// subtrees below it: the roots of each group, and the packing's cost (the larger group plus the top).
+double bestPacking(const SupernodeTree& t, std::vector<int64_t> (&best_groups)[2]) {
+  const int64_t S = static_cast<int64_t>(t.parent.size());
   std::vector<int64_t> frontier;
   for (int64_t s = 0; s < S; ++s)
-    if (parent[s] < 0) frontier.push_back(s);
-  double top_work = 0.0, best = total;
-  std::vector<int64_t> best_groups[2];
-  for (int step = 0; step < 256 && !frontier.empty() && top_work < 0.5 * total; ++step) {
-    std::sort(frontier.begin(), frontier.end(), [&](int64_t a, int64_t b) { return subtree[a] > subtree[b]; });
+    if (t.parent[s] < 0) frontier.push_back(s);
+  double top_work = 0.0, best = t.total;
+  for (int step = 0; step < 256 && !frontier.empty() && top_work < 0.5 * t.total; ++step) {
+    std::sort(frontier.begin(), frontier.end(), [&](int64_t a, int64_t b) { return t.subtree[a] > t.subtree[b]; });
     std::vector<int64_t> bins[2];
     double load[2] = {0.0, 0.0};
     for (const int64_t r : frontier) {
       const int g = load[0] <= load[1] ? 0 : 1;
       bins[g].push_back(r);
-      load[g] += subtree[r];
+      load[g] += t.subtree[r];
     }
     const double cost = std::max(load[0], load[1]) + top_work;
     if (cost < best && !bins[1].empty()) {
@@ -231,18 +244,31 @@ SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
     }
     const int64_t heaviest = frontier.front();
     frontier.erase(frontier.begin());
-    top_work += work[heaviest];
-    frontier.insert(frontier.end(), children[heaviest].begin(), children[heaviest].end());
+    top_work += t.work[heaviest];
+    frontier.insert(frontier.end(), t.children[heaviest].begin(), t.children[heaviest].end());
   }
-  if (best_groups[1].empty() || best > 0.8 * total) return split;
+  return best;
+}
+
+}  // namespace
+
+SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
+  SupernodalSplit split;
+  const int64_t S = f.supernodes;
+  if (S < 2) return split;
+  const std::optional<SupernodeTree> tree = supernodeTree(f);
+  if (!tree) return split;
+  std::vector<int64_t> best_groups[2];
+  const double best = bestPacking(*tree, best_groups);
+  if (best_groups[1].empty() || best > 0.8 * tree->total) return split;
   std::vector<char> in_group(S, 0);
   double grouped = 0.0;
   for (int g = 0; g < 2; ++g) {
     std::sort(best_groups[g].begin(), best_groups[g].end());
     for (const int64_t r : best_groups[g]) {
-      split.groups[g].emplace_back(first[r], r + 1);
-      std::fill(in_group.begin() + first[r], in_group.begin() + r + 1, 1);
-      grouped += subtree[r];
+      split.groups[g].emplace_back(tree->first[r], r + 1);
+      std::fill(in_group.begin() + tree->first[r], in_group.begin() + r + 1, 1);
+      grouped += tree->subtree[r];
     }
   }
   for (int64_t s = 0; s < S;) {
@@ -255,7 +281,7 @@ SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
     split.top.emplace_back(s, e);
     s = e;
   }
-  split.parallel_fraction = grouped / total;
+  split.parallel_fraction = grouped / tree->total;
   return split;
 }
 
