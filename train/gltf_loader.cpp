@@ -3,9 +3,11 @@
 #include <cstring>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <type_traits>
 
 #include "absl/strings/str_cat.h"
 #include "train/skinning_weights.h"
@@ -51,39 +53,34 @@ int componentBytes(int t) {
   }
 }
 
-double readComponent(const Accessor& a, int64_t element, int component) {
-  const char* p = a.data + element * a.stride + component * componentBytes(a.component_type);
+// One component of type T; normalized integers map to [0, 1] (unsigned) or [-1, 1] (signed), as
+// glTF defines them.
+template <typename T>
+double component(const char* p, bool normalized) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  if constexpr (std::is_integral_v<T> && sizeof(T) < 4) {
+    const double max = double(std::numeric_limits<T>::max());
+    if (normalized) return std::is_signed_v<T> ? std::max(v / max, -1.0) : v / max;
+  }
+  return v;
+}
+
+double readComponent(const Accessor& a, int64_t element, int component_index) {
+  const char* p = a.data + element * a.stride + component_index * componentBytes(a.component_type);
   switch (a.component_type) {
-    case 5120: {
-      int8_t v;
-      std::memcpy(&v, p, 1);
-      return a.normalized ? std::max(v / 127.0, -1.0) : v;
-    }
-    case 5121: {
-      uint8_t v;
-      std::memcpy(&v, p, 1);
-      return a.normalized ? v / 255.0 : v;
-    }
-    case 5122: {
-      int16_t v;
-      std::memcpy(&v, p, 2);
-      return a.normalized ? std::max(v / 32767.0, -1.0) : v;
-    }
-    case 5123: {
-      uint16_t v;
-      std::memcpy(&v, p, 2);
-      return a.normalized ? v / 65535.0 : v;
-    }
-    case 5125: {
-      uint32_t v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-    default: {
-      float v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
+    case 5120:
+      return component<int8_t>(p, a.normalized);
+    case 5121:
+      return component<uint8_t>(p, a.normalized);
+    case 5122:
+      return component<int16_t>(p, a.normalized);
+    case 5123:
+      return component<uint16_t>(p, a.normalized);
+    case 5125:
+      return component<uint32_t>(p, a.normalized);
+    default:
+      return component<float>(p, a.normalized);
   }
 }
 

@@ -35,23 +35,31 @@ absl::Status read(const json& j, const char* key, T* out) {
   return absl::OkStatus();
 }
 
+// The record's required top-level fields with their JSON names, declared once: writing and
+// reading walk this list.
+template <typename Record, typename Visit>
+void visitFields(Record& r, Visit&& visit) {
+  visit("command", r.command);
+  visit("seed", r.seed);
+  visit("steps", r.steps);
+  visit("best_step", r.best_step);
+  visit("batch_meshes", r.batch_meshes);
+  visit("threads", r.threads);
+  visit("parameters", r.parameters);
+  visit("architecture", r.architecture);
+  visit("training_seconds", r.training_seconds);
+  visit("meshes_per_second", r.meshes_per_second);
+  visit("data_seconds", r.data_seconds);
+  visit("config", r.config);
+}
+
 }  // namespace
 
 std::string trainingRecordToJson(const TrainingRecord& r) {
   json t;
   t["record_version"] = TrainingRecord::kVersion;
-  t["command"] = r.command;
-  t["seed"] = r.seed;
-  t["steps"] = r.steps;
-  t["best_step"] = r.best_step;
+  visitFields(r, [&](const char* key, const auto& value) { t[key] = value; });
   t["skipped_steps"] = r.skipped_steps;
-  t["batch_meshes"] = r.batch_meshes;
-  t["threads"] = r.threads;
-  t["parameters"] = r.parameters;
-  t["architecture"] = r.architecture;
-  t["training_seconds"] = r.training_seconds;
-  t["meshes_per_second"] = r.meshes_per_second;
-  t["data_seconds"] = r.data_seconds;
   t["data"] = {{"source", r.data.source},
                {"seed", r.data.seed},
                {"max_angle_degrees", r.data.max_angle_degrees},
@@ -67,7 +75,6 @@ std::string trainingRecordToJson(const TrainingRecord& r) {
   for (const TrainingRecord::Example& e : r.test_examples) {
     t["test_examples"].push_back({{"label", e.label}, {"metrics", metricsJson(e.metrics)}});
   }
-  t["config"] = r.config;
   return t.dump();
 }
 
@@ -83,14 +90,11 @@ absl::StatusOr<TrainingRecord> parseTrainingRecord(const std::string& text) {
         absl::StrCat("training record: version ", version, " is not known (newest ", TrainingRecord::kVersion, ")"));
   }
   TrainingRecord r;
-  for (absl::Status s :
-       {read(t, "command", &r.command), read(t, "seed", &r.seed), read(t, "steps", &r.steps),
-        read(t, "best_step", &r.best_step), read(t, "batch_meshes", &r.batch_meshes), read(t, "threads", &r.threads),
-        read(t, "parameters", &r.parameters), read(t, "architecture", &r.architecture),
-        read(t, "training_seconds", &r.training_seconds), read(t, "meshes_per_second", &r.meshes_per_second),
-        read(t, "data_seconds", &r.data_seconds), read(t, "config", &r.config)}) {
-    if (!s.ok()) return s;
-  }
+  absl::Status status;
+  visitFields(r, [&](const char* key, auto& value) {
+    if (status.ok()) status = read(t, key, &value);
+  });
+  if (!status.ok()) return status;
   json data, split, validation, test, examples;
   for (absl::Status s : {read(t, "data", &data), read(t, "split", &split), read(t, "validation_metrics", &validation),
                          read(t, "test_metrics", &test), read(t, "test_examples", &examples)}) {
