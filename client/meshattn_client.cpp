@@ -200,6 +200,16 @@ absl::StatusOr<bool> Client::deleteMesh(const std::string& id) {
   return out.deleted();
 }
 
+// The request with the client's array encoding, unless it names one.
+template <typename Request>
+Request Client::withEncoding(const Request& request) const {
+  Request r = request;
+  if (r.array_encoding() == v1::ARRAY_ENCODING_REPEATED && options_.packed_arrays) {
+    r.set_array_encoding(v1::ARRAY_ENCODING_PACKED);
+  }
+  return r;
+}
+
 template <typename Request, typename Call>
 absl::StatusOr<TaskOutput> Client::follow(const Request& request, Call call, const ProgressCallback& progress) {
   auto ctx = context();
@@ -219,7 +229,17 @@ absl::StatusOr<TaskOutput> Client::follow(const Request& request, Call call, con
         a.columns = c.columns();
         const size_t n = size_t(c.rows()) * size_t(std::max(1, c.columns()));
         const size_t at = size_t(c.row_offset()) * size_t(std::max(1, c.columns()));
-        if (c.indices_size() > 0) {
+        if (!c.packed().empty()) {
+          const bool integer = c.element() == v1::ARRAY_ELEMENT_INT64;
+          const size_t width = integer ? sizeof(int64_t) : sizeof(float);
+          const size_t count = c.packed().size() / width;
+          if (c.packed().size() % width != 0 || at + count > n) {
+            return absl::DataLossError("a packed result chunk does not fit its array");
+          }
+          char* to = integer ? reinterpret_cast<char*>((a.indices.resize(n), a.indices.data() + at))
+                             : reinterpret_cast<char*>((a.values.resize(n), a.values.data() + at));
+          std::memcpy(to, c.packed().data(), c.packed().size());  // little-endian, as this host
+        } else if (c.indices_size() > 0) {
           a.indices.resize(n);
           if (at + size_t(c.indices_size()) > n) return absl::DataLossError("a result chunk overruns its array");
           std::copy(c.indices().begin(), c.indices().end(), a.indices.begin() + at);
@@ -244,25 +264,25 @@ absl::StatusOr<TaskOutput> Client::follow(const Request& request, Call call, con
 
 absl::StatusOr<TaskOutput> Client::computeOperators(const v1::ComputeOperatorsRequest& r, const ProgressCallback& p) {
   return follow(
-      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->ComputeOperators(c, q); }, p);
+      withEncoding(r), [this](grpc::ClientContext* c, const auto& q) { return stub_->ComputeOperators(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::describe(const v1::DescribeRequest& r, const ProgressCallback& p) {
   return follow(
-      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Describe(c, q); }, p);
+      withEncoding(r), [this](grpc::ClientContext* c, const auto& q) { return stub_->Describe(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::deform(const v1::DeformRequest& r, const ProgressCallback& p) {
   return follow(
-      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Deform(c, q); }, p);
+      withEncoding(r), [this](grpc::ClientContext* c, const auto& q) { return stub_->Deform(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::correspond(const v1::CorrespondRequest& r, const ProgressCallback& p) {
   return follow(
-      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->Correspond(c, q); }, p);
+      withEncoding(r), [this](grpc::ClientContext* c, const auto& q) { return stub_->Correspond(c, q); }, p);
 }
 absl::StatusOr<TaskOutput> Client::watchJob(const std::string& id, const ProgressCallback& p) {
   v1::WatchJobRequest r;
   r.set_job_id(id);
   return follow(
-      r, [this](grpc::ClientContext* c, const auto& q) { return stub_->WatchJob(c, q); }, p);
+      withEncoding(r), [this](grpc::ClientContext* c, const auto& q) { return stub_->WatchJob(c, q); }, p);
 }
 
 absl::StatusOr<v1::Job> Client::submitJob(const v1::SubmitJobRequest& r) {

@@ -31,6 +31,10 @@ struct ClientOptions {
   std::string tls_server_name;    // override the name checked in the server certificate
   double timeout_seconds = 0;     // per call; 0: none
   int64_t chunk_bytes = int64_t{1} << 20;
+  // Ask every task stream for packed result arrays (ARRAY_ENCODING_PACKED: little-endian bytes,
+  // copied straight into the arrays); false: each request's own array_encoding (by default the
+  // repeated fields every protobuf client reads). The decoded arrays are the same either way.
+  bool packed_arrays = true;
 };
 
 // A reassembled result array.
@@ -105,6 +109,8 @@ class Client {
                                                 const BytesCallback& progress);
   template <typename Request, typename Call>
   absl::StatusOr<TaskOutput> follow(const Request& request, Call call, const ProgressCallback& progress);
+  template <typename Request>
+  Request withEncoding(const Request& request) const;
 
   std::shared_ptr<grpc::Channel> channel_;
   ClientOptions options_;

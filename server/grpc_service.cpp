@@ -133,8 +133,13 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
 // meanwhile are coalesced into the next event.
 class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
  public:
-  JobStream(GrpcService& owner, const char* method, pool::JobPtr job, bool owns_job)
-      : owner_(owner), method_(method), job_(std::move(job)), owns_job_(owns_job), link_(std::make_shared<Link>()) {
+  JobStream(GrpcService& owner, const char* method, pool::JobPtr job, bool owns_job, v1::ArrayEncoding encoding)
+      : owner_(owner),
+        method_(method),
+        job_(std::move(job)),
+        owns_job_(owns_job),
+        encoding_(encoding),
+        link_(std::make_shared<Link>()) {
     link_->stream = this;
     token_ = job_->subscribe([link = link_] {
       std::lock_guard<std::mutex> lock(link->mutex);
@@ -203,7 +208,7 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
                                            "the task for the arrays"));
     }
     if (!chunked_) {
-      chunks_ = toChunks(*s.result);
+      chunks_ = toChunks(*s.result, encoding_);
       chunked_ = true;
     }
     if (next_chunk_ < chunks_.size()) {
@@ -234,6 +239,7 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
   const char* method_;
   pool::JobPtr job_;
   const bool owns_job_;
+  const v1::ArrayEncoding encoding_;
   std::shared_ptr<Link> link_;
   uint64_t token_ = 0;
   const Clock::time_point start_ = Clock::now();
@@ -281,7 +287,8 @@ grpc::ServerUnaryReactor* GrpcService::unary(Ctx* ctx, const char* method, Body&
 }
 
 grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::task(Ctx* ctx, const char* method,
-                                                           absl::StatusOr<tasks::TaskSpec> spec) {
+                                                           absl::StatusOr<tasks::TaskSpec> spec,
+                                                           v1::ArrayEncoding encoding) {
   const Clock::time_point start = Clock::now();
   auto fail = [&](const absl::Status& s) {
     const grpc::Status g = toGrpcStatus(s);
@@ -295,7 +302,7 @@ grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::task(Ctx* ctx, const char*
   sub.deadline = deadlineOf(ctx);
   absl::StatusOr<pool::JobPtr> job = service().submit(std::move(sub));
   if (!job.ok()) return fail(job.status());
-  return new JobStream(*this, method, *job, /*owns_job=*/true);
+  return new JobStream(*this, method, *job, /*owns_job=*/true, encoding);
 }
 
 grpc::ServerReadReactor<v1::UploadMeshRequest>* GrpcService::UploadMesh(Ctx* ctx, v1::UploadMeshResponse* response) {
@@ -337,16 +344,16 @@ grpc::ServerUnaryReactor* GrpcService::DeleteMesh(Ctx* ctx, const v1::DeleteMesh
 }
 
 grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::ComputeOperators(Ctx* ctx, const v1::ComputeOperatorsRequest* r) {
-  return task(ctx, "ComputeOperators", fromProto(*r));
+  return task(ctx, "ComputeOperators", fromProto(*r), r->array_encoding());
 }
 grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::Describe(Ctx* ctx, const v1::DescribeRequest* r) {
-  return task(ctx, "Describe", fromProto(*r));
+  return task(ctx, "Describe", fromProto(*r), r->array_encoding());
 }
 grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::Deform(Ctx* ctx, const v1::DeformRequest* r) {
-  return task(ctx, "Deform", fromProto(*r));
+  return task(ctx, "Deform", fromProto(*r), r->array_encoding());
 }
 grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::Correspond(Ctx* ctx, const v1::CorrespondRequest* r) {
-  return task(ctx, "Correspond", fromProto(*r));
+  return task(ctx, "Correspond", fromProto(*r), r->array_encoding());
 }
 
 grpc::ServerUnaryReactor* GrpcService::SubmitJob(Ctx* ctx, const v1::SubmitJobRequest* request, v1::Job* response) {
@@ -378,7 +385,7 @@ grpc::ServerWriteReactor<v1::TaskEvent>* GrpcService::WatchJob(Ctx* ctx, const v
     record("WatchJob", g, start);
     return new FailedStream(g);
   }
-  return new JobStream(*this, "WatchJob", *job, /*owns_job=*/false);
+  return new JobStream(*this, "WatchJob", *job, /*owns_job=*/false, request->array_encoding());
 }
 
 grpc::ServerUnaryReactor* GrpcService::CancelJob(Ctx* ctx, const v1::CancelJobRequest* request, v1::Job* response) {

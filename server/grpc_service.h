@@ -58,7 +58,9 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
  private:
   template <typename Body>
   grpc::ServerUnaryReactor* unary(Ctx* ctx, const char* method, Body&& body);
-  grpc::ServerWriteReactor<v1::TaskEvent>* task(Ctx* ctx, const char* method, absl::StatusOr<tasks::TaskSpec> spec);
+  // Submits the task and streams its job; result arrays in `encoding`.
+  grpc::ServerWriteReactor<v1::TaskEvent>* task(Ctx* ctx, const char* method, absl::StatusOr<tasks::TaskSpec> spec,
+                                                v1::ArrayEncoding encoding);
 
   std::atomic<InferenceService*> service_{nullptr};
   const BearerAuth* auth_;

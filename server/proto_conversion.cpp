@@ -316,7 +316,12 @@ v1::ModelInfo toProto(const tasks::ServedModel& m, bool is_default) {
   return p;
 }
 
-std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result, int64_t max_chunk_values) {
+// The wire's byte order: packed arrays are little-endian, which is this machine's own order.
+static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "packed result arrays assume a little-endian host");
+
+std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result, v1::ArrayEncoding encoding,
+                                     int64_t max_chunk_values) {
+  const bool packed = encoding == v1::ARRAY_ENCODING_PACKED;
   std::vector<v1::ArrayChunk> out;
   for (const tasks::ResultArray& a : result.arrays) {
     const int64_t cols = std::max(1, a.columns);
@@ -328,10 +333,19 @@ std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result, int64_t ma
       c.set_columns(int32_t(cols));
       c.set_row_offset(row);
       const int64_t n = std::min(rows_per_chunk, a.rows - row) * cols;
+      c.set_element(a.indices.empty() ? v1::ARRAY_ELEMENT_FLOAT32 : v1::ARRAY_ELEMENT_INT64);
       if (!a.indices.empty()) {
-        c.mutable_indices()->Add(a.indices.begin() + row * cols, a.indices.begin() + row * cols + n);
+        if (packed) {
+          c.set_packed(reinterpret_cast<const char*>(a.indices.data() + row * cols), size_t(n) * sizeof(int64_t));
+        } else {
+          c.mutable_indices()->Add(a.indices.begin() + row * cols, a.indices.begin() + row * cols + n);
+        }
       } else if (n > 0) {
-        c.mutable_values()->Add(a.values.begin() + row * cols, a.values.begin() + row * cols + n);
+        if (packed) {
+          c.set_packed(reinterpret_cast<const char*>(a.values.data() + row * cols), size_t(n) * sizeof(float));
+        } else {
+          c.mutable_values()->Add(a.values.begin() + row * cols, a.values.begin() + row * cols + n);
+        }
       }
       out.push_back(std::move(c));
       if (a.rows == 0) break;

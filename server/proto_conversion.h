@@ -39,6 +39,8 @@ v1::ModelInfo toProto(const tasks::ServedModel& model, bool is_default);
 
 // The chunks of one result's arrays, in order.
 inline constexpr int64_t kMaxChunkValues = 131072;  // 512 KiB of float32, 1 MiB of int64
-std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result, int64_t max_chunk_values = kMaxChunkValues);
+std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result,
+                                     v1::ArrayEncoding encoding = v1::ARRAY_ENCODING_REPEATED,
+                                     int64_t max_chunk_values = kMaxChunkValues);
 
 }  // namespace meshattn::server

@@ -10,6 +10,7 @@ generating the stubs with client/python/generate-stubs:
 Exits non-zero (with the gRPC code and message) on the first unexpected outcome.
 """
 import argparse
+import array
 import json
 import os
 import sys
@@ -52,7 +53,10 @@ def main():
             elif kind == "chunk":
                 c = event.chunk
                 a = arrays.setdefault(c.name, {"rows": c.rows, "columns": c.columns, "data": [None] * (c.rows * c.columns)})
-                values = list(c.indices) if len(c.indices) else list(c.values)
+                if c.packed:  # ARRAY_ENCODING_PACKED: little-endian float32 or int64 bytes
+                    values = array.array("q" if c.element == pb.ARRAY_ELEMENT_INT64 else "f", c.packed).tolist()
+                else:
+                    values = list(c.indices) if len(c.indices) else list(c.values)
                 a["data"][c.row_offset * c.columns: c.row_offset * c.columns + len(values)] = values
             else:
                 summary = event.summary
@@ -99,6 +103,10 @@ def main():
     check(hks["rows"] == up.mesh.num_vertices and hks["columns"] == 8, "HKS is #V x 8")
     check(all(v > 0 for v in hks["data"]), "HKS values are positive")
     report["hks_first_vertex"] = hks["data"][:8]
+    # The same request with packed arrays: the same values, as bytes.
+    _, _, packed, _ = follow(stub.Describe(pb.DescribeRequest(mesh_id=mesh_id, kind=pb.DESCRIPTOR_KIND_EXACT_HKS, hks_times=8,
+                                                              array_encoding=pb.ARRAY_ENCODING_PACKED), metadata=metadata))
+    check(packed["hks"]["data"] == hks["data"], "packed and repeated arrays carry the same values")
 
     # ListModels / GetModel; Deform with the default deform model when there is one.
     models = stub.ListModels(pb.ListModelsRequest(), metadata=metadata).models

@@ -138,6 +138,53 @@ TEST_F(GrpcService, ComputeOperatorsStreamsProgressAndEigenvalues) {
   EXPECT_EQ(again->summary.eigenvalues(5), out->summary.eigenvalues(5));
 }
 
+// Result arrays travel as repeated fields or as packed little-endian bytes; both decode to the same
+// values and indices, and each chunk carries only its encoding's field.
+TEST_F(GrpcService, PackedAndRepeatedArraysCarryTheSameValues) {
+  client::ClientOptions o;
+  o.target = server_->target;
+  o.packed_arrays = false;
+  auto repeated = *client::Client::connect(o);
+  v1::DescribeRequest d;
+  d.set_mesh_id(*torus_);
+  d.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
+  v1::CorrespondRequest m;
+  m.set_source_mesh_id(*torus_);
+  m.set_target_mesh_id(*torus_);
+  m.set_use_hks(true);
+  absl::StatusOr<client::TaskOutput> packed_hks = c().describe(d), plain_hks = repeated->describe(d);
+  absl::StatusOr<client::TaskOutput> packed_match = c().correspond(m), plain_match = repeated->correspond(m);
+  ASSERT_TRUE(packed_hks.ok() && plain_hks.ok() && packed_match.ok() && plain_match.ok());
+  EXPECT_EQ(packed_hks->arrays.at("hks").values, plain_hks->arrays.at("hks").values);
+  EXPECT_EQ(packed_match->arrays.at("source_vertex").indices, plain_match->arrays.at("source_vertex").indices);
+  EXPECT_EQ(packed_match->arrays.at("distance").values, plain_match->arrays.at("distance").values);
+  EXPECT_EQ(packed_hks->arrays.at("hks").values.size(), 288u * 16u);
+  // On the wire: one encoding per chunk, with its element type.
+  for (v1::ArrayEncoding encoding : {v1::ARRAY_ENCODING_REPEATED, v1::ARRAY_ENCODING_PACKED}) {
+    m.set_array_encoding(encoding);
+    auto ctx = repeated->context();
+    std::unique_ptr<grpc::ClientReader<v1::TaskEvent>> reader = repeated->stub().Correspond(ctx.get(), m);
+    v1::TaskEvent e;
+    int chunks = 0;
+    while (reader->Read(&e)) {
+      if (e.event_case() != v1::TaskEvent::kChunk) continue;
+      ++chunks;
+      const v1::ArrayChunk& chunk = e.chunk();
+      const bool index = chunk.name() == "source_vertex";
+      EXPECT_EQ(chunk.element(), index ? v1::ARRAY_ELEMENT_INT64 : v1::ARRAY_ELEMENT_FLOAT32);
+      if (encoding == v1::ARRAY_ENCODING_PACKED) {
+        EXPECT_EQ(chunk.packed().size(), size_t(288) * (index ? 8 : 4));
+        EXPECT_EQ(chunk.values_size() + chunk.indices_size(), 0);
+      } else {
+        EXPECT_TRUE(chunk.packed().empty());
+        EXPECT_EQ(index ? chunk.indices_size() : chunk.values_size(), 288);
+      }
+    }
+    EXPECT_TRUE(reader->Finish().ok());
+    EXPECT_EQ(chunks, 2);
+  }
+}
+
 TEST_F(GrpcService, DescribeExactHksMatchesTheHeatKernelFormula) {
   v1::DescribeRequest r;
   r.set_mesh_id(*torus_);
