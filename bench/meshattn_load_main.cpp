@@ -166,22 +166,28 @@ absl::Status parseClients(std::string_view v, std::vector<int>* clients) {
   return absl::OkStatus();
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  Options o;
-  std::string mix = "describe,deform,correspond";
+// The command line, into `o` and its request mix.
+tools::CommandLine commandLine(Options& o, std::string& mix) {
   tools::CommandLine cl("meshattn-load", "--mesh FILE [--mesh FILE ...] [options]",
                         "Load generator for meshattn-server on loopback: cache-hit requests at each client count.");
   cl.option("server", &o.server, "loopback HOST:PORT of meshattn-server");
   cl.repeated("mesh", &o.meshes, "a mesh file to upload and request (repeatable)");
   cl.custom(
-      "clients", "N,N,...", [&](std::string_view v) { return parseClients(v, &o.clients); },
+      "clients", "N,N,...", [&o](std::string_view v) { return parseClients(v, &o.clients); },
       "concurrent client counts, one level each", "1,2,4,8,16");
   cl.option("requests", &o.requests, "requests per level");
   cl.option("seconds", &o.seconds, "time limit per level");
   cl.option("mix", &mix, "request kinds: describe, deform, correspond");
   cl.option("token", &o.token, "bearer token");
+  return cl;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  std::string mix = "describe,deform,correspond";
+  tools::CommandLine cl = commandLine(o, mix);
   if (std::optional<int> exit = cl.parseOrExit(argc, argv)) return *exit;
   o.mix = absl::StrSplit(mix, ',', absl::SkipEmpty());
   if (o.meshes.empty() || o.mix.empty() || !cl.positional().empty()) {
@@ -202,13 +208,12 @@ int main(int argc, char** argv) {
   }
   json levels = json::array();
   for (int n : o.clients) levels.push_back(runLevel(o, co, *prepared, n));
-  std::cout << json{{"benchmark", "load"},
+  const json out = {{"benchmark", "load"},
                     {"server", o.server},
                     {"meshes", o.meshes},
                     {"mix", o.mix},
                     {"requests_per_level", o.requests},
-                    {"levels", levels}}
-                   .dump(2)
-            << "\n";
+                    {"levels", levels}};
+  std::cout << out.dump(2) << "\n";
   return 0;
 }

@@ -7,6 +7,7 @@
 #include <cctype>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
@@ -14,6 +15,32 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace meshattn::client {
+
+absl::StatusOr<Array> inUploadOrder(const Array& array, const std::vector<int64_t>& vertex_map) {
+  Array out;
+  out.rows = int64_t(vertex_map.size());
+  out.columns = array.columns;
+  const size_t cols = size_t(std::max(1, array.columns));
+  const bool index = !array.indices.empty();
+  if (index) {
+    out.indices.assign(vertex_map.size() * cols, -1);
+  } else {
+    out.values.assign(vertex_map.size() * cols, std::numeric_limits<float>::quiet_NaN());
+  }
+  for (size_t v = 0; v < vertex_map.size(); ++v) {
+    const int64_t row = vertex_map[v];
+    if (row < 0) continue;
+    if (row >= array.rows) return absl::DataLossError("the vertex map points past the result array");
+    for (size_t c = 0; c < cols; ++c) {
+      if (index) {
+        out.indices[v * cols + c] = array.indices[size_t(row) * cols + c];
+      } else {
+        out.values[v * cols + c] = array.values[size_t(row) * cols + c];
+      }
+    }
+  }
+  return out;
+}
 
 namespace {
 
@@ -164,9 +191,10 @@ absl::StatusOr<v1::UploadMeshResponse> Client::uploadArrays(const std::vector<do
   return upload(m, bytes, {});
 }
 
-absl::StatusOr<v1::MeshInfo> Client::getMesh(const std::string& id) {
+absl::StatusOr<v1::MeshInfo> Client::getMesh(const std::string& id, bool include_arrays) {
   v1::GetMeshRequest r;
   r.set_mesh_id(id);
+  r.set_include_arrays(include_arrays);
   v1::MeshInfo out;
   auto ctx = context();
   grpc::Status s = stub_->GetMesh(ctx.get(), r, &out);

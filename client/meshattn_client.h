@@ -45,6 +45,11 @@ struct Array {
   std::vector<int64_t> indices;  // rows x columns, or empty
 };
 
+// A result array in the order of an upload's vertices (UploadMeshResponse.vertex_map): one row
+// per uploaded vertex, welded vertices sharing their row's values, dropped ones NaN (values) or
+// -1 (indices). DATA_LOSS when the map points past the array.
+absl::StatusOr<Array> inUploadOrder(const Array& array, const std::vector<int64_t>& vertex_map);
+
 struct TaskOutput {
   std::string job_id;
   std::map<std::string, Array> arrays;
@@ -77,7 +82,8 @@ class Client {
   // Raw arrays: positions #V*3, triangles #F*3.
   absl::StatusOr<v1::UploadMeshResponse> uploadArrays(const std::vector<double>& positions,
                                                       const std::vector<int32_t>& triangles, const std::string& name);
-  absl::StatusOr<v1::MeshInfo> getMesh(const std::string& id);
+  // With `include_arrays`, MeshInfo.positions and .triangles hold the stored arrays.
+  absl::StatusOr<v1::MeshInfo> getMesh(const std::string& id, bool include_arrays = false);
   absl::StatusOr<std::vector<v1::MeshInfo>> listMeshes();
   absl::StatusOr<bool> deleteMesh(const std::string& id);
 

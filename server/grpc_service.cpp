@@ -108,6 +108,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
     if (!put.ok()) return finish(put.status());
     *response_->mutable_mesh() = toProto(put->record);
     response_->set_created(put->created);
+    response_->mutable_vertex_map()->Add(put->vertex_map.begin(), put->vertex_map.end());
     finish(absl::OkStatus());
   }
 
@@ -314,6 +315,15 @@ grpc::ServerUnaryReactor* GrpcService::GetMesh(Ctx* ctx, const v1::GetMeshReques
     absl::StatusOr<MeshRecord> r = service().mesh(request->mesh_id());
     if (!r.ok()) return runtime::withField(r.status(), "mesh_id");
     *response = toProto(*r);
+    if (request->include_arrays()) {
+      absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> m = service().meshStore().mesh(request->mesh_id());
+      if (!m.ok()) return runtime::withField(m.status(), "mesh_id");
+      // V and F are column-major: written row by row.
+      for (Eigen::Index v = 0; v < (*m)->V.rows(); ++v)
+        for (int c = 0; c < 3; ++c) response->add_positions((*m)->V(v, c));
+      for (Eigen::Index f = 0; f < (*m)->F.rows(); ++f)
+        for (int c = 0; c < 3; ++c) response->add_triangles((*m)->F(f, c));
+    }
     return absl::OkStatus();
   });
 }

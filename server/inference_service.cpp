@@ -119,6 +119,7 @@ absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSessio
   absl::StatusOr<MeshStore::PutResult> put =
       meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
   if (put.ok() && metrics_) metrics_->setMeshesStored(meshes_->size());
+  if (put.ok()) put->vertex_map = std::move(loaded->vertex_map);
   return put;
 }
 

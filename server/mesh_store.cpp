@@ -197,7 +197,7 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
   {
     std::lock_guard<std::mutex> lock(mutex_);
     auto it = records_.find(id);
-    if (it != records_.end()) return PutResult{it->second, false};
+    if (it != records_.end()) return PutResult{it->second, false, {}};
   }
   MeshRecord r;
   r.id = id;
@@ -249,7 +249,7 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
     stored_bytes_ += bytes;
   }
   rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
-  return PutResult{it->second, inserted};
+  return PutResult{it->second, inserted, {}};
 }
 
 absl::StatusOr<MeshRecord> MeshStore::record(const std::string& id) const {

@@ -61,7 +61,8 @@ class MeshStore {
 
   struct PutResult {
     MeshRecord record;
-    bool created = false;  // false: already stored (idempotent re-upload)
+    bool created = false;             // false: already stored (idempotent re-upload)
+    std::vector<int64_t> vertex_map;  // the upload's vertices -> stored rows (-1: dropped)
   };
   // Stores a parsed mesh (validating it) and returns its record. RESOURCE_EXHAUSTED when the disk
   // budget cannot hold it.

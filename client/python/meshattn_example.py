@@ -86,6 +86,13 @@ def main():
     # GetMesh, ListMeshes.
     info = stub.GetMesh(pb.GetMeshRequest(mesh_id=mesh_id), metadata=metadata)
     check(info.num_faces == up.mesh.num_faces, "GetMesh returns the record")
+    # The upload's vertices map to stored rows (results come in the stored order); the stored
+    # arrays themselves on request.
+    check(all(-1 <= r < up.mesh.num_vertices for r in up.vertex_map), "the vertex map points at stored rows")
+    arrays = stub.GetMesh(pb.GetMeshRequest(mesh_id=mesh_id, include_arrays=True), metadata=metadata)
+    check(len(arrays.positions) == 3 * up.mesh.num_vertices and len(arrays.triangles) == 3 * up.mesh.num_faces,
+          "GetMesh returns the stored arrays")
+    report["vertex_map_size"] = len(up.vertex_map)
     listed = stub.ListMeshes(pb.ListMeshesRequest(), metadata=metadata)
     check(any(m.mesh_id == mesh_id for m in listed.meshes), "ListMeshes lists it")
 

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
 #include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
@@ -91,6 +92,69 @@ TEST_F(GrpcService, UploadIsIdempotentAndReportsTheMesh) {
   absl::StatusOr<v1::UploadMeshResponse> raw = c().uploadArrays(pos, tri, "raw torus");
   ASSERT_TRUE(raw.ok()) << raw.status();
   EXPECT_EQ(raw->mesh().mesh_id(), *torus_);
+}
+
+// Every upload returns the map from its vertices to the stored rows, so results can be put back
+// in the caller's order: welded vertices share a row (STL always, OBJ with weld), a dropped
+// (unreferenced) vertex has none, polygons split into triangles keep their vertices.
+TEST_F(GrpcService, UploadsMapTheirVerticesToTheStoredRows) {
+  const std::string stl =
+      "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\n"
+      "facet normal 0 0 1\nouter loop\nvertex 1 0 0\nvertex 1 1 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n";
+  absl::StatusOr<v1::UploadMeshResponse> s = c().uploadBytes(stl, v1::MESH_FORMAT_STL, "two triangles");
+  ASSERT_TRUE(s.ok()) << s.status();
+  const std::vector<int64_t> smap(s->vertex_map().begin(), s->vertex_map().end());
+  ASSERT_EQ(smap.size(), 6u);
+  EXPECT_EQ(smap[1], smap[3]);  // (1, 0, 0) twice
+  EXPECT_EQ(smap[2], smap[5]);  // (0, 1, 0) twice
+  EXPECT_EQ(s->mesh().num_vertices(), 4);
+  absl::StatusOr<v1::MeshInfo> stored = c().getMesh(s->mesh().mesh_id(), /*include_arrays=*/true);
+  ASSERT_TRUE(stored.ok());
+  ASSERT_EQ(stored->positions_size(), 12);
+  ASSERT_EQ(stored->triangles_size(), 6);
+  const double file[6][3] = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}};
+  for (int v = 0; v < 6; ++v)
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(stored->positions(int(3 * smap[v] + k)), file[v][k]) << v;
+  EXPECT_EQ(c().getMesh(s->mesh().mesh_id())->positions_size(), 0);  // only when asked
+
+  // The torus, plus a copy of its vertex 1 (welded) and an unreferenced vertex, in one face that
+  // welding collapses: the stored mesh is the torus itself.
+  std::string obj = testing::readFile(torusPath());
+  std::istringstream lines(obj);
+  std::string first;
+  while (std::getline(lines, first) && first.rfind("v ", 0) != 0) {
+  }
+  obj += "\n" + first + "\nv 9 9 9\nf 1 2 289\n";
+  absl::StatusOr<v1::UploadMeshResponse> t = c().uploadBytes(obj, v1::MESH_FORMAT_OBJ, "torus+", /*weld=*/true);
+  ASSERT_TRUE(t.ok()) << t.status();
+  EXPECT_EQ(t->mesh().mesh_id(), *torus_);
+  const std::vector<int64_t> tmap(t->vertex_map().begin(), t->vertex_map().end());
+  ASSERT_EQ(tmap.size(), 290u);
+  EXPECT_EQ(tmap[288], tmap[0]);
+  EXPECT_EQ(tmap[289], -1);
+  v1::DescribeRequest d;
+  d.set_mesh_id(*torus_);
+  d.set_kind(v1::DESCRIPTOR_KIND_EXACT_HKS);
+  d.set_hks_times(4);
+  absl::StatusOr<client::TaskOutput> hks = c().describe(d);
+  ASSERT_TRUE(hks.ok());
+  absl::StatusOr<client::Array> mine = client::inUploadOrder(hks->arrays.at("hks"), tmap);
+  ASSERT_TRUE(mine.ok());
+  ASSERT_EQ(mine->rows, 290);
+  for (int k = 0; k < 4; ++k) {
+    EXPECT_EQ(mine->values[288 * 4 + k], mine->values[0 * 4 + k]);
+    EXPECT_TRUE(std::isnan(mine->values[289 * 4 + k]));
+    EXPECT_EQ(mine->values[5 * 4 + k], hks->arrays.at("hks").values[tmap[5] * 4 + k]);
+  }
+  EXPECT_EQ(client::inUploadOrder(hks->arrays.at("hks"), {0, 500}).status().code(), absl::StatusCode::kDataLoss);
+
+  // A polygon: one quad, split into two triangles over the same four vertices.
+  absl::StatusOr<v1::UploadMeshResponse> q =
+      c().uploadBytes("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n", v1::MESH_FORMAT_OBJ, "quad");
+  ASSERT_TRUE(q.ok()) << q.status();
+  EXPECT_EQ(q->mesh().num_faces(), 2);
+  EXPECT_EQ(q->mesh().polygons_triangulated(), 1);
+  EXPECT_EQ(std::vector<int64_t>(q->vertex_map().begin(), q->vertex_map().end()), (std::vector<int64_t>{0, 1, 2, 3}));
 }
 
 TEST_F(GrpcService, GetListDeleteMeshes) {
