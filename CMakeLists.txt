@@ -255,7 +255,8 @@ meshattn_target_warnings(meshattn-server)
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp
   bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp
   bench/diffusionnet_reference.cpp)
-target_link_libraries(meshattn-bench PRIVATE meshattn_cache meshattn_runtime meshattn_nn meshattn_command_line)
+target_link_libraries(meshattn-bench PRIVATE meshattn_worker meshattn_cache meshattn_runtime meshattn_nn
+  meshattn_command_line)
 meshattn_target_warnings(meshattn-bench)
 
 add_executable(meshattn-operators tools/meshattn_operators_main.cpp)

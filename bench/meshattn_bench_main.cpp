@@ -1,7 +1,7 @@
 // meshattn-bench: performance benchmarks that print JSON, one line per case.
 //   meshattn-bench operators MESH... [--k 128] [--block B] [--json]
 //   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--dense-below N] [--json]
-//   meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--json]
+//   meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--model NAME... [--models DIR]] [--json]
 // Values after the first of --vertices or --mesh are taken as more of them.
 #include <ATen/Parallel.h>
 
@@ -24,6 +24,8 @@ int main(int argc, char** argv) {
   tools::CommandLine cl("meshattn-bench", "operators|attention|models [options] [MESH... | N...]",
                         "Performance benchmarks with references measured in the same run.");
   cl.repeated("mesh", &o.meshes, "models: a mesh file or icosphere:S");
+  cl.repeated("model", &o.models, "models: a bundled model by name, beside its attention-less partner");
+  cl.option("models", &o.models_folder, "models: the cards folder of --model");
   cl.repeated("vertices", &vertices, "attention: a problem size");
   cl.option("k", &o.k, "operators: eigenpairs");
   cl.option("block", &o.block, "operators: Lanczos block width (0: the solver's default)");

@@ -15,6 +15,8 @@
 #include "worker/geometry/operator_set.h"
 #include "worker/nn/mesh_tensors.h"
 #include "worker/nn/model.h"
+#include "worker/tasks/model_inputs.h"
+#include "worker/tasks/model_registry.h"
 
 namespace meshattn::bench {
 namespace {
@@ -79,9 +81,76 @@ void timeVariant(const Variant& v, const nn::MeshTensors& tensors, const torch::
   line << "}";
 }
 
+// Best of `repeats` forwards of `model` on one input.
+double bestForward(nn::MeshModel& model, const nn::ModelInput& input, int repeats) {
+  model->eval();
+  model->forward({input});  // warm-up
+  double best = 1e30;
+  for (int r = 0; r < repeats; ++r) {
+    const auto t = Clock::now();
+    const auto out = model->forward({input});
+    best = std::min(best, since(t));
+  }
+  return best;
+}
+
+// The bundled models by name, each beside its attention-less partner in the same run.
+int runNamedModels(const BenchOptions& options) {
+  absl::StatusOr<std::unique_ptr<tasks::ModelRegistry>> registry = tasks::ModelRegistry::load(options.models_folder);
+  if (!registry.ok()) {
+    std::cerr << "meshattn-bench models: " << registry.status().message() << "\n";
+    return 1;
+  }
+  for (const std::string& spec : options.meshes) {
+    absl::StatusOr<geometry::SurfaceMesh> mesh = loadMeshSpec(spec);
+    if (!mesh.ok()) {
+      std::cerr << "meshattn-bench models: " << mesh.status().message() << "\n";
+      return 1;
+    }
+    for (const std::string& name : options.models) {
+      absl::StatusOr<std::shared_ptr<const tasks::ServedModel>> served = (*registry)->find(name);
+      if (!served.ok()) {
+        std::cerr << "meshattn-bench models: " << served.status().message() << "\n";
+        return 1;
+      }
+      nn::MeshModel model = (*served)->model;
+      const nn::ModelConfig& config = model->config;
+      geometry::OperatorOptions o;
+      o.eigen.k = config.backbone == nn::Backbone::kDiffusionNet || config.input == nn::InputFeatures::kHks ? 128 : 0;
+      auto t = Clock::now();
+      const geometry::OperatorSet ops = geometry::computeOperators(*mesh, o);
+      const double operator_seconds = since(t);
+      const nn::MeshTensors tensors = nn::makeMeshTensors(*mesh, ops);
+      const torch::Tensor pose = torch::zeros({3 * config.pose_joints});
+      const nn::ModelInput input{&tensors, tasks::modelFeatures(config, *mesh, ops), pose};
+      nn::ModelConfig plain = config;
+      plain.self_attention_blocks.clear();
+      plain.cross_attention_blocks.clear();
+      plain.concat_pose = plain.concat_pose || !config.cross_attention_blocks.empty();
+      nn::MeshModel partner(plain);
+      const int repeats = mesh->numVertices() > 50000 ? 1 : 3;
+      const double seconds = bestForward(model, input, repeats), partner_seconds = bestForward(partner, input, repeats);
+      std::cout << "{\"mesh\":\"" << spec << "\",\"vertices\":" << mesh->numVertices() << ",\"model\":\"" << name
+                << "\",\"architecture\":\"" << (*served)->architecture() << "\",\"threads\":" << at::get_num_threads()
+                << ",\"operator_eigenpairs\":" << o.eigen.k << ",\"operator_seconds\":" << operator_seconds
+                << ",\"model_seconds\":" << seconds << ",\"partner_seconds\":" << partner_seconds
+                << ",\"model_over_partner\":" << seconds / partner_seconds << "}" << std::endl;
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 
 int runModelsBenchmark(const BenchOptions& options) {
+  if (!options.models.empty()) {
+    if (options.meshes.empty()) {
+      std::cerr << "meshattn-bench models: needs --mesh MESH...\n";
+      return 2;
+    }
+    torch::NoGradGuard no_grad;
+    return runNamedModels(options);
+  }
   if (options.meshes.empty()) {
     std::cerr << "meshattn-bench models: needs --mesh MESH...\n";
     return 2;
