@@ -69,6 +69,7 @@ absl::StatusOr<tasks::OperatorRequest> fromProto(const v1::OperatorOptions& o) {
   }
   if (o.eigenpairs() < 0) return runtime::invalidField("operators.eigenpairs", "must not be negative");
   r.eigenpairs = o.eigenpairs() == 0 ? 128 : o.eigenpairs();
+  r.eigenpairs_as_needed = o.eigenpairs() == 0;
   return r;
 }
 

@@ -27,6 +27,9 @@ struct MeshRef {
 struct OperatorRequest {
   geometry::OperatorMode mode = geometry::OperatorMode::kStrict;
   int eigenpairs = 128;  // Laplacian eigenpairs; HKS and DiffusionNet use them
+  // The request left the eigenpairs unset: a task whose model needs none (a PoissonNet on xyz
+  // input) computes none, every other task `eigenpairs` (TaskRunner::neededOperators).
+  bool eigenpairs_as_needed = false;
 };
 
 struct ComputeOperatorsTask {

@@ -86,8 +86,7 @@ TaskRunner::TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models,
                                                      : runtime::defaultMemoryBudgetBytes()) {}
 
 int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
-  const OperatorRequest& request =
-      std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
+  const OperatorRequest& request = neededOperators(spec);
   const geometry::OperatorOptions o = operatorOptions(request);
   // Whether a network runs (every task but operators, exact HKS and HKS correspondence).
   bool model = true;
@@ -127,17 +126,40 @@ int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
 
 int64_t TaskRunner::reservationBytes(const pool::Job& job) { return estimatePeakBytes(job.spec()); }
 
+OperatorRequest TaskRunner::neededOperators(const TaskSpec& spec) const {
+  OperatorRequest r = std::visit([](const auto& t) { return t.operators; }, spec);
+  if (!r.eigenpairs_as_needed) return r;
+  // The task's model, when it runs one: eigenpairs are the model's need then, the task's own
+  // otherwise (operators, exact HKS and HKS correspondence use them).
+  const std::string* name = nullptr;
+  ModelTask task = ModelTask::kSignals;
+  if (const auto* t = std::get_if<DescribeTask>(&spec); t && t->kind != DescriptorKind::kExactHks) {
+    name = &t->model;
+    task = t->kind == DescriptorKind::kPredictedHks ? ModelTask::kHks : ModelTask::kSignals;
+  } else if (const auto* t = std::get_if<DeformTask>(&spec)) {
+    name = &t->model;
+    task = ModelTask::kDeform;
+  } else if (const auto* t = std::get_if<CorrespondTask>(&spec); t && !t->use_hks) {
+    name = &t->model;
+  }
+  if (!name) return r;
+  absl::StatusOr<std::shared_ptr<const ServedModel>> m = models_.resolve(*name, task);
+  if (!m.ok()) return r;  // validate names the problem
+  const nn::ModelConfig& c = (*m)->model->config;
+  if (c.backbone != nn::Backbone::kDiffusionNet && c.input != nn::InputFeatures::kHks) r.eigenpairs = 0;
+  return r;
+}
+
 void TaskRunner::forgetMesh(const std::string& mesh_id) { cache_.forgetMesh(mesh_id); }
 
 absl::Status TaskRunner::validate(const TaskSpec& spec) const {
   if (absl::Status s = validateFields(spec); !s.ok()) return s;
   const int64_t need = estimatePeakBytes(spec);
   if (need > memory_budget_) {
-    return absl::ResourceExhaustedError(
-        absl::StrCat("the task needs about ", runtime::formatBytes(need), " of memory (its meshes' operators with ",
-                     std::visit([](const auto& t) { return t.operators.eigenpairs; }, spec),
-                     " eigenpairs and the network), over the memory budget of ", runtime::formatBytes(memory_budget_),
-                     " (memory_budget_bytes): use fewer eigenpairs or a smaller mesh"));
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "the task needs about ", runtime::formatBytes(need), " of memory (its meshes' operators with ",
+        neededOperators(spec).eigenpairs, " eigenpairs and the network), over the memory budget of ",
+        runtime::formatBytes(memory_budget_), " (memory_budget_bytes): use fewer eigenpairs or a smaller mesh"));
   }
   return absl::OkStatus();
 }
@@ -153,7 +175,7 @@ void TaskRunner::prepareThread(int threads) {
 }
 
 absl::Status TaskRunner::validateFields(const TaskSpec& spec) const {
-  const OperatorRequest& ops = std::visit([](const auto& t) -> const OperatorRequest& { return t.operators; }, spec);
+  const OperatorRequest ops = neededOperators(spec);
   if (ops.eigenpairs < 0 || ops.eigenpairs > options_.max_eigenpairs) {
     return runtime::invalidField("operators.eigenpairs",
                                  absl::StrCat(ops.eigenpairs, " is outside [0, ", options_.max_eigenpairs, "]"));
@@ -315,7 +337,7 @@ torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh,
 absl::StatusOr<TaskResult> TaskRunner::computeOperators(const ComputeOperatorsTask& task,
                                                         const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -334,7 +356,7 @@ absl::StatusOr<TaskResult> TaskRunner::computeOperators(const ComputeOperatorsTa
 
 absl::StatusOr<TaskResult> TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -371,7 +393,7 @@ absl::StatusOr<TaskResult> TaskRunner::describe(const DescribeTask& task, const 
 
 absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, task.operators, progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -392,9 +414,9 @@ absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geom
 
 absl::StatusOr<TaskResult> TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> source = operators(task.source, task.operators, progress, &r);
+  absl::StatusOr<Prepared> source = operators(task.source, neededOperators(task), progress, &r);
   if (!source.ok()) return source.status();
-  absl::StatusOr<Prepared> target = operators(task.target, task.operators, progress, &r);
+  absl::StatusOr<Prepared> target = operators(task.target, neededOperators(task), progress, &r);
   if (!target.ok()) return target.status();
   const Prepared &src = *source, &tgt = *target;
   setMesh(&r, task.target.id, *tgt.ops);

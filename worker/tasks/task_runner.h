@@ -36,6 +36,9 @@ class TaskRunner : public pool::JobExecutor {
   // The peak memory a task is estimated to need while it runs (its meshes must be resolved):
   // operators (geometry::estimateOperatorPeakBytes), network activations, the search's block.
   int64_t estimatePeakBytes(const TaskSpec& spec) const;
+  // The operators a task computes: its request, except that one which left the eigenpairs unset
+  // (OperatorRequest::eigenpairs_as_needed) computes none when the task's model needs none.
+  OperatorRequest neededOperators(const TaskSpec& spec) const;
   int64_t memoryBudgetBytes() const { return memory_budget_; }
   // JobExecutor: what the pool reserves from the budget while the job runs.
   int64_t reservationBytes(const pool::Job& job) override;

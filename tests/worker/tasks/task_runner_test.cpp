@@ -6,6 +6,7 @@
 
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/icosphere.h"
+#include "worker/nn/model.h"
 #include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 
@@ -59,6 +60,62 @@ TEST_F(TaskRunnerValidation, EveryRefusalCarriesItsField) {
   c.target = MeshRef{"y", nullptr};
   expectField(c, absl::StatusCode::kInvalidArgument, "target_mesh_id", "target_mesh_id: no mesh");
   EXPECT_TRUE(runner_.validate(ComputeOperatorsTask{mesh_, {}, false}).ok());
+}
+
+std::shared_ptr<const ServedModel> servedModel(const std::string& name, const std::string& config, bool is_default) {
+  ServedModel m;
+  m.card.name = name;
+  m.card.version = "1";
+  m.card.task = ModelTask::kSignals;
+  m.card.is_default = is_default;
+  m.model = nn::MeshModel(*nn::parseModelConfig(config));
+  m.model->eval();
+  return std::make_shared<const ServedModel>(std::move(m));
+}
+
+// A request that leaves the eigenpairs unset computes none for a model that needs none (PoissonNet
+// on xyz), and the usual 128 for a DiffusionNet model, for exact HKS and for ComputeOperators; a
+// request that names a count gets it.
+TEST(TaskRunnerOperators, UnsetEigenpairsAreWhatTheTaskNeeds) {
+  cache::OperatorCache cache(cache::OperatorCacheOptions{});
+  const ModelRegistry models({servedModel("poisson", R"({"width": 8, "blocks": 1, "out_channels": 4})", true),
+                              servedModel("diffusion", R"({"backbone": "diffusionnet", "width": 8, "blocks": 1,
+                                                            "out_channels": 4})",
+                                          false)});
+  TaskRunner runner(cache, models);
+  MeshRef mesh{"m", std::make_shared<const geometry::SurfaceMesh>(geometry::icosphere(2))};
+  OperatorRequest unset;
+  unset.eigenpairs_as_needed = true;
+  DescribeTask signals;
+  signals.mesh = mesh;
+  signals.kind = DescriptorKind::kCanonicalSignals;
+  signals.operators = unset;
+  EXPECT_EQ(runner.neededOperators(signals).eigenpairs, 0);
+  DescribeTask diffusion = signals;
+  diffusion.model = "diffusion";
+  EXPECT_EQ(runner.neededOperators(diffusion).eigenpairs, 128);
+  DescribeTask hks = signals;
+  hks.kind = DescriptorKind::kExactHks;
+  EXPECT_EQ(runner.neededOperators(hks).eigenpairs, 128);
+  EXPECT_EQ(runner.neededOperators(ComputeOperatorsTask{mesh, unset, false}).eigenpairs, 128);
+  DescribeTask named = signals;
+  named.operators = OperatorRequest{};  // 128, named by the request
+  EXPECT_EQ(runner.neededOperators(named).eigenpairs, 128);
+
+  // Run: the signals model's operators hold no eigenpairs, and they are the ones cached.
+  absl::StatusOr<TaskResult> r = runner.run(signals, {});
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->arrays.at(0).rows, mesh.mesh->numVertices());
+  geometry::OperatorOptions none;
+  none.eigen.k = 0;
+  absl::StatusOr<cache::OperatorSetPtr> cached = cache.lookup(*mesh.mesh, none);
+  ASSERT_TRUE(cached.ok());
+  EXPECT_EQ((*cached)->eigenbasis.values.size(), 0);
+  geometry::OperatorOptions full;
+  full.eigen.k = 128;
+  EXPECT_EQ(cache.lookup(*mesh.mesh, full).status().code(), absl::StatusCode::kNotFound);
+  ASSERT_TRUE(runner.run(diffusion, {}).ok());
+  EXPECT_TRUE(cache.lookup(*mesh.mesh, full).ok());
 }
 
 }  // namespace
