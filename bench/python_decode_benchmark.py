@@ -31,11 +31,15 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    stubs = tempfile.mkdtemp(prefix="meshattn-stubs-")
-    subprocess.run([os.path.join(root, "client/python/generate-stubs"), stubs], check=True, stdout=subprocess.DEVNULL)
-    sys.path.insert(0, stubs)
-    from meshattn.v1 import meshattn_pb2 as pb
+    with tempfile.TemporaryDirectory(prefix="meshattn-stubs-") as stubs:
+        subprocess.run([os.path.join(root, "client/python/generate-stubs"), stubs], check=True,
+                       stdout=subprocess.DEVNULL)
+        sys.path.insert(0, stubs)
+        from meshattn.v1 import meshattn_pb2 as pb  # imported before the folder goes
+    run(args, pb)
 
+
+def run(args, pb):
     rows, cols = args.rows, args.columns
     data = np.random.default_rng(1).standard_normal((rows, cols)).astype(np.float32)
     per_chunk = max(1, CHUNK_VALUES // cols)

@@ -317,7 +317,8 @@ v1::ModelInfo toProto(const tasks::ServedModel& m, bool is_default) {
   return p;
 }
 
-// The wire's byte order: packed arrays are little-endian, which is this machine's own order.
+// Packed arrays are little-endian on the wire and copied from memory as they are, so the host must
+// be little-endian too.
 static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "packed result arrays assume a little-endian host");
 
 std::vector<v1::ArrayChunk> toChunks(const tasks::TaskResult& result, v1::ArrayEncoding encoding,

@@ -2,8 +2,6 @@
 
 #include <cstring>
 #include <filesystem>
-#include <fstream>
-#include <iterator>
 
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
@@ -43,21 +41,17 @@ absl::StatusOr<SignalTargets> signalTargets(const std::string& folder, const geo
   }
   const std::string path = signalTargetsPath(folder, rest, k);
   const cache::Digest digest = cache::meshDigest(rest);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
+  absl::StatusOr<std::string> payload = cache::readChecksummedFile(path, kMagicView, &t.sha256);
+  if (payload.status().code() == absl::StatusCode::kNotFound) {
     t.vectors = computeTargets(rest, k, block_size);
     t.computed = true;
     DatasetWriter w;
     for (uint8_t b : digest) w.put(b);
     w.put(int32_t(k));
     w.putMatrix(t.vectors);
-    const std::string sealed = cache::sealChecksummed(kMagicView, w.bytes());
-    if (absl::Status s = cache::writeChecksummedFile(path, kMagicView, w.bytes()); !s.ok()) return s;
-    t.sha256 = cache::toHex(cache::sha256(sealed));
+    if (absl::Status s = cache::writeChecksummedFile(path, kMagicView, w.bytes(), &t.sha256); !s.ok()) return s;
     return t;
   }
-  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  absl::StatusOr<std::string_view> payload = cache::unsealChecksummed(bytes, kMagicView, path);
   if (!payload.ok()) return payload.status();
   DatasetReader r(*payload);
   cache::Digest stored{};
@@ -70,7 +64,6 @@ absl::StatusOr<SignalTargets> signalTargets(const std::string& folder, const geo
     return absl::InvalidArgumentError(absl::StrCat(path, " holds ", t.vectors.rows(), " x ", t.vectors.cols(),
                                                    " targets; the template needs ", rest.numVertices(), " x ", k));
   }
-  t.sha256 = cache::toHex(cache::sha256(bytes));
   return t;
 }
 

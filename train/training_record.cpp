@@ -11,12 +11,6 @@ namespace {
 
 using nlohmann::json;
 
-json metricsJson(const std::map<std::string, double>& m) {
-  json j = json::object();
-  for (const auto& [k, v] : m) j[k] = std::isfinite(v) ? json(v) : json(nullptr);
-  return j;
-}
-
 std::map<std::string, double> metricsFrom(const json& j) {
   std::map<std::string, double> m;
   for (const auto& [k, v] : j.items()) m[k] = v.is_number() ? v.get<double>() : NAN;
@@ -55,6 +49,12 @@ void visitFields(Record& r, Visit&& visit) {
 
 }  // namespace
 
+json metricsToJson(const std::map<std::string, double>& m) {
+  json j = json::object();
+  for (const auto& [k, v] : m) j[k] = std::isfinite(v) ? json(v) : json(nullptr);
+  return j;
+}
+
 std::string trainingRecordToJson(const TrainingRecord& r) {
   json t;
   t["record_version"] = TrainingRecord::kVersion;
@@ -69,11 +69,11 @@ std::string trainingRecordToJson(const TrainingRecord& r) {
   t["split"] = {{"train", r.split.train}, {"validation", r.split.validation}, {"test", r.split.test}};
   if (r.skipped_meshes > 0) t["skipped_meshes"] = r.skipped_meshes;
   if (!r.signal_targets_sha256.empty()) t["signal_targets_sha256"] = r.signal_targets_sha256;
-  t["validation_metrics"] = metricsJson(r.validation_metrics);
-  t["test_metrics"] = metricsJson(r.test_metrics);
+  t["validation_metrics"] = metricsToJson(r.validation_metrics);
+  t["test_metrics"] = metricsToJson(r.test_metrics);
   t["test_examples"] = json::array();
   for (const TrainingRecord::Example& e : r.test_examples) {
-    t["test_examples"].push_back({{"label", e.label}, {"metrics", metricsJson(e.metrics)}});
+    t["test_examples"].push_back({{"label", e.label}, {"metrics", metricsToJson(e.metrics)}});
   }
   return t.dump();
 }

@@ -55,6 +55,8 @@ struct TrainingRecord {
 };
 
 std::string trainingRecordToJson(const TrainingRecord& record);
+// Metrics as a JSON object; values that are not finite become null.
+nlohmann::json metricsToJson(const std::map<std::string, double>& metrics);
 // INVALID_ARGUMENT naming the missing or mistyped field; a newer record_version is refused.
 absl::StatusOr<TrainingRecord> parseTrainingRecord(const std::string& json);
 // The record of a card; FAILED_PRECONDITION when the card has none (an untrained model).

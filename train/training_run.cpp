@@ -21,12 +21,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
-json metricsJson(const std::map<std::string, double>& m) {
-  json j = json::object();
-  for (const auto& [k, v] : m) j[k] = std::isfinite(v) ? json(v) : json(nullptr);
-  return j;
-}
-
 absl::StatusOr<std::string> readText(const std::string& path) {
   std::ifstream in(path);
   if (!in) return absl::NotFoundError("cannot read " + path);
@@ -53,7 +47,7 @@ absl::Status trainLoop(Trainer& trainer, const TrainingOptions& o, const std::st
       log << json{{"event", "step"},
                   {"step", taken},
                   {"loss", recent_loss / recent},
-                  {"parts", metricsJson(r.parts)},
+                  {"parts", metricsToJson(r.parts)},
                   {"learning_rate", r.learning_rate},
                   {"gradient_norm", r.gradient_norm},
                   {"seconds_per_step", r.seconds},
@@ -69,7 +63,7 @@ absl::Status trainLoop(Trainer& trainer, const TrainingOptions& o, const std::st
       log << json{{"event", "validation"},
                   {"step", taken},
                   {"loss", v.loss},
-                  {"parts", metricsJson(v.parts)},
+                  {"parts", metricsToJson(v.parts)},
                   {"best", v.best}}
                  .dump()
           << "\n";
@@ -146,6 +140,9 @@ std::string trainingRunCommand(const TrainingRunOptions& o) {
 
 absl::StatusOr<TrainingRunResult> runTraining(TrainingConfig config, const TrainingRunOptions& options, int threads,
                                               const RunProgress& progress) {
+  // The config as written, for the record (its "model" replaced by the model as parsed).
+  absl::StatusOr<std::string> config_text = readText(options.config_path);
+  if (!config_text.ok()) return config_text.status();
   torch::manual_seed(config.training.seed);
   const auto data_start = Clock::now();
   geometry::Progress data_progress;
@@ -212,14 +209,14 @@ absl::StatusOr<TrainingRunResult> runTraining(TrainingConfig config, const Train
   for (size_t i = 0; i < std::min<size_t>(3, test_examples.size()); ++i) {
     r.test_examples.push_back({test_examples[i].label, test_examples[i].metrics});
   }
-  r.config = json::parse(*readText(options.config_path));
+  r.config = json::parse(*config_text);
   r.config["model"] = json::parse(nn::modelConfigToJson(config.model));
   card.training_json = trainingRecordToJson(r);
   if (absl::Status s = tasks::saveModelWithCard(options.out, card, best); !s.ok()) return s;
   std::ofstream(fs::path(options.out) / (config.name + ".md")) << markdownCard(card, r);
   log << json{{"event", "done"},
-              {"validation", metricsJson(r.validation_metrics)},
-              {"test", metricsJson(r.test_metrics)}}
+              {"validation", metricsToJson(r.validation_metrics)},
+              {"test", metricsToJson(r.test_metrics)}}
              .dump()
       << "\n";
   return result;

@@ -38,6 +38,15 @@ constexpr char kTinyConfig[] = R"({"task": "signals", "name": "tiny", "descripti
   "training": {"steps": 6, "batch_meshes": 2, "learning_rate": 0.01, "warmup_steps": 2, "threads": 1,
                "validate_every": 3, "checkpoint_every": 3, "log_every": 2}})";
 
+// The evaluator of the models a test trained into `models`, on the fetched data, without a cache.
+absl::StatusOr<std::unique_ptr<ModelEvaluator>> evaluator(const std::string& models) {
+  EvaluationOptions o;
+  o.models = models;
+  o.data = MESHATTN_DATA_DIR;
+  o.cache = "";
+  return ModelEvaluator::open(o);
+}
+
 class TrainingRun : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -149,11 +158,7 @@ TEST(TrainingRecord, RefusesNewerVersionsAndNamesMissingFields) {
 
 // Each table's numbers recomputed from the model's own predictions on its test split.
 TEST_F(TrainingRun, TablesMeasureWhatTheySay) {
-  EvaluationOptions eo;
-  eo.models = options_->out;
-  eo.data = MESHATTN_DATA_DIR;
-  eo.cache = "";
-  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = evaluator(options_->out);
   ASSERT_TRUE(ev.ok()) << ev.status();
   absl::StatusOr<ModelEvaluator::ModelResult> r = (*ev)->evaluate("tiny");
   ASSERT_TRUE(r.ok()) << r.status();
@@ -216,11 +221,7 @@ TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
   absl::StatusOr<TrainingConfig> config = loadTrainingRunConfig(o);
   ASSERT_TRUE(config.ok()) << config.status();
   ASSERT_TRUE(runTraining(*config, o, 1).ok());
-  EvaluationOptions eo;
-  eo.models = o.out;
-  eo.data = MESHATTN_DATA_DIR;
-  eo.cache = "";
-  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = evaluator(o.out);
   ASSERT_TRUE(ev.ok()) << ev.status();
   absl::StatusOr<ModelEvaluator::ModelResult> r = (*ev)->evaluate("tiny-deform");
   ASSERT_TRUE(r.ok()) << r.status();
@@ -244,11 +245,7 @@ TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
 // The correspondence table: a full row and two partial rows per model; nothing is removed from
 // the full queries, up to 30% from the partial ones; errors are non-negative distances.
 TEST_F(TrainingRun, CorrespondenceTableCutsOnlyThePartialQueries) {
-  EvaluationOptions eo;
-  eo.models = options_->out;
-  eo.data = MESHATTN_DATA_DIR;
-  eo.cache = "";
-  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = ModelEvaluator::open(eo);
+  absl::StatusOr<std::unique_ptr<ModelEvaluator>> ev = evaluator(options_->out);
   ASSERT_TRUE(ev.ok()) << ev.status();
   absl::StatusOr<ResultsTable> t = evaluationTable(**ev, EvaluationTable::kCorrespondence, {"tiny"});
   ASSERT_TRUE(t.ok()) << t.status();

@@ -39,19 +39,25 @@ absl::StatusOr<std::string_view> unsealChecksummed(std::string_view bytes, std::
   return sealed.substr(magic.size());
 }
 
-absl::Status writeChecksummedFile(const std::string& path, std::string_view magic, std::string_view payload) {
+absl::Status writeChecksummedFile(const std::string& path, std::string_view magic, std::string_view payload,
+                                  std::string* file_sha256) {
   std::error_code ec;
   const std::filesystem::path parent = std::filesystem::path(path).parent_path();
   if (!parent.empty()) std::filesystem::create_directories(parent, ec);
-  return storage::writeFileAtomically(path, sealChecksummed(magic, payload));
+  const std::string sealed = sealChecksummed(magic, payload);
+  if (absl::Status s = storage::writeFileAtomically(path, sealed); !s.ok()) return s;
+  if (file_sha256) *file_sha256 = toHex(sha256(sealed));
+  return absl::OkStatus();
 }
 
-absl::StatusOr<std::string> readChecksummedFile(const std::string& path, std::string_view magic) {
+absl::StatusOr<std::string> readChecksummedFile(const std::string& path, std::string_view magic,
+                                                std::string* file_sha256) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   absl::StatusOr<std::string_view> payload = unsealChecksummed(bytes, magic, path);
   if (!payload.ok()) return payload.status();
+  if (file_sha256) *file_sha256 = toHex(sha256(bytes));
   return std::string(*payload);
 }
 

@@ -17,9 +17,13 @@ std::string sealChecksummed(std::string_view magic, std::string_view payload);
 absl::StatusOr<std::string_view> unsealChecksummed(std::string_view bytes, std::string_view magic,
                                                    std::string_view what);
 
-// Seals and writes atomically (worker/storage/atomic_file.h), creating the folder.
-absl::Status writeChecksummedFile(const std::string& path, std::string_view magic, std::string_view payload);
+// Seals and writes atomically (worker/storage/atomic_file.h), creating the folder. `file_sha256`,
+// when given, receives the hex SHA-256 of the whole file written.
+absl::Status writeChecksummedFile(const std::string& path, std::string_view magic, std::string_view payload,
+                                  std::string* file_sha256 = nullptr);
 // Reads and unseals; NOT_FOUND for a missing file, DATA_LOSS naming the path for a damaged one.
-absl::StatusOr<std::string> readChecksummedFile(const std::string& path, std::string_view magic);
+// `file_sha256`, when given, receives the hex SHA-256 of the whole file read.
+absl::StatusOr<std::string> readChecksummedFile(const std::string& path, std::string_view magic,
+                                                std::string* file_sha256 = nullptr);
 
 }  // namespace meshattn::cache

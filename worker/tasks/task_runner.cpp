@@ -86,7 +86,7 @@ TaskRunner::TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models,
                                                      : runtime::defaultMemoryBudgetBytes()) {}
 
 int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
-  const OperatorRequest& request = neededOperators(spec);
+  const OperatorRequest request = neededOperators(spec);
   const geometry::OperatorOptions o = operatorOptions(request);
   // Whether a network runs (every task but operators, exact HKS and HKS correspondence).
   bool model = true;
@@ -414,9 +414,10 @@ absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geom
 
 absl::StatusOr<TaskResult> TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> source = operators(task.source, neededOperators(task), progress, &r);
+  const OperatorRequest needed = neededOperators(task);
+  absl::StatusOr<Prepared> source = operators(task.source, needed, progress, &r);
   if (!source.ok()) return source.status();
-  absl::StatusOr<Prepared> target = operators(task.target, neededOperators(task), progress, &r);
+  absl::StatusOr<Prepared> target = operators(task.target, needed, progress, &r);
   if (!target.ok()) return target.status();
   const Prepared &src = *source, &tgt = *target;
   setMesh(&r, task.target.id, *tgt.ops);
