@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.20)
-project(meshattn VERSION 0.1.0 LANGUAGES C CXX)
+project(meshattn VERSION 0.2.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -30,6 +30,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)
+find_package(TinyGLTF CONFIG REQUIRED)  # glTF / GLB uploads (libtinygltf-dev)
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 
@@ -53,6 +54,7 @@ add_library(meshattn_geometry
   worker/geometry/geometry_error.cpp
   worker/geometry/mesh_io.cpp
   worker/geometry/mesh_parsers.cpp
+  worker/geometry/gltf_parser.cpp
   worker/geometry/mesh_validation.cpp
   worker/geometry/connected_components.cpp
   worker/geometry/sparse_matrix.cpp
@@ -82,7 +84,7 @@ target_include_directories(meshattn_geometry SYSTEM PUBLIC ${CHOLMOD_INCLUDE_DIR
 target_compile_definitions(meshattn_geometry PUBLIC EIGEN_USE_BLAS _USE_MATH_DEFINES)
 target_link_libraries(meshattn_geometry
   PUBLIC meshattn_storage Eigen3::Eigen absl::status absl::statusor absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX
-  PRIVATE OpenMeshCore ${CHOLMOD_LIBRARY} ${LAPACK_LIBRARIES} ${BLAS_LIBRARIES})
+  PRIVATE OpenMeshCore TinyGLTF::TinyGLTF ${CHOLMOD_LIBRARY} ${LAPACK_LIBRARIES} ${BLAS_LIBRARIES})
 meshattn_target_warnings(meshattn_geometry)
 
 # --- runtime: process-wide thread budget and allocator setup -------------------------------
@@ -97,6 +99,7 @@ add_library(meshattn_cache
   worker/cache/content_hash.cpp
   worker/cache/checksummed_file.cpp
   worker/cache/stored_mesh.cpp
+  worker/cache/upload_map.cpp
   worker/cache/operator_serialization.cpp
   worker/cache/operator_cache.cpp
 )
@@ -190,6 +193,7 @@ add_library(meshattn_service
   server/upload_budget.cpp
   server/service_metrics.cpp
   server/inference_service.cpp
+  server/upload_order.cpp
   server/shared_job_table.cpp
 )
 target_link_libraries(meshattn_service PUBLIC meshattn_worker meshattn_cluster prometheus-cpp::core absl::strings
@@ -202,6 +206,7 @@ add_library(meshattn_server
   server/proto_conversion.cpp
   server/idle_streams.cpp
   server/grpc_service.cpp
+  server/open_inference_service.cpp
   server/server_config.cpp
   server/structured_log.cpp
   server/metrics_endpoint.cpp
@@ -210,6 +215,7 @@ add_library(meshattn_server
 target_link_libraries(meshattn_server
   PUBLIC meshattn_service meshattn_proto gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::core
   PRIVATE OpenSSL::Crypto meshattn_command_line meshattn_runtime)
+target_compile_definitions(meshattn_server PRIVATE MESHATTN_VERSION="${PROJECT_VERSION}")
 meshattn_target_warnings(meshattn_server)
 
 # --- training: examples, losses, the trainer and evaluation (LibTorch) ------------------------

@@ -15,7 +15,7 @@ RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DMESHATTN_BUILD_TES
 FROM ${BASE}
 RUN apt-get update && apt-get install -y --no-install-recommends \
       libtorch1.13 libdnnl2 libgrpc++1.51 libprotobuf32 libopenmesh1 libcholmod3 libopenblas0-openmp \
-      libprometheus-cpp-core1.0 libabsl20220623 libssl3 libpqxx-6.4 libpq5 \
+      libprometheus-cpp-core1.0 libabsl20220623 libssl3 libpqxx-6.4 libpq5 libtinygltf2d \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home /var/lib/meshattn meshattn \
     && mkdir -p /var/lib/meshattn /etc/meshattn && chown meshattn /var/lib/meshattn

@@ -1,6 +1,8 @@
-# meshattn_proto: C++ messages and gRPC stubs of proto/meshattn/v1 and proto/google/rpc.
+# meshattn_proto: C++ messages and gRPC stubs of proto/meshattn/v1, proto/inference (the Open
+# Inference Protocol) and proto/google/rpc.
 set(MESHATTN_PROTOS
   ${CMAKE_CURRENT_SOURCE_DIR}/meshattn/v1/meshattn.proto
+  ${CMAKE_CURRENT_SOURCE_DIR}/inference/grpc_predict_v2.proto
   ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/status.proto
 )
 set(MESHATTN_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
@@ -30,7 +32,7 @@ foreach(proto ${MESHATTN_PROTOS})
   string(REGEX REPLACE "\\.proto$" "" base ${rel})
   set(outs ${MESHATTN_PROTO_OUT}/${base}.pb.cc ${MESHATTN_PROTO_OUT}/${base}.pb.h)
   set(grpc_args)
-  if(base MATCHES "^meshattn/")
+  if(base MATCHES "^(meshattn|inference)/")
     list(APPEND outs ${MESHATTN_PROTO_OUT}/${base}.grpc.pb.cc ${MESHATTN_PROTO_OUT}/${base}.grpc.pb.h)
     set(grpc_args --grpc_out=${MESHATTN_PROTO_OUT} --plugin=protoc-gen-grpc=${MESHATTN_GRPC_PLUGIN})
   endif()

@@ -18,11 +18,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 // The client's deadline (if any) as a steady-clock time point.
-std::optional<pool::Clock::time_point> deadlineOf(const grpc::CallbackServerContext* ctx) {
-  const auto d = ctx->deadline();
-  if (d >= std::chrono::system_clock::time_point::max() - std::chrono::hours(24 * 365)) return std::nullopt;
-  return pool::Clock::now() + std::chrono::duration_cast<pool::Clock::duration>(d - std::chrono::system_clock::now());
-}
 
 // Runs `body` (returning a StatusOr) with every exception turned into a status.
 template <typename Body>
@@ -108,7 +103,10 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
     if (!put.ok()) return finish(put.status());
     *response_->mutable_mesh() = toProto(put->record);
     response_->set_created(put->created);
-    response_->mutable_vertex_map()->Add(put->vertex_map.begin(), put->vertex_map.end());
+    response_->set_upload_id(put->upload_id);
+    response_->mutable_vertex_map()->Add(put->upload.vertex_map.begin(), put->upload.vertex_map.end());
+    response_->mutable_face_map()->Add(put->upload.face_map.begin(), put->upload.face_map.end());
+    response_->mutable_triangle_faces()->Add(put->upload.triangle_face.begin(), put->upload.triangle_face.end());
     finish(absl::OkStatus());
   }
 
@@ -209,7 +207,10 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
                                            "the task for the arrays"));
     }
     if (!chunked_) {
-      chunks_ = toChunks(*s.result, encoding_);
+      // The caller's vertex order when the request named an upload (upload_order.h).
+      absl::StatusOr<UploadOrder> order = owner_.service().uploadOrder(job_->spec());
+      if (!order.ok()) return finishLocked(toGrpcStatus(order.status()));
+      chunks_ = order->empty() ? toChunks(*s.result, encoding_) : toChunks(inUploadOrder(*s.result, *order), encoding_);
       chunked_ = true;
     }
     if (next_chunk_ < chunks_.size()) {
@@ -255,6 +256,12 @@ class JobStream : public grpc::ServerWriteReactor<v1::TaskEvent> {
 };
 
 }  // namespace
+
+std::optional<pool::Clock::time_point> deadlineOf(const grpc::CallbackServerContext* ctx) {
+  const auto d = ctx->deadline();
+  if (d >= std::chrono::system_clock::time_point::max() - std::chrono::hours(24 * 365)) return std::nullopt;
+  return pool::Clock::now() + std::chrono::duration_cast<pool::Clock::duration>(d - std::chrono::system_clock::now());
+}
 
 GrpcService::GrpcService(const BearerAuth* auth, ServiceMetrics* metrics) : auth_(auth), metrics_(metrics) {}
 

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <atomic>
+#include <optional>
 
 #include "meshattn/v1/meshattn.grpc.pb.h"
 #include "server/bearer_auth.h"
@@ -16,6 +17,9 @@
 #include "server/service_metrics.h"
 
 namespace meshattn::server {
+
+// A call's deadline on the job queue's clock; none when the client set none.
+std::optional<pool::Clock::time_point> deadlineOf(const grpc::CallbackServerContext* ctx);
 
 class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
  public:

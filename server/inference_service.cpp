@@ -230,7 +230,6 @@ absl::StatusOr<MeshStore::PutResult> InferenceService::finishUpload(UploadSessio
   absl::StatusOr<MeshStore::PutResult> put =
       meshes_->put(*loaded, session.spec().name, toString(session.spec().format), bytes);
   if (put.ok() && metrics_) metrics_->setMeshesStored(meshes_->size());
-  if (put.ok()) put->vertex_map = std::move(loaded->vertex_map);
   return put;
 }
 
@@ -256,11 +255,32 @@ absl::Status InferenceService::deleteMesh(const std::string& id) {
   return s;
 }
 
-absl::Status InferenceService::resolve(tasks::MeshRef& ref, const char* field) {
+absl::Status InferenceService::resolve(tasks::MeshRef& ref, const char* field, const char* upload_field) {
   absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> m = meshes_->mesh(ref.id);
   if (!m.ok()) return runtime::withField(m.status(), field);
   ref.mesh = *m;
+  if (!ref.upload_id.empty()) {
+    if (absl::Status s = meshes_->uploadMap(ref.id, ref.upload_id).status(); !s.ok()) {
+      return runtime::withField(s, upload_field);
+    }
+  }
   return absl::OkStatus();
+}
+
+absl::StatusOr<UploadOrder> InferenceService::uploadOrder(const tasks::TaskSpec& spec) {
+  UploadOrder order;
+  auto load = [&](const tasks::MeshRef& ref, std::shared_ptr<const cache::UploadMap>& out) -> absl::Status {
+    if (ref.upload_id.empty()) return absl::OkStatus();
+    absl::StatusOr<std::shared_ptr<const cache::UploadMap>> map = meshes_->uploadMap(ref.id, ref.upload_id);
+    if (!map.ok()) return map.status();
+    out = *std::move(map);
+    return absl::OkStatus();
+  };
+  if (const auto* c = std::get_if<tasks::CorrespondTask>(&spec)) {
+    if (absl::Status s = load(c->source, order.source); !s.ok()) return s;
+  }
+  if (absl::Status s = load(tasks::primaryMesh(spec), order.rows); !s.ok()) return s;
+  return order;
 }
 
 absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
@@ -275,10 +295,10 @@ absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
   absl::Status resolved = std::visit(
       [&](auto& t) -> absl::Status {
         if constexpr (std::is_same_v<std::decay_t<decltype(t)>, tasks::CorrespondTask>) {
-          if (absl::Status s = resolve(t.source, "source_mesh_id"); !s.ok()) return s;
-          return resolve(t.target, "target_mesh_id");
+          if (absl::Status s = resolve(t.source, "source_mesh_id", "source_upload_id"); !s.ok()) return s;
+          return resolve(t.target, "target_mesh_id", "target_upload_id");
         } else {
-          return resolve(t.mesh, "mesh_id");
+          return resolve(t.mesh, "mesh_id", "upload_id");
         }
       },
       sub.spec);

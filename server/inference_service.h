@@ -22,6 +22,7 @@
 #include "absl/status/statusor.h"
 #include "server/mesh_store.h"
 #include "server/service_metrics.h"
+#include "server/upload_order.h"
 #include "server/upload_session.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/pool/job_queue.h"
@@ -100,6 +101,14 @@ class InferenceService {
   absl::StatusOr<MeshStore::PutResult> finishUpload(UploadSession& session,
                                                     const geometry::CheckPoint& check_point = {});
   absl::StatusOr<MeshRecord> mesh(const std::string& id) const { return meshes_->record(id); }
+  // The maps of one upload of a mesh (MeshStore::uploadMap).
+  absl::StatusOr<std::shared_ptr<const cache::UploadMap>> uploadMap(const std::string& mesh_id,
+                                                                    const std::string& upload_id) {
+    return meshes_->uploadMap(mesh_id, upload_id);
+  }
+  // The maps of the uploads a task's request named, for its results in the caller's order
+  // (upload_order.h); empty when it named none.
+  absl::StatusOr<UploadOrder> uploadOrder(const tasks::TaskSpec& spec);
   // Paged, newest first; the token is the index of the next record. INVALID_ARGUMENT for a bad token.
   absl::StatusOr<std::pair<std::vector<MeshRecord>, std::string>> listMeshes(int page_size,
                                                                              const std::string& token) const;
@@ -138,7 +147,8 @@ class InferenceService {
  private:
   InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,
                    ServiceMetrics* metrics);
-  absl::Status resolve(tasks::MeshRef& ref, const char* field);
+  // Loads the mesh of `ref` and checks its upload id (if any); errors name `field` / `upload_field`.
+  absl::Status resolve(tasks::MeshRef& ref, const char* field, const char* upload_field);
   void remember(const pool::JobPtr& job);
   void recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result);
   void enforceResultBudget(int64_t incoming_bytes);

@@ -143,8 +143,13 @@ absl::StatusOr<std::unique_ptr<MeshStore>> MeshStore::open(MeshStoreOptions opti
     } else if (!fs::exists(store->pathFor(r->id, ".mesh"))) {
       store->quarantine(stem, "its .mesh file is missing");
     } else {
-      const int64_t bytes =
-          static_cast<int64_t>(fs::file_size(store->pathFor(r->id, ".mesh"), ec) + fs::file_size(p, ec));
+      int64_t bytes = static_cast<int64_t>(fs::file_size(store->pathFor(r->id, ".mesh"), ec) + fs::file_size(p, ec));
+      if (fs::is_directory(store->pathFor(r->id, ".uploads"), ec)) {
+        storage::sweepAtomicTemporaries(store->pathFor(r->id, ".uploads"));
+        for (const auto& u : fs::directory_iterator(store->pathFor(r->id, ".uploads"), ec)) {
+          bytes += static_cast<int64_t>(u.file_size(ec));
+        }
+      }
       store->entry_bytes_[r->id] = bytes;
       store->stored_bytes_ += bytes;
       store->records_.emplace(r->id, *std::move(r));
@@ -169,17 +174,82 @@ std::string MeshStore::pathFor(const std::string& id, const char* extension) con
 
 absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& loaded, const std::string& name,
                                                     const std::string& format, int64_t uploaded_bytes) {
+  absl::StatusOr<PutResult> put = putMesh(loaded, name, format, uploaded_bytes);
+  if (!put.ok()) return put;
+  put->upload = cache::UploadMap{put->record.id, loaded.vertex_map, loaded.face_map, loaded.triangle_face};
+  absl::StatusOr<std::string> upload_id = putUpload(put->upload);
+  if (!upload_id.ok()) return upload_id.status();
+  put->upload_id = *std::move(upload_id);
+  return put;
+}
+
+std::string MeshStore::uploadPath(const std::string& mesh_id, const std::string& upload_id) const {
+  return (fs::path(pathFor(mesh_id, ".uploads")) / (upload_id + ".map")).string();
+}
+
+absl::StatusOr<std::string> MeshStore::putUpload(const cache::UploadMap& map) {
+  const std::string encoded = cache::encodeUploadMap(map);
+  const std::string id = cache::uploadId(encoded);
+  if (shared()) {
+    absl::StatusOr<std::string> key = options_.blobs->put("upload", encoded);
+    if (!key.ok()) return key.status();
+    if (absl::Status s = options_.shared_index->putUpload(map.mesh_id, id, *key); !s.ok()) return s;
+    return id;
+  }
+  const std::string path = uploadPath(map.mesh_id, id);
+  std::error_code ec;
+  if (fs::exists(path, ec)) return id;
+  fs::create_directories(fs::path(path).parent_path(), ec);
+  if (absl::Status s = storage::writeFileAtomically(path, encoded); !s.ok()) return s;
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (auto it = entry_bytes_.find(map.mesh_id); it != entry_bytes_.end()) {
+    it->second += int64_t(encoded.size());
+    stored_bytes_ += int64_t(encoded.size());
+  }
+  return id;
+}
+
+absl::StatusOr<std::shared_ptr<const cache::UploadMap>> MeshStore::uploadMap(const std::string& mesh_id,
+                                                                             const std::string& upload_id) {
+  if (absl::Status s = checkId(mesh_id); !s.ok()) return s;
+  if (upload_id.size() != 64 || upload_id.find_first_not_of("0123456789abcdef") != std::string::npos) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("\"", upload_id.substr(0, 80), "\" is not an upload id (64 hex digits)"));
+  }
+  const std::string what = absl::StrCat("upload ", upload_id);
+  absl::StatusOr<std::string> bytes;
+  if (shared()) {
+    absl::StatusOr<std::shared_ptr<const std::string>> blob = options_.blobs->get("upload/" + upload_id);
+    if (blob.ok())
+      bytes = **blob;
+    else
+      bytes = blob.status();
+  } else {
+    bytes = readFile(uploadPath(mesh_id, upload_id));
+  }
+  if (!bytes.ok()) {
+    if (absl::IsDataLoss(bytes.status())) return bytes.status();
+    return absl::NotFoundError(absl::StrCat("no upload ", upload_id, " of mesh ", mesh_id));
+  }
+  absl::StatusOr<cache::UploadMap> map = cache::decodeUploadMap(*bytes, what);
+  if (!map.ok()) return map.status();
+  if (map->mesh_id != mesh_id) return absl::NotFoundError(absl::StrCat("no upload ", upload_id, " of mesh ", mesh_id));
+  return std::make_shared<const cache::UploadMap>(*std::move(map));
+}
+
+absl::StatusOr<MeshStore::PutResult> MeshStore::putMesh(const geometry::LoadedMesh& loaded, const std::string& name,
+                                                        const std::string& format, int64_t uploaded_bytes) {
   const geometry::SurfaceMesh& m = loaded.mesh;
   const std::string id = meshId(m);
   if (shared()) {
     if (absl::StatusOr<MeshRecord> stored = record(id); stored.ok() || !absl::IsNotFound(stored.status())) {
       if (!stored.ok()) return stored.status();
-      return PutResult{*std::move(stored), false, {}};
+      return PutResult{*std::move(stored), false, {}, {}};
     }
   } else {
     std::lock_guard<std::mutex> lock(mutex_);
     auto it = records_.find(id);
-    if (it != records_.end()) return PutResult{it->second, false, {}};
+    if (it != records_.end()) return PutResult{it->second, false, {}, {}};
   }
   MeshRecord r;
   r.id = id;
@@ -217,10 +287,10 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
   if (shared()) {
     absl::StatusOr<bool> inserted = putShared(r, data, record);
     if (!inserted.ok()) return inserted.status();
-    if (!*inserted) return PutResult{*this->record(id), false, {}};  // a concurrent identical upload won
+    if (!*inserted) return PutResult{*this->record(id), false, {}, {}};  // a concurrent identical upload won
     std::lock_guard<std::mutex> lock(mutex_);
     rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
-    return PutResult{r, true, {}};
+    return PutResult{r, true, {}, {}};
   }
   if (options_.disk_budget_bytes > 0) {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -239,7 +309,7 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
     stored_bytes_ += bytes;
   }
   rememberLocked(id, std::make_shared<const geometry::SurfaceMesh>(m));
-  return PutResult{it->second, inserted, {}};
+  return PutResult{it->second, inserted, {}, {}};
 }
 
 absl::StatusOr<bool> MeshStore::putShared(const MeshRecord& r, const std::string& data, const std::string& record) {
@@ -340,6 +410,7 @@ absl::Status MeshStore::remove(const std::string& id) {
         break;
       }
     }
+    for (const std::string& upload : e->upload_blobs) options_.blobs->remove(upload).IgnoreError();
     return options_.blobs->remove(e->blob);
   }
   std::lock_guard<std::mutex> lock(mutex_);
@@ -355,6 +426,7 @@ absl::Status MeshStore::remove(const std::string& id) {
   std::error_code ec;
   fs::remove(pathFor(id, ".json"), ec);
   fs::remove(pathFor(id, ".mesh"), ec);
+  fs::remove_all(pathFor(id, ".uploads"), ec);
   return absl::OkStatus();
 }
 

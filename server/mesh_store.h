@@ -4,7 +4,8 @@
 // same surface uploaded twice (even in another format) is stored once. Per mesh the folder holds
 //   <id>.mesh  magic | #V u64 | #F u64 | V (#V x 3 float64) | F (#F x 3 int32) | SHA-256 of all before
 //   <id>.json  the record (name, format, counts, validation report, created_at)
-// both written atomically (worker/storage/atomic_file.h), so a crash never leaves a half-written
+//   <id>.uploads/<upload id>.map  the maps of each upload onto the mesh (worker/cache/upload_map.h)
+// all written atomically (worker/storage/atomic_file.h), so a crash never leaves a half-written
 // entry. An entry whose record does not load at open, or whose checksum fails when it is read, is
 // moved to quarantine/ (never deleted: an operator can inspect or restore it), logged and counted;
 // reads of it are DATA_LOSS. Loaded meshes are kept in a
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "worker/cache/upload_map.h"
 #include "worker/geometry/mesh_io.h"
 #include "worker/geometry/mesh_validation.h"
 
@@ -71,13 +73,18 @@ class MeshStore {
 
   struct PutResult {
     MeshRecord record;
-    bool created = false;             // false: already stored (idempotent re-upload)
-    std::vector<int64_t> vertex_map;  // the upload's vertices -> stored rows (-1: dropped)
+    bool created = false;     // false: already stored (idempotent re-upload)
+    cache::UploadMap upload;  // this upload's vertices and faces -> the stored ones
+    std::string upload_id;    // names `upload` in uploadMap()
   };
-  // Stores a parsed mesh (validating it) and returns its record. RESOURCE_EXHAUSTED when the disk
-  // budget cannot hold it.
+  // Stores a parsed mesh (validating it) and the upload's maps onto it, and returns its record.
+  // RESOURCE_EXHAUSTED when the disk budget cannot hold it.
   absl::StatusOr<PutResult> put(const geometry::LoadedMesh& loaded, const std::string& name, const std::string& format,
                                 int64_t uploaded_bytes);
+  // The maps of an upload of mesh `mesh_id` (PutResult::upload_id). NOT_FOUND when it is not an
+  // upload of that mesh, INVALID_ARGUMENT for a malformed id, DATA_LOSS for damaged maps.
+  absl::StatusOr<std::shared_ptr<const cache::UploadMap>> uploadMap(const std::string& mesh_id,
+                                                                    const std::string& upload_id);
 
   absl::StatusOr<MeshRecord> record(const std::string& id) const;
   absl::StatusOr<std::shared_ptr<const geometry::SurfaceMesh>> mesh(const std::string& id);
@@ -100,6 +107,11 @@ class MeshStore {
   void quarantine(const std::string& stem, const std::string& why);
   bool shared() const { return options_.shared_index != nullptr; }
   absl::StatusOr<bool> putShared(const MeshRecord& r, const std::string& data, const std::string& record);
+  absl::StatusOr<PutResult> putMesh(const geometry::LoadedMesh& loaded, const std::string& name,
+                                    const std::string& format, int64_t uploaded_bytes);
+  // Stores the maps (idempotent) and returns their upload id.
+  absl::StatusOr<std::string> putUpload(const cache::UploadMap& map);
+  std::string uploadPath(const std::string& mesh_id, const std::string& upload_id) const;
 
   MeshStoreOptions options_;
   mutable std::mutex mutex_;

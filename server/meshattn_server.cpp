@@ -94,6 +94,9 @@ absl::StatusOr<std::unique_ptr<MeshattnServer>> MeshattnServer::start(const Serv
   grpc::ServerBuilder builder;
   builder.AddListeningPort(config.listen, *creds, &s->port_);
   builder.RegisterService(s->grpc_service_.get());
+  // The Open Inference Protocol on the same port, over the same service (open_inference_service.h).
+  s->open_inference_ = std::make_unique<OpenInferenceService>(*s->grpc_service_);
+  builder.RegisterService(s->open_inference_.get());
   builder.SetMaxReceiveMessageSize(int(config.max_receive_message_bytes));
   if (config.max_connection_age_seconds > 0) {
     // Clients reconnect (through the balancer) after this long, so new replicas receive traffic;

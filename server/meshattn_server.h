@@ -21,6 +21,7 @@
 #include "server/bearer_auth.h"
 #include "server/grpc_service.h"
 #include "server/metrics_endpoint.h"
+#include "server/open_inference_service.h"
 #include "server/server_config.h"
 
 namespace prometheus {
@@ -67,6 +68,7 @@ class MeshattnServer {
   std::unique_ptr<ServiceMetrics> metrics_;
   std::unique_ptr<BearerAuth> auth_;
   std::unique_ptr<GrpcService> grpc_service_;
+  std::unique_ptr<OpenInferenceService> open_inference_;
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<InferenceService> service_;
   std::shared_ptr<OperatorCacheCollector> cache_collector_;

@@ -20,7 +20,9 @@ absl::Status needId(const std::string& id, const char* field) {
   return absl::OkStatus();
 }
 
-tasks::MeshRef ref(const std::string& id) { return tasks::MeshRef{id, nullptr}; }
+tasks::MeshRef ref(const std::string& id, const std::string& upload_id = {}) {
+  return tasks::MeshRef{id, nullptr, upload_id};
+}
 
 }  // namespace
 
@@ -42,8 +44,14 @@ absl::StatusOr<UploadSpec> fromProto(const v1::UploadMetadata& m) {
     case v1::MESH_FORMAT_RAW:
       s.format = UploadFormat::kRaw;
       break;
+    case v1::MESH_FORMAT_GLTF:
+      s.format = UploadFormat::kGltf;
+      break;
+    case v1::MESH_FORMAT_GLB:
+      s.format = UploadFormat::kGlb;
+      break;
     default:
-      return runtime::invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL or RAW)");
+      return runtime::invalidField("metadata.format", "must name the encoding (OBJ, PLY, OFF, STL, RAW, GLTF or GLB)");
   }
   s.name = m.name();
   s.weld = m.weld();
@@ -85,7 +93,7 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::DescribeRequest& r) {
   absl::StatusOr<tasks::OperatorRequest> ops = fromProto(r.operators());
   if (!ops.ok()) return ops.status();
   tasks::DescribeTask t;
-  t.mesh = ref(r.mesh_id());
+  t.mesh = ref(r.mesh_id(), r.upload_id());
   switch (r.kind()) {
     case v1::DESCRIPTOR_KIND_EXACT_HKS:
       t.kind = tasks::DescriptorKind::kExactHks;
@@ -114,7 +122,7 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::DeformRequest& r) {
   absl::StatusOr<tasks::OperatorRequest> ops = fromProto(r.operators());
   if (!ops.ok()) return ops.status();
   tasks::DeformTask t;
-  t.mesh = ref(r.mesh_id());
+  t.mesh = ref(r.mesh_id(), r.upload_id());
   t.pose.assign(r.pose().begin(), r.pose().end());
   t.model = r.model();
   t.operators = *ops;
@@ -127,8 +135,8 @@ absl::StatusOr<tasks::TaskSpec> fromProto(const v1::CorrespondRequest& r) {
   absl::StatusOr<tasks::OperatorRequest> ops = fromProto(r.operators());
   if (!ops.ok()) return ops.status();
   tasks::CorrespondTask t;
-  t.source = ref(r.source_mesh_id());
-  t.target = ref(r.target_mesh_id());
+  t.source = ref(r.source_mesh_id(), r.source_upload_id());
+  t.target = ref(r.target_mesh_id(), r.target_upload_id());
   t.model = r.model();
   t.use_hks = r.use_hks();
   t.operators = *ops;
@@ -222,12 +230,14 @@ v1::MeshInfo toProto(const MeshRecord& r) {
   m.set_mesh_id(r.id);
   m.set_name(r.name);
   const std::string& f = r.format;
-  m.set_format(f == "obj"   ? v1::MESH_FORMAT_OBJ
-               : f == "ply" ? v1::MESH_FORMAT_PLY
-               : f == "off" ? v1::MESH_FORMAT_OFF
-               : f == "stl" ? v1::MESH_FORMAT_STL
-               : f == "raw" ? v1::MESH_FORMAT_RAW
-                            : v1::MESH_FORMAT_UNSPECIFIED);
+  m.set_format(f == "obj"    ? v1::MESH_FORMAT_OBJ
+               : f == "ply"  ? v1::MESH_FORMAT_PLY
+               : f == "off"  ? v1::MESH_FORMAT_OFF
+               : f == "stl"  ? v1::MESH_FORMAT_STL
+               : f == "raw"  ? v1::MESH_FORMAT_RAW
+               : f == "gltf" ? v1::MESH_FORMAT_GLTF
+               : f == "glb"  ? v1::MESH_FORMAT_GLB
+                             : v1::MESH_FORMAT_UNSPECIFIED);
   m.set_num_vertices(r.num_vertices);
   m.set_num_faces(r.num_faces);
   m.set_uploaded_bytes(r.uploaded_bytes);

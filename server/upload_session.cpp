@@ -20,6 +20,10 @@ const char* toString(UploadFormat format) {
       return "stl";
     case UploadFormat::kRaw:
       return "raw";
+    case UploadFormat::kGltf:
+      return "gltf";
+    case UploadFormat::kGlb:
+      return "glb";
   }
   return "?";
 }
@@ -127,10 +131,12 @@ absl::StatusOr<geometry::LoadedMesh> UploadSession::finish(const geometry::Check
     }
     m = geometry::meshFromArrays(positions, triangles, o);
   } else {
-    o.format = spec_.format == UploadFormat::kObj   ? geometry::MeshFormat::kObj
-               : spec_.format == UploadFormat::kPly ? geometry::MeshFormat::kPly
-               : spec_.format == UploadFormat::kOff ? geometry::MeshFormat::kOff
-                                                    : geometry::MeshFormat::kStl;
+    o.format = spec_.format == UploadFormat::kObj    ? geometry::MeshFormat::kObj
+               : spec_.format == UploadFormat::kPly  ? geometry::MeshFormat::kPly
+               : spec_.format == UploadFormat::kOff  ? geometry::MeshFormat::kOff
+               : spec_.format == UploadFormat::kGltf ? geometry::MeshFormat::kGltf
+               : spec_.format == UploadFormat::kGlb  ? geometry::MeshFormat::kGlb
+                                                     : geometry::MeshFormat::kStl;
     m = geometry::readMeshFromBytes(bytes_, o);
   }
   std::string().swap(bytes_);  // the bytes are not needed any more

@@ -17,7 +17,7 @@
 
 namespace meshattn::server {
 
-enum class UploadFormat { kObj, kPly, kOff, kStl, kRaw };
+enum class UploadFormat { kObj, kPly, kOff, kStl, kRaw, kGltf, kGlb };
 const char* toString(UploadFormat format);
 
 struct UploadSpec {

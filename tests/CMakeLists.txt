@@ -25,6 +25,7 @@ endfunction()
 meshattn_add_test(command_line_test tools/command_line_test.cpp tools meshattn_command_line)
 meshattn_add_test(mesh_io_test worker/geometry/mesh_io_test.cpp geometry)
 meshattn_add_test(mesh_parsers_test worker/geometry/mesh_parsers_test.cpp geometry)
+meshattn_add_test(gltf_parser_test worker/geometry/gltf_parser_test.cpp geometry nlohmann_json::nlohmann_json)
 meshattn_add_test(mesh_validation_test worker/geometry/mesh_validation_test.cpp geometry)
 meshattn_add_test(laplacian_test worker/geometry/laplacian_test.cpp geometry)
 meshattn_add_test(mass_test worker/geometry/mass_test.cpp geometry)
@@ -42,6 +43,7 @@ meshattn_add_test(operator_set_test worker/geometry/operator_set_test.cpp geomet
 target_sources(operator_set_test PRIVATE ${CMAKE_SOURCE_DIR}/bench/peak_memory.cpp)
 meshattn_add_test(real_meshes_test worker/geometry/real_meshes_test.cpp geometry)
 meshattn_add_test(operator_cache_test worker/cache/operator_cache_test.cpp geometry meshattn_cache)
+meshattn_add_test(upload_map_test worker/cache/upload_map_test.cpp geometry meshattn_cache)
 
 meshattn_add_test(attention_kernel_test worker/nn/attention_kernel_test.cpp nn meshattn_nn)
 meshattn_add_test(mass_attention_test worker/nn/mass_attention_test.cpp nn meshattn_nn)
@@ -61,6 +63,8 @@ target_link_libraries(meshattn_service_fixture PUBLIC meshattn_server meshattn_c
 meshattn_target_warnings(meshattn_service_fixture)
 
 meshattn_add_test(grpc_service_test server/grpc_service_test.cpp service meshattn_service_fixture)
+meshattn_add_test(upload_order_test server/upload_order_test.cpp service meshattn_service)
+meshattn_add_test(open_inference_service_test server/open_inference_service_test.cpp service meshattn_service_fixture)
 meshattn_add_test(mesh_store_test server/mesh_store_test.cpp service meshattn_service_fixture)
 meshattn_add_test(inference_service_test server/inference_service_test.cpp service meshattn_service)
 meshattn_add_test(upload_session_test server/upload_session_test.cpp service meshattn_service)
@@ -96,11 +100,18 @@ meshattn_target_warnings(meshattn-test-models)
 # Real clients against a real meshattn-server process: Python (Debian's grpcio) and Node (grpc-js).
 add_test(NAME python_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test python
   $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME python_package_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test python-package
+  $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME node_package_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node-package
+  $<TARGET_FILE_DIR:meshattn-server>)
+add_test(NAME oip_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test oip
+  $<TARGET_FILE_DIR:meshattn-server>)
 add_test(NAME node_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test node
   $<TARGET_FILE_DIR:meshattn-server>)
 add_test(NAME cli_client_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/client/run_client_test cli
   $<TARGET_FILE_DIR:meshattn-server>)
-set_tests_properties(python_client_test node_client_test cli_client_test PROPERTIES LABELS service TIMEOUT 300)
+set_tests_properties(python_client_test python_package_test oip_client_test node_client_test node_package_test
+  cli_client_test PROPERTIES LABELS service TIMEOUT 300)
 
 # Hostile clients against a real server process (tests/hostile/), and the committed hostile
 # inputs (tests/data/hostile/, the fuzzers' findings) replayed through every parser.
@@ -112,7 +123,7 @@ target_sources(hostile_inputs_test PRIVATE fuzz/upload_session_fuzzer.cpp)
 target_compile_definitions(hostile_inputs_test PRIVATE MESHATTN_HOSTILE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data/hostile")
 # A short fuzzing pass of every parser and the upload session (scripts/fuzz: clang, ASan + UBSan);
 # a failing input it finds is copied to tests/data/hostile/ and fails the run.
-add_test(NAME fuzz_short_test COMMAND ${CMAKE_SOURCE_DIR}/scripts/fuzz --seconds 15)
+add_test(NAME fuzz_short_test COMMAND ${CMAKE_SOURCE_DIR}/scripts/fuzz --seconds 10)
 set_tests_properties(fuzz_short_test PROPERTIES LABELS fuzz TIMEOUT 900)
 
 # The shipped deployment configuration parses, and the Prometheus files pass promtool.

@@ -19,8 +19,11 @@ std::string externalDataPath(const std::string& relative) {
 const std::vector<NamedMesh>& testMeshes() {
   static const std::vector<NamedMesh> meshes = [] {
     std::vector<NamedMesh> out;
-    for (const auto& [file, closed] : std::vector<std::pair<std::string, bool>>{
-             {"torus.obj", true}, {"disk.off", false}, {"two_octahedra.ply", true}, {"tetrahedron.stl", true}}) {
+    for (const auto& [file, closed] : std::vector<std::pair<std::string, bool>>{{"torus.obj", true},
+                                                                                {"disk.off", false},
+                                                                                {"two_octahedra.ply", true},
+                                                                                {"tetrahedron.stl", true},
+                                                                                {"two_tetrahedra.glb", true}}) {
       absl::StatusOr<geometry::LoadedMesh> loaded = geometry::readMesh(testDataPath(file));
       if (!loaded.ok()) {
         ADD_FAILURE() << "cannot load test mesh " << file << ": " << loaded.status();

@@ -1,6 +1,6 @@
 // libFuzzer target for one upload format's whole read path (parser, then welding and clean-up), as
 // readMeshFromBytes runs it for an upload. Built by scripts/fuzz with
-// -DMESHATTN_FUZZ_FORMAT=kObj|kPly|kOff|kStl; small limits keep each input fast, so a slow input
+// -DMESHATTN_FUZZ_FORMAT=kObj|kPly|kOff|kStl|kGltf|kGlb; small limits keep each input fast, so a slow input
 // is a finding of -timeout, not of its size.
 #include <cstdint>
 #include <cstdlib>
@@ -9,7 +9,7 @@
 #include "worker/geometry/mesh_io.h"
 
 #ifndef MESHATTN_FUZZ_FORMAT
-#error "define MESHATTN_FUZZ_FORMAT (kObj, kPly, kOff or kStl)"
+#error "define MESHATTN_FUZZ_FORMAT (kObj, kPly, kOff, kStl, kGltf or kGlb)"
 #endif
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -28,6 +28,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       if (mesh->mesh.F.data()[k] < 0 || mesh->mesh.F.data()[k] >= nv) std::abort();
     }
     if (static_cast<int64_t>(mesh->source_vertex.size()) != nv) std::abort();
+    // The upload's maps: every kept vertex and triangle points inside the stored mesh and back.
+    for (int64_t row : mesh->vertex_map)
+      if (row < -1 || row >= nv) std::abort();
+    if (static_cast<int64_t>(mesh->triangle_face.size()) != mesh->mesh.numFaces()) std::abort();
+    for (size_t t = 0; t < mesh->triangle_face.size(); ++t) {
+      const int64_t f = mesh->triangle_face[t];
+      if (f < 0 || f >= static_cast<int64_t>(mesh->face_map.size()) || mesh->face_map[f] < 0 ||
+          mesh->face_map[f] > static_cast<int64_t>(t))
+        std::abort();
+    }
   } else if (mesh.status().code() != absl::StatusCode::kInvalidArgument &&
              mesh.status().code() != absl::StatusCode::kResourceExhausted) {
     std::abort();  // parsers report bad input as INVALID_ARGUMENT, nothing else

@@ -36,8 +36,9 @@ std::vector<fs::path> inputs(const std::string& folder) {
 
 TEST(HostileInputs, EveryCommittedInputEndsCleanly) {
   int replayed = 0;
-  for (const auto& [folder, format] : {std::pair{"obj", MeshFormat::kObj}, std::pair{"ply", MeshFormat::kPly},
-                                       std::pair{"off", MeshFormat::kOff}, std::pair{"stl", MeshFormat::kStl}}) {
+  for (const auto& [folder, format] :
+       {std::pair{"obj", MeshFormat::kObj}, std::pair{"ply", MeshFormat::kPly}, std::pair{"off", MeshFormat::kOff},
+        std::pair{"stl", MeshFormat::kStl}, std::pair{"gltf", MeshFormat::kGltf}, std::pair{"glb", MeshFormat::kGlb}}) {
     for (const fs::path& file : inputs(folder)) {
       SCOPED_TRACE(file.string());
       MeshReadOptions o;

@@ -147,6 +147,26 @@ TEST_F(GrpcService, UploadsMapTheirVerticesToTheStoredRows) {
     EXPECT_EQ(mine->values[5 * 4 + k], hks->arrays.at("hks").values[tmap[5] * 4 + k]);
   }
   EXPECT_EQ(client::inUploadOrder(hks->arrays.at("hks"), {0, 500}).status().code(), absl::StatusCode::kDataLoss);
+  // The server puts the rows in the upload's order itself when the request names the upload,
+  // and says which field is wrong when the upload is not one of this mesh.
+  d.set_upload_id(t->upload_id());
+  absl::StatusOr<client::TaskOutput> ordered = c().describe(d);
+  ASSERT_TRUE(ordered.ok()) << ordered.status();
+  const client::Array& theirs = ordered->arrays.at("hks");
+  ASSERT_EQ(theirs.rows, 290);
+  for (size_t k = 0; k < theirs.values.size(); ++k) {
+    if (std::isnan(mine->values[k])) {
+      EXPECT_TRUE(std::isnan(theirs.values[k])) << k;
+    } else {
+      EXPECT_EQ(theirs.values[k], mine->values[k]) << k;
+    }
+  }
+  d.set_upload_id(std::string(64, '7'));
+  absl::StatusOr<client::TaskOutput> unknown = c().describe(d);
+  ASSERT_EQ(unknown.status().code(), absl::StatusCode::kNotFound) << unknown.status();
+  EXPECT_NE(std::string(unknown.status().message()).find("upload"), std::string::npos);
+  d.set_upload_id("not-an-id");
+  EXPECT_EQ(c().describe(d).status().code(), absl::StatusCode::kInvalidArgument);
 
   // A polygon: one quad, split into two triangles over the same four vertices.
   absl::StatusOr<v1::UploadMeshResponse> q =
@@ -155,6 +175,14 @@ TEST_F(GrpcService, UploadsMapTheirVerticesToTheStoredRows) {
   EXPECT_EQ(q->mesh().num_faces(), 2);
   EXPECT_EQ(q->mesh().polygons_triangulated(), 1);
   EXPECT_EQ(std::vector<int64_t>(q->vertex_map().begin(), q->vertex_map().end()), (std::vector<int64_t>{0, 1, 2, 3}));
+  EXPECT_EQ(std::vector<int64_t>(q->face_map().begin(), q->face_map().end()), (std::vector<int64_t>{0}));
+  EXPECT_EQ(std::vector<int64_t>(q->triangle_faces().begin(), q->triangle_faces().end()), (std::vector<int64_t>{0, 0}));
+  // The welded STL: both facets kept, each its own face.
+  EXPECT_EQ(std::vector<int64_t>(s->face_map().begin(), s->face_map().end()), (std::vector<int64_t>{0, 1}));
+  // The torus with the collapsed face: the file's face 576 (the last) was dropped.
+  ASSERT_EQ(t->face_map_size(), 577);
+  EXPECT_EQ(t->face_map(576), -1);
+  EXPECT_EQ(t->face_map(575), 575);
 }
 
 TEST_F(GrpcService, GetListDeleteMeshes) {

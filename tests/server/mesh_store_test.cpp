@@ -135,6 +135,64 @@ TEST(MeshStore, RefusesBadIdsAndUnusableMeshes) {
   EXPECT_EQ(store->size(), 0);
 }
 
+// Each upload's maps are kept with its mesh under an upload id: two uploads of one surface share
+// the mesh but not the maps; the maps survive reopening and go with the mesh.
+TEST(MeshStore, KeepsEachUploadsMapsWithTheMesh) {
+  const std::string dir = testing::scratchDirectory("store");
+  const geometry::SurfaceMesh& torus = testing::testMeshes()[0].mesh;
+  // The torus as arrays with an unreferenced vertex in front: a different map onto the same mesh.
+  std::vector<double> positions = {9, 9, 9};
+  for (int64_t v = 0; v < torus.numVertices(); ++v)
+    for (int k = 0; k < 3; ++k) positions.push_back(torus.V(v, k));
+  std::vector<int64_t> triangles;
+  for (int64_t f = 0; f < torus.numFaces(); ++f)
+    for (int k = 0; k < 3; ++k) triangles.push_back(torus.F(f, k) + 1);
+  absl::StatusOr<geometry::LoadedMesh> shifted = geometry::meshFromArrays(positions, triangles);
+  ASSERT_TRUE(shifted.ok());
+  std::string id, plain_upload, shifted_upload;
+  {
+    auto store = *MeshStore::open({dir});
+    auto a = store->put(loaded(torus), "torus", "obj", 10);
+    auto b = store->put(*shifted, "torus+1", "raw", 10);
+    ASSERT_TRUE(a.ok() && b.ok());
+    id = a->record.id;
+    EXPECT_EQ(b->record.id, id);
+    EXPECT_FALSE(b->created);
+    plain_upload = a->upload_id;
+    shifted_upload = b->upload_id;
+    EXPECT_NE(plain_upload, shifted_upload);
+    EXPECT_EQ(b->upload.vertex_map[0], -1);
+    EXPECT_EQ(b->upload.vertex_map[1], 0);
+    // The same upload again names the same maps.
+    EXPECT_EQ(store->put(*shifted, "again", "raw", 10)->upload_id, shifted_upload);
+  }
+  auto store = *MeshStore::open({dir});
+  absl::StatusOr<std::shared_ptr<const cache::UploadMap>> map = store->uploadMap(id, shifted_upload);
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ((*map)->mesh_id, id);
+  EXPECT_EQ((*map)->vertex_map, shifted->vertex_map);
+  EXPECT_EQ((*map)->face_map, shifted->face_map);
+  EXPECT_EQ((*map)->triangle_face, shifted->triangle_face);
+  EXPECT_EQ(store->uploadMap(id, std::string(64, 'c')).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->uploadMap(id, "nope").status().code(), absl::StatusCode::kInvalidArgument);
+  // An upload of another mesh is not an upload of this one.
+  auto other = store->put(loaded(testing::testMeshes()[1].mesh), "disk", "off", 10);
+  ASSERT_TRUE(other.ok());
+  EXPECT_EQ(store->uploadMap(id, other->upload_id).status().code(), absl::StatusCode::kNotFound);
+  // A damaged map file is DATA_LOSS, not data.
+  const std::string file = dir + "/" + id + ".uploads/" + shifted_upload + ".map";
+  ASSERT_TRUE(std::filesystem::exists(file));
+  {
+    std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(100);
+    f.put('\x7f');
+  }
+  EXPECT_EQ(store->uploadMap(id, shifted_upload).status().code(), absl::StatusCode::kDataLoss);
+  ASSERT_TRUE(store->remove(id).ok());
+  EXPECT_FALSE(std::filesystem::exists(dir + "/" + id + ".uploads"));
+  EXPECT_EQ(store->uploadMap(id, plain_upload).status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST(MeshRecord, JsonRoundTrip) {
   MeshRecord r;
   r.id = std::string(64, 'a');

@@ -77,6 +77,24 @@ TEST_F(SharedMeshStoreTest, AnyFrontEndAnswersForAnyMesh) {
   EXPECT_EQ(a.store->storedBytes(), b.store->storedBytes());
 }
 
+// An upload's maps written by one front end are read by another, and go with the mesh.
+TEST_F(SharedMeshStoreTest, UploadMapsAreTheDeployments) {
+  wipe();
+  emptyTable("meshattn_uploads");
+  FrontEnd a = frontEnd(), b = frontEnd();
+  const geometry::SurfaceMesh& torus = testing::testMeshes()[0].mesh;
+  auto put = a.store->put(loaded(torus), "torus", "obj", 10);
+  ASSERT_TRUE(put.ok()) << put.status();
+  absl::StatusOr<std::shared_ptr<const cache::UploadMap>> map = b.store->uploadMap(put->record.id, put->upload_id);
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ((*map)->vertex_map, put->upload.vertex_map);
+  const std::string key = "upload/" + put->upload_id;
+  ASSERT_TRUE(a.blobs->get(key).ok());
+  ASSERT_TRUE(b.store->remove(put->record.id).ok());
+  EXPECT_EQ(a.blobs->get(key).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(a.store->uploadMap(put->record.id, put->upload_id).status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(SharedMeshStoreTest, DeletionOnOneFrontEndIsSeenByAll) {
   wipe();
   FrontEnd a = frontEnd(), b = frontEnd();

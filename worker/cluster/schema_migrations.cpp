@@ -73,10 +73,22 @@ constexpr const char* kInlineResults = R"sql(
 ALTER TABLE meshattn_jobs ADD COLUMN result_inline bytea;
 )sql";
 
+// Each upload's vertex and face maps onto its mesh (worker/cache/upload_map.h), a blob named by
+// the upload id; deleted with the mesh.
+constexpr const char* kUploadMaps = R"sql(
+CREATE TABLE meshattn_uploads (
+  id       text PRIMARY KEY,                 -- the upload id (hex SHA-256 of the maps)
+  mesh_id  text NOT NULL,
+  blob     text NOT NULL
+);
+CREATE INDEX meshattn_uploads_mesh ON meshattn_uploads (mesh_id);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& schemaMigrations() {
-  static const std::vector<Migration> migrations = {{1, "initial", kInitial}, {2, "inline_results", kInlineResults}};
+  static const std::vector<Migration> migrations = {
+      {1, "initial", kInitial}, {2, "inline_results", kInlineResults}, {3, "upload_maps", kUploadMaps}};
   return migrations;
 }
 

@@ -66,8 +66,22 @@ absl::StatusOr<SharedMeshEntry> SharedMeshIndex::remove(const std::string& id) {
     pqxx::result r = tx.exec_params("DELETE FROM meshattn_meshes WHERE id = $1 RETURNING id, record, blob, bytes", id);
     if (r.empty()) return absl::NotFoundError(absl::StrCat("no mesh with id ", id));
     tx.exec_params("DELETE FROM meshattn_operators WHERE mesh_id = $1", id);
+    SharedMeshEntry e = entryOf(r[0]);
+    for (const pqxx::row& u : tx.exec_params("DELETE FROM meshattn_uploads WHERE mesh_id = $1 RETURNING blob", id)) {
+      e.upload_blobs.push_back(u[0].as<std::string>());
+    }
     tx.commit();
-    return entryOf(r[0]);
+    return e;
+  });
+}
+
+absl::Status SharedMeshIndex::putUpload(const std::string& mesh_id, const std::string& upload_id,
+                                        const std::string& blob) {
+  return pool_.run([&](pqxx::connection& c) -> absl::Status {
+    pqxx::nontransaction tx(c);
+    tx.exec_params("INSERT INTO meshattn_uploads (id, mesh_id, blob) VALUES ($1, $2, $3) ON CONFLICT (id) DO NOTHING",
+                   upload_id, mesh_id, blob);
+    return absl::OkStatus();
   });
 }
 

@@ -18,9 +18,10 @@ namespace meshattn::cluster {
 
 struct SharedMeshEntry {
   std::string id;
-  std::string record;  // the mesh record as JSON (server/mesh_store.h)
-  std::string blob;    // the key of the stored mesh bytes
-  int64_t bytes = 0;   // of the blob and the record
+  std::string record;                          // the mesh record as JSON (server/mesh_store.h)
+  std::string blob;                            // the key of the stored mesh bytes
+  int64_t bytes = 0;                           // of the blob and the record
+  std::vector<std::string> upload_blobs = {};  // remove(): the blobs of the mesh's upload maps
 };
 
 class SharedMeshIndex {
@@ -34,8 +35,10 @@ class SharedMeshIndex {
   absl::StatusOr<SharedMeshEntry> get(const std::string& id);
   // Newest first, at most `limit`.
   absl::StatusOr<std::vector<SharedMeshEntry>> list(int64_t limit);
-  // Deletes the record (and the operator index rows of the mesh); returns what it deleted, or
-  // NOT_FOUND. The caller removes the blob.
+  // Records an upload's maps (worker/cache/upload_map.h) of a stored mesh; idempotent.
+  absl::Status putUpload(const std::string& mesh_id, const std::string& upload_id, const std::string& blob);
+  // Deletes the record (and the operator index and upload rows of the mesh); returns what it
+  // deleted, or NOT_FOUND. The caller removes the blobs.
   absl::StatusOr<SharedMeshEntry> remove(const std::string& id);
   // Meshes stored and their bytes.
   absl::StatusOr<std::pair<int64_t, int64_t>> totals();

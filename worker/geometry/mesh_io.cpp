@@ -20,7 +20,7 @@ namespace {
 
 absl::Status checkFormatKnown(MeshFormat format) {
   if (format == MeshFormat::kAuto) {
-    return absl::InvalidArgumentError("mesh format must be given (obj, ply, off or stl)");
+    return absl::InvalidArgumentError("mesh format must be given (obj, ply, off, stl, gltf or glb)");
   }
   return absl::OkStatus();
 }
@@ -93,6 +93,9 @@ absl::StatusOr<MeshSoup> parse(std::string_view bytes, const MeshReadOptions& op
       return parseOff(bytes, options.limits, options.check_point);
     case MeshFormat::kStl:
       return parseStl(bytes, options.limits, options.check_point);
+    case MeshFormat::kGltf:
+    case MeshFormat::kGlb:
+      return parseGltf(bytes, options.format == MeshFormat::kGlb, options.limits, options.check_point);
     case MeshFormat::kAuto:
       break;
   }
@@ -125,6 +128,10 @@ const char* toString(MeshFormat format) {
       return "OFF";
     case MeshFormat::kStl:
       return "STL";
+    case MeshFormat::kGltf:
+      return "glTF";
+    case MeshFormat::kGlb:
+      return "GLB";
   }
   return "?";
 }
@@ -137,18 +144,30 @@ absl::StatusOr<MeshFormat> parseMeshFormat(std::string_view name) {
   if (s == "ply") return MeshFormat::kPly;
   if (s == "off" || s == "coff") return MeshFormat::kOff;
   if (s == "stl" || s == "stla" || s == "stlb") return MeshFormat::kStl;
+  if (s == "gltf") return MeshFormat::kGltf;
+  if (s == "glb") return MeshFormat::kGlb;
   return absl::InvalidArgumentError(
-      absl::StrCat("unknown mesh format '", std::string(name), "' (expected obj, ply, off or stl)"));
+      absl::StrCat("unknown mesh format '", std::string(name), "' (expected obj, ply, off, stl, gltf or glb)"));
 }
 
 absl::StatusOr<MeshFormat> formatFromPath(std::string_view path) {
   const std::string ext = std::filesystem::path(std::string(path)).extension().string();
   if (ext.empty()) {
     return absl::InvalidArgumentError(absl::StrCat("cannot tell the mesh format of '", std::string(path),
-                                                   "': it has no extension (obj, ply, off, stl)"));
+                                                   "': it has no extension (obj, ply, off, stl, gltf, glb)"));
   }
   return parseMeshFormat(ext);
 }
+
+namespace {
+
+// face_map from triangle_face: each face of the file -> its first kept triangle.
+void setFaceMap(LoadedMesh& loaded, int64_t file_faces) {
+  loaded.face_map.assign(static_cast<size_t>(file_faces), -1);
+  for (size_t t = loaded.triangle_face.size(); t-- > 0;) loaded.face_map[loaded.triangle_face[t]] = int64_t(t);
+}
+
+}  // namespace
 
 LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options) {
   LoadedMesh out;
@@ -170,6 +189,7 @@ LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options) {
   // 2. Faces on representatives; a face that lost a corner to welding collapses and is dropped.
   std::vector<std::array<int32_t, 3>> faces;
   faces.reserve(static_cast<size_t>(soup.numFaces()));
+  out.triangle_face.reserve(static_cast<size_t>(soup.numFaces()));
   for (int64_t f = 0; f < soup.numFaces(); ++f) {
     std::array<int32_t, 3> t;
     for (int c = 0; c < 3; ++c) t[c] = static_cast<int32_t>(representative[soup.F(f, c)]);
@@ -181,6 +201,7 @@ LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options) {
       continue;
     }
     faces.push_back(t);  // faces repeated in the file are kept for validation to report
+    out.triangle_face.push_back(f);
   }
 
   // 3. Keep representatives that are referenced (or all representatives when not dropping).
@@ -208,6 +229,7 @@ LoadedMesh cleanMesh(SurfaceMesh soup, const MeshReadOptions& options) {
   out.mesh.F.resize(static_cast<int64_t>(faces.size()), 3);
   for (size_t f = 0; f < faces.size(); ++f)
     for (int c = 0; c < 3; ++c) out.mesh.F(f, c) = static_cast<int32_t>(out.vertex_map[faces[f][c]]);
+  setFaceMap(out, soup.numFaces());
   return out;
 }
 
@@ -254,6 +276,9 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
   if (options.format == MeshFormat::kStl) clean.weld = true;  // STL stores every triangle's corners apart
   LoadedMesh loaded = fromCheckedArrays(soup->positions, soup->triangles, clean);
   loaded.polygons_triangulated = soup->polygons_triangulated;
+  // Triangles of the soup -> faces of the file (polygons were fanned into several).
+  for (int64_t& f : loaded.triangle_face) f = soup->triangle_face[f];
+  setFaceMap(loaded, soup->file_faces);
   return loaded;
 }
 

@@ -1,5 +1,6 @@
-// Mesh I/O: OBJ, PLY (ASCII and binary), OFF (also COFF), STL (ASCII and binary) and raw arrays
-// in; OBJ and PLY (optionally with per-vertex scalars or colours) out.
+// Mesh I/O: OBJ, PLY (ASCII and binary), OFF (also COFF), STL (ASCII and binary), glTF 2.0 (JSON
+// with embedded buffers, or GLB) and raw arrays in; OBJ and PLY (optionally with per-vertex
+// scalars or colours) out.
 //
 // Reading goes through the hardened parsers of mesh_parsers.h (bounded, linear time, no file
 // access) into a plain triangle soup (no half-edge structure), so non-manifold input is kept as it
@@ -19,10 +20,10 @@
 
 namespace meshattn::geometry {
 
-enum class MeshFormat { kAuto, kObj, kPly, kOff, kStl };
+enum class MeshFormat { kAuto, kObj, kPly, kOff, kStl, kGltf, kGlb };
 
 const char* toString(MeshFormat format);
-// Parses "obj", ".PLY", "off", "stl" (case-insensitive); INVALID_ARGUMENT otherwise.
+// Parses "obj", ".PLY", "off", "stl", "gltf", "glb" (case-insensitive); INVALID_ARGUMENT otherwise.
 absl::StatusOr<MeshFormat> parseMeshFormat(std::string_view name);
 // The format named by a path's extension; INVALID_ARGUMENT for an unknown extension.
 absl::StatusOr<MeshFormat> formatFromPath(std::string_view path);
@@ -43,6 +44,12 @@ struct LoadedMesh {
   std::vector<int64_t> source_vertex;
   // For each vertex in the file, its index in `mesh`, or -1 if it was dropped (#V in the file).
   std::vector<int64_t> vertex_map;
+  // For each triangle of `mesh`, the face of the file it comes from (#F; a polygon's fan shares
+  // its face).
+  std::vector<int64_t> triangle_face;
+  // For each face of the file, the first triangle of `mesh` made from it, or -1 if every one was
+  // dropped (#faces in the file; a polygon's triangles follow its first one).
+  std::vector<int64_t> face_map;
   int64_t file_vertices = 0;
   int64_t polygons_triangulated = 0;    // faces with more than 3 corners, split into fans
   int64_t vertices_welded = 0;          // vertices merged into another

@@ -106,14 +106,17 @@ class SoupBuilder {
     if (n < 3) return invalid(absl::StrCat("face ", faces_, " has ", n, " corners; a face needs at least 3"));
     if (triangleCount() + static_cast<int64_t>(n - 2) > limits_.max_faces) return exceeded();
     if (n > 3) ++soup_.polygons_triangulated;
-    for (size_t k = 1; k + 1 < n; ++k)
+    for (size_t k = 1; k + 1 < n; ++k) {
       soup_.triangles.insert(soup_.triangles.end(), {corners[0], corners[k], corners[k + 1]});
+      soup_.triangle_face.push_back(faces_);
+    }
     ++faces_;
     return absl::OkStatus();
   }
   void reserve(int64_t vertices, int64_t triangles) {
     soup_.positions.reserve(static_cast<size_t>(std::min(vertices, limits_.max_vertices)) * 3);
     soup_.triangles.reserve(static_cast<size_t>(std::min(triangles, limits_.max_faces)) * 3);
+    soup_.triangle_face.reserve(static_cast<size_t>(std::min(triangles, limits_.max_faces)));
   }
   int64_t vertexCount() const { return static_cast<int64_t>(soup_.positions.size() / 3); }
   int64_t triangleCount() const { return static_cast<int64_t>(soup_.triangles.size() / 3); }
@@ -137,6 +140,7 @@ class SoupBuilder {
         return invalid(absl::StrCat("face ", i / 3, " references vertex ", v, " but the mesh has ", nv, " vertices"));
       }
     }
+    soup_.file_faces = faces_;
     return std::move(soup_);
   }
 

@@ -36,15 +36,22 @@ using CheckPoint = std::function<absl::Status()>;
 
 // A polygon soup as the file has it, polygons fan-triangulated.
 struct MeshSoup {
-  std::vector<double> positions;      // #V*3: x0 y0 z0 x1 ...
-  std::vector<int64_t> triangles;     // #F*3, each index in [0, #V)
-  int64_t polygons_triangulated = 0;  // faces with more than 3 corners
+  std::vector<double> positions;       // #V*3: x0 y0 z0 x1 ...
+  std::vector<int64_t> triangles;      // #F*3, each index in [0, #V)
+  std::vector<int64_t> triangle_face;  // #F: the face of the file each triangle comes from
+  int64_t file_faces = 0;              // faces in the file (polygons count once)
+  int64_t polygons_triangulated = 0;   // faces with more than 3 corners
 };
 
 absl::StatusOr<MeshSoup> parseObj(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
 absl::StatusOr<MeshSoup> parsePly(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
 absl::StatusOr<MeshSoup> parseOff(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
 absl::StatusOr<MeshSoup> parseStl(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
+// glTF 2.0, as JSON (`binary` false; buffers as data URIs) or GLB (`binary` true): every triangle
+// primitive of the default scene with its node transforms applied; no external URI is read and no
+// image decoded (worker/geometry/gltf_parser.cpp). Each triangle is a face of the file.
+absl::StatusOr<MeshSoup> parseGltf(std::string_view bytes, bool binary, const MeshLimits& limits,
+                                   const CheckPoint& check = {});
 
 // At most `max_chars` of `text` as printable ASCII, in double quotes, for quoting input in an
 // error message: other bytes become '?', a longer text ends in "...".

@@ -17,10 +17,13 @@
 
 namespace meshattn::tasks {
 
-// A stored mesh: its id (content hash) and its arrays.
+// A stored mesh: its id (content hash) and its arrays. With an upload id (MeshStore::put) the
+// caller asked for results in that upload's vertex order: the task computes in the stored order
+// and the server reorders the rows it streams (server/upload_order.h).
 struct MeshRef {
   std::string id;
   std::shared_ptr<const geometry::SurfaceMesh> mesh;
+  std::string upload_id = {};
 };
 
 // How the operators of a task's meshes are built (one cache key per mesh and these values).

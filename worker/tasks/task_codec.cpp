@@ -42,7 +42,13 @@ struct SpecReader {
       throw std::invalid_argument(absl::StrCat("field \"", field, "\" has the wrong type"));
     }
   }
-  MeshRef mesh(const char* field) const { return MeshRef{get<std::string>(field), nullptr}; }
+  // A mesh by id, with the upload id under "<field>_upload" when the request named one.
+  MeshRef mesh(const char* field) const {
+    MeshRef ref{get<std::string>(field), nullptr};
+    if (j.contains(absl::StrCat(field, "_upload")))
+      ref.upload_id = get<std::string>(absl::StrCat(field, "_upload").c_str());
+    return ref;
+  }
   OperatorRequest operators() const {
     SpecReader o{j.at("operators")};
     OperatorRequest r;
@@ -111,6 +117,16 @@ std::string encodeTaskSpec(const TaskSpec& spec) {
       },
       spec);
   j["task"] = taskKindName(spec);
+  std::visit(
+      [&](const auto& t) {
+        if constexpr (std::is_same_v<std::decay_t<decltype(t)>, CorrespondTask>) {
+          if (!t.source.upload_id.empty()) j["source_upload"] = t.source.upload_id;
+          if (!t.target.upload_id.empty()) j["target_upload"] = t.target.upload_id;
+        } else {
+          if (!t.mesh.upload_id.empty()) j["mesh_upload"] = t.mesh.upload_id;
+        }
+      },
+      spec);
   return j.dump();
 }
 

@@ -27,7 +27,7 @@ void expectSameMesh(const SurfaceMesh& a, const SurfaceMesh& b, double tol) {
 
 TEST(MeshIo, CommittedMeshesLoadWithExpectedCounts) {
   const auto& meshes = testing::testMeshes();
-  ASSERT_EQ(meshes.size(), 5u);
+  ASSERT_EQ(meshes.size(), 6u);
   EXPECT_EQ(meshes[0].mesh.numVertices(), 288);  // torus.obj
   EXPECT_EQ(meshes[0].mesh.numFaces(), 576);
   EXPECT_EQ(meshes[1].mesh.numVertices(), 121);  // disk.off: 20 triangles + 100 quads
@@ -35,6 +35,23 @@ TEST(MeshIo, CommittedMeshesLoadWithExpectedCounts) {
   EXPECT_EQ(meshes[2].mesh.numVertices(), 12);  // two_octahedra.ply
   EXPECT_EQ(meshes[3].mesh.numVertices(), 4);   // tetrahedron.stl, welded from 12 corners
   EXPECT_EQ(meshes[3].mesh.numFaces(), 4);
+  EXPECT_EQ(meshes[4].mesh.numVertices(), 8);  // two_tetrahedra.glb: one mesh, two nodes
+  EXPECT_EQ(meshes[4].mesh.numFaces(), 8);
+}
+
+// Every upload keeps the map of its faces: a polygon's fan shares its face, a face that welding
+// collapses maps to no triangle, and the first triangle of each face is where its fan starts.
+TEST(MeshIo, FaceMapsFollowPolygonsAndCollapsedFaces) {
+  MeshReadOptions o;
+  o.format = MeshFormat::kObj;
+  o.weld = true;
+  absl::StatusOr<LoadedMesh> m =
+      readMeshFromBytes("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 1 0 0\nv 2 0 0\nf 1 2 3 4\nf 2 5 3\nf 2 6 3\n", o);
+  ASSERT_TRUE(m.ok()) << m.status();
+  EXPECT_EQ(m->mesh.numFaces(), 3);  // the quad's two triangles and the last face; face 1 collapsed
+  EXPECT_EQ(m->triangle_face, (std::vector<int64_t>{0, 0, 2}));
+  EXPECT_EQ(m->face_map, (std::vector<int64_t>{0, -1, 2}));
+  EXPECT_EQ(m->vertex_map[4], m->vertex_map[1]);
 }
 
 TEST(MeshIo, PolygonsAreFanTriangulated) {

@@ -43,6 +43,9 @@ absl::StatusOr<MeshSoup> parseAs(MeshFormat format, std::string_view bytes, cons
       return parseOff(bytes, limits, check);
     case MeshFormat::kStl:
       return parseStl(bytes, limits, check);
+    case MeshFormat::kGltf:
+    case MeshFormat::kGlb:
+      return parseGltf(bytes, format == MeshFormat::kGlb, limits, check);
     case MeshFormat::kAuto:
       break;
   }

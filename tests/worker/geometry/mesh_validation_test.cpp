@@ -39,7 +39,9 @@ TEST(MeshValidation, TopologyOfCommittedMeshes) {
   EXPECT_EQ(validateMesh(m[1].mesh).genus, 0);
   EXPECT_EQ(validateMesh(m[2].mesh).connected_components, 2);  // two octahedra
   EXPECT_EQ(validateMesh(m[2].mesh).genus, 0);
-  EXPECT_EQ(validateMesh(m[4].mesh).euler_characteristic, 2);  // icosphere
+  EXPECT_EQ(validateMesh(m[4].mesh).connected_components, 2);  // two tetrahedra (glTF instances)
+  EXPECT_EQ(validateMesh(m[4].mesh).euler_characteristic, 4);
+  EXPECT_EQ(validateMesh(m[5].mesh).euler_characteristic, 2);  // icosphere
 }
 
 TEST(MeshValidation, AreaAndBoundingBoxOfSphere) {

@@ -43,6 +43,21 @@ TEST(TaskCodecTest, EverySpecRoundTripsWithMeshesByIdOnly) {
   EXPECT_TRUE(std::get<CorrespondTask>(c).use_hks);
 }
 
+// A request's upload ids (results in the caller's vertex order) travel with the spec; a spec
+// without them (as older front ends wrote) decodes with none.
+TEST(TaskCodecTest, UploadIdsRoundTrip) {
+  auto mesh = std::make_shared<geometry::SurfaceMesh>();
+  const std::string up(64, 'a'), other(64, 'b');
+  const TaskSpec d = roundTrip(DescribeTask{{"m", mesh, up}, DescriptorKind::kExactHks, "", 4, false, {}});
+  EXPECT_EQ(std::get<DescribeTask>(d).mesh.upload_id, up);
+  const TaskSpec c = roundTrip(CorrespondTask{{"a", mesh, up}, {"b", mesh, other}, "", true, 12, {}});
+  EXPECT_EQ(std::get<CorrespondTask>(c).source.upload_id, up);
+  EXPECT_EQ(std::get<CorrespondTask>(c).target.upload_id, other);
+  const TaskSpec plain = roundTrip(DeformTask{{"m", mesh}, {0.f}, "", {}});
+  EXPECT_TRUE(std::get<DeformTask>(plain).mesh.upload_id.empty());
+  EXPECT_EQ(encodeTaskSpec(plain).find("upload"), std::string::npos);
+}
+
 TEST(TaskCodecTest, MalformedSpecsNameTheProblem) {
   EXPECT_TRUE(absl::IsInvalidArgument(decodeTaskSpec("not json").status()));
   EXPECT_TRUE(absl::IsInvalidArgument(decodeTaskSpec("[]").status()));
