@@ -277,7 +277,7 @@ target_link_libraries(meshattn-server PRIVATE meshattn_server meshattn_runtime)
 meshattn_target_warnings(meshattn-server)
 
 add_executable(meshattn-worker worker/meshattn_worker_main.cpp worker/cluster/worker_process.cpp)
-target_link_libraries(meshattn-worker PRIVATE meshattn_cluster meshattn_runtime meshattn_command_line)
+target_link_libraries(meshattn-worker PRIVATE meshattn_cluster meshattn_server meshattn_runtime meshattn_command_line)
 meshattn_target_warnings(meshattn-worker)
 
 # --- executables -------------------------------------------------------------------------

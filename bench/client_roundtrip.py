@@ -9,8 +9,8 @@
   oip_vs_v1      ModelInfer of the Open Inference Protocol (a stub generated from
                  proto/inference/grpc_predict_v2.proto, vertices and faces sent each call) against
                  meshattn.v1 Describe of the same model on the uploaded mesh (the package), p50 and
-                 p99 of --calls calls each, interleaved; the 288-vertex test torus and the bundled
-                 `hks` model.
+                 p99 of --calls calls each, interleaved; a torus grid of some 300 vertices and the
+                 bundled `hks` model.
 
     /usr/bin/python3 bench/client_roundtrip.py [--bin build/bin] [--vertices 100000] [--repeats 5] [--calls 300]
 

@@ -107,6 +107,7 @@ class UploadReactor : public grpc::ServerReadReactor<v1::UploadMeshRequest> {
     response_->mutable_vertex_map()->Add(put->upload.vertex_map.begin(), put->upload.vertex_map.end());
     response_->mutable_face_map()->Add(put->upload.face_map.begin(), put->upload.face_map.end());
     response_->mutable_triangle_faces()->Add(put->upload.triangle_face.begin(), put->upload.triangle_face.end());
+    if (!put->upload.skin.empty()) *response_->mutable_skin() = toProto(put->upload.skin);
     finish(absl::OkStatus());
   }
 
@@ -330,6 +331,12 @@ grpc::ServerUnaryReactor* GrpcService::GetMesh(Ctx* ctx, const v1::GetMeshReques
         for (int c = 0; c < 3; ++c) response->add_positions((*m)->V(v, c));
       for (Eigen::Index f = 0; f < (*m)->F.rows(); ++f)
         for (int c = 0; c < 3; ++c) response->add_triangles((*m)->F(f, c));
+      if (!request->upload_id().empty()) {
+        absl::StatusOr<std::shared_ptr<const cache::UploadMap>> upload =
+            service().uploadMap(request->mesh_id(), request->upload_id());
+        if (!upload.ok()) return runtime::withField(upload.status(), "upload_id");
+        if (!(*upload)->skin.empty()) *response->mutable_skin() = toProto((*upload)->skin);
+      }
     }
     return absl::OkStatus();
   });
@@ -419,9 +426,10 @@ grpc::ServerUnaryReactor* GrpcService::ListJobs(Ctx* ctx, const v1::ListJobsRequ
   return unary(ctx, "ListJobs", [&]() -> absl::Status {
     absl::StatusOr<std::optional<pool::JobState>> state = fromProto(request->state());
     if (!state.ok()) return state.status();
-    for (const pool::JobPtr& j : service().jobs(request->limit(), *state)) {
-      *response->add_jobs() = toProto(*j, service().queuePosition(*j));
-    }
+    auto page = service().listJobs(request->limit(), *state, request->page_token());
+    if (!page.ok()) return page.status();
+    for (const pool::JobPtr& j : page->first) *response->add_jobs() = toProto(*j, service().queuePosition(*j));
+    response->set_next_page_token(page->second);
     return absl::OkStatus();
   });
 }

@@ -322,10 +322,10 @@ absl::StatusOr<pool::JobPtr> InferenceService::submit(Submission sub) {
 void InferenceService::remember(const pool::JobPtr& job) {
   std::lock_guard<std::mutex> lock(jobs_mutex_);
   jobs_.emplace(job->id(), job);
-  job_order_.push_back(job->id());
+  job_order_.emplace_back(++job_sequence_, job->id());
   // Forget the oldest finished jobs beyond the retention; unfinished ones are always kept.
   while (int64_t(job_order_.size()) > options_.job_retention) {
-    auto it = jobs_.find(job_order_.front());
+    auto it = jobs_.find(job_order_.front().second);
     if (it != jobs_.end() && !pool::isTerminal(it->second->snapshot().state)) break;
     if (it != jobs_.end()) jobs_.erase(it);
     job_order_.pop_front();
@@ -337,7 +337,7 @@ void InferenceService::enforceResultBudget(int64_t incoming_bytes) {
   std::lock_guard<std::mutex> lock(jobs_mutex_);
   int64_t kept = incoming_bytes;
   for (auto it = job_order_.rbegin(); it != job_order_.rend(); ++it) {
-    auto j = jobs_.find(*it);
+    auto j = jobs_.find(it->second);
     if (j == jobs_.end()) continue;
     const pool::JobSnapshot s = j->second->snapshot();
     if (!s.result || s.arrays_released) continue;
@@ -348,12 +348,7 @@ void InferenceService::enforceResultBudget(int64_t incoming_bytes) {
 
 void InferenceService::recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
   enforceResultBudget(result.ok() ? result->arrayBytes() : 0);
-  if (!metrics_) return;
-  metrics_->recordJob(tasks::taskKindName(job.spec()), pool::toString(job.endState(result.status())));
-  if (result.ok()) {
-    for (const auto& [stage, seconds] : result->operator_stages.seconds) metrics_->observeOperatorStage(stage, seconds);
-    if (!result->model.empty()) metrics_->observeModel(result->model, result->model_seconds);
-  }
+  if (metrics_) metrics_->recordOutcome(job, result);
 }
 
 absl::StatusOr<pool::JobPtr> InferenceService::job(const std::string& id) const {
@@ -380,19 +375,29 @@ absl::StatusOr<pool::JobPtr> InferenceService::cancel(const std::string& id) {
   return j;
 }
 
-std::vector<pool::JobPtr> InferenceService::jobs(int limit, std::optional<pool::JobState> state) const {
+absl::StatusOr<std::pair<std::vector<pool::JobPtr>, std::string>> InferenceService::listJobs(
+    int limit, std::optional<pool::JobState> state, const std::string& token) const {
   const int n = limit <= 0 || limit > 1000 ? 1000 : limit;
-  if (shared_jobs_) {
-    absl::StatusOr<std::vector<pool::JobPtr>> all = shared_jobs_->jobs(n, state);
-    return all.ok() ? *std::move(all) : std::vector<pool::JobPtr>{};
+  if (shared_jobs_) return shared_jobs_->jobs(n, state, token);
+  // The token is the submission sequence to continue below, as in the distributed mode.
+  uint64_t below = 0;
+  if (!token.empty() && (!absl::SimpleAtoi(token, &below) || below == 0)) {
+    return runtime::invalidField("page_token", absl::StrCat("page token \"", token.substr(0, 40), "\" is not valid"));
   }
   std::lock_guard<std::mutex> lock(jobs_mutex_);
-  std::vector<pool::JobPtr> out;
-  for (auto it = job_order_.rbegin(); it != job_order_.rend() && int(out.size()) < n; ++it) {
-    auto j = jobs_.find(*it);
+  std::pair<std::vector<pool::JobPtr>, std::string> out;
+  uint64_t last = 0;  // sequence of the last job returned
+  for (auto it = job_order_.rbegin(); it != job_order_.rend(); ++it) {
+    if (below != 0 && it->first >= below) continue;
+    auto j = jobs_.find(it->second);
     if (j == jobs_.end()) continue;
     if (state && j->second->snapshot().state != *state) continue;
-    out.push_back(j->second);
+    if (int(out.first.size()) == n) {
+      out.second = std::to_string(last);  // there are more below it
+      break;
+    }
+    out.first.push_back(j->second);
+    last = it->first;
   }
   return out;
 }

@@ -120,7 +120,11 @@ class InferenceService {
   absl::StatusOr<pool::JobPtr> submit(Submission submission);
   absl::StatusOr<pool::JobPtr> job(const std::string& id) const;
   absl::StatusOr<pool::JobPtr> cancel(const std::string& id);
-  std::vector<pool::JobPtr> jobs(int limit, std::optional<pool::JobState> state) const;
+  // Newest first, `limit` at most (1..1000; 0: 1000), with the token of the next page ("" on the
+  // last); the token is the same kind in both modes. INVALID_ARGUMENT for a bad token.
+  absl::StatusOr<std::pair<std::vector<pool::JobPtr>, std::string>> listJobs(int limit,
+                                                                             std::optional<pool::JobState> state,
+                                                                             const std::string& token = "") const;
   // -1 in the distributed mode (the position is the deployment's, not known here).
   int64_t queuePosition(const pool::Job& job) const { return shared_jobs_ ? -1 : queue_.position(job); }
   bool distributed() const { return shared_jobs_ != nullptr; }
@@ -175,7 +179,8 @@ class InferenceService {
 
   mutable std::mutex jobs_mutex_;
   std::map<std::string, pool::JobPtr> jobs_;
-  std::deque<std::string> job_order_;  // submission order, oldest first
+  std::deque<std::pair<uint64_t, std::string>> job_order_;  // (sequence, id) in submission order, oldest first
+  uint64_t job_sequence_ = 0;
   std::atomic<bool> draining_{false};
   std::atomic<int64_t> abandoned_{0};
   mutable std::mutex parses_mutex_;

@@ -176,7 +176,7 @@ absl::StatusOr<MeshStore::PutResult> MeshStore::put(const geometry::LoadedMesh& 
                                                     const std::string& format, int64_t uploaded_bytes) {
   absl::StatusOr<PutResult> put = putMesh(loaded, name, format, uploaded_bytes);
   if (!put.ok()) return put;
-  put->upload = cache::UploadMap{put->record.id, loaded.vertex_map, loaded.face_map, loaded.triangle_face};
+  put->upload = cache::UploadMap{put->record.id, loaded.vertex_map, loaded.face_map, loaded.triangle_face, loaded.skin};
   absl::StatusOr<std::string> upload_id = putUpload(put->upload);
   if (!upload_id.ok()) return upload_id.status();
   put->upload_id = *std::move(upload_id);

@@ -59,6 +59,7 @@ absl::StatusOr<UploadSpec> fromProto(const v1::UploadMetadata& m) {
   s.total_bytes = m.total_bytes();
   s.raw_vertex_count = m.raw_vertex_count();
   s.raw_face_count = m.raw_face_count();
+  s.keep_skin = m.keep_skin();
   return s;
 }
 
@@ -222,6 +223,14 @@ v1::ValidationReport toProto(const geometry::ValidationReport& r, const std::str
   p.set_operators_ok(operator_problem.empty());
   p.set_operator_problem(operator_problem);
   p.set_summary(r.summary());
+  return p;
+}
+
+v1::Skin toProto(const geometry::VertexSkin& skin) {
+  v1::Skin p;
+  for (const std::string& name : skin.joint_names) p.add_joint_names(name);
+  p.mutable_joints()->Add(skin.joints.begin(), skin.joints.end());
+  p.mutable_weights()->Add(skin.weights.begin(), skin.weights.end());
   return p;
 }
 

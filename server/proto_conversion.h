@@ -31,6 +31,7 @@ absl::StatusOr<Submission> fromProto(const v1::SubmitJobRequest& r);
 absl::StatusOr<std::optional<pool::JobState>> fromProto(v1::JobState state);
 
 v1::MeshInfo toProto(const MeshRecord& record);
+v1::Skin toProto(const geometry::VertexSkin& skin);
 v1::ValidationReport toProto(const geometry::ValidationReport& report, const std::string& operator_problem);
 v1::JobState toProto(pool::JobState state);
 v1::Job toProto(const pool::Job& job, int64_t queue_position);

@@ -68,6 +68,13 @@ void ServiceMetrics::recordJob(const std::string& kind, const std::string& state
   jobs_.Add({{"kind", kind}, {"state", state}}).Increment();
 }
 
+void ServiceMetrics::recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
+  recordJob(tasks::taskKindName(job.spec()), pool::toString(job.endState(result.status())));
+  if (!result.ok()) return;
+  for (const auto& [stage, seconds] : result->operator_stages.seconds) observeOperatorStage(stage, seconds);
+  if (!result->model.empty()) observeModel(result->model, result->model_seconds);
+}
+
 void ServiceMetrics::observeOperatorStage(const std::string& stage, double seconds) {
   operator_seconds_.Add({{"stage", stage}}, latencyBuckets()).Observe(seconds);
 }

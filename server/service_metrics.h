@@ -26,7 +26,9 @@
 
 #include <string>
 
+#include "absl/status/statusor.h"
 #include "worker/cache/operator_cache.h"
+#include "worker/pool/job.h"
 
 namespace meshattn::server {
 
@@ -40,6 +42,8 @@ class ServiceMetrics {
   void observeQueueWait(double seconds) { queue_wait_.Observe(seconds); }
   void setRunningJobs(int64_t running) { running_jobs_.Set(double(running)); }
   void recordJob(const std::string& kind, const std::string& state);
+  // A finished job: its kind and end state, and a result's operator stages and model time.
+  void recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result);
   void observeOperatorStage(const std::string& stage, double seconds);
   void observeModel(const std::string& model, double seconds);
   void addUploadedBytes(int64_t bytes) { uploaded_bytes_.Increment(double(bytes)); }

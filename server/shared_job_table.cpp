@@ -167,11 +167,13 @@ absl::StatusOr<pool::JobPtr> SharedJobTable::cancel(const std::string& id) {
   return j;
 }
 
-absl::StatusOr<std::vector<pool::JobPtr>> SharedJobTable::jobs(int limit, std::optional<pool::JobState> state) {
-  absl::StatusOr<std::pair<std::vector<cluster::SharedJobRecord>, std::string>> page = queue_.list(limit, "", state);
+absl::StatusOr<std::pair<std::vector<pool::JobPtr>, std::string>> SharedJobTable::jobs(
+    int limit, std::optional<pool::JobState> state, const std::string& token) {
+  absl::StatusOr<std::pair<std::vector<cluster::SharedJobRecord>, std::string>> page = queue_.list(limit, token, state);
   if (!page.ok()) return page.status();
-  std::vector<pool::JobPtr> out;
-  for (const cluster::SharedJobRecord& r : page->first) out.push_back(mirror(r, std::nullopt));
+  std::pair<std::vector<pool::JobPtr>, std::string> out;
+  for (const cluster::SharedJobRecord& r : page->first) out.first.push_back(mirror(r, std::nullopt));
+  out.second = page->second;
   return out;
 }
 

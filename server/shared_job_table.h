@@ -52,7 +52,9 @@ class SharedJobTable {
   absl::StatusOr<pool::JobPtr> job(const std::string& id);
   absl::StatusOr<pool::JobPtr> cancel(const std::string& id);
   // Newest first.
-  absl::StatusOr<std::vector<pool::JobPtr>> jobs(int limit, std::optional<pool::JobState> state);
+  // Newest first, with the token of the next page (SharedJobQueue::list).
+  absl::StatusOr<std::pair<std::vector<pool::JobPtr>, std::string>> jobs(int limit, std::optional<pool::JobState> state,
+                                                                         const std::string& token);
 
   // Metrics: `finished` once per mirror when it ends; `backlog` about once a second with the
   // deployment's queued jobs (the gauge an autoscaler reads).

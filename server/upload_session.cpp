@@ -108,6 +108,7 @@ absl::StatusOr<geometry::LoadedMesh> UploadSession::finish(const geometry::Check
   geometry::MeshReadOptions o;
   o.weld = spec_.weld;
   o.weld_tolerance = spec_.weld_tolerance;
+  o.keep_skin = spec_.keep_skin;
   o.limits = limits_.mesh;
   o.limits.max_bytes = limits_.max_upload_bytes;
   o.check_point = check_point;

@@ -28,6 +28,7 @@ struct UploadSpec {
   int64_t total_bytes = 0;  // 0: unknown
   int64_t raw_vertex_count = 0;
   int64_t raw_face_count = 0;
+  bool keep_skin = false;  // glTF: keep the skins' joints and weights
 };
 
 struct UploadLimits {

@@ -119,6 +119,10 @@ class Mesh {
     this.faceMap = Float64Array.from(response.face_map);
     this.triangleFaces = Float64Array.from(response.triangle_faces);
     this.order = order;
+    // glTF uploads with keepSkin: { jointNames, joints: Int32Array (V x 4), weights: Float32Array (V x 4) }.
+    this.skin = response.skin && response.skin.joint_names.length
+      ? { jointNames: response.skin.joint_names, joints: Int32Array.from(response.skin.joints), weights: Float32Array.from(response.skin.weights) }
+      : null;
   }
   get numVertices() { return this.info.num_vertices; }
   get numFaces() { return this.info.num_faces; }
@@ -220,14 +224,16 @@ class Client {
   }
 
   // A path, or { vertices, faces } (flat or nested arrays, typed arrays; anything with .vertices
-  // and .faces). Options: name, weld, weldTolerance, format ('obj', 'glb', ...), timeout.
-  async upload(mesh, { name, weld = false, weldTolerance = 0, format, timeout } = {}) {
+  // and .faces). Options: name, weld, weldTolerance, format ('obj', 'glb', ...), keepSkin (glTF:
+  // keep the skins' joints and weights, Mesh.skin), timeout.
+  async upload(mesh, { name, weld = false, weldTolerance = 0, format, keepSkin = false, timeout } = {}) {
     let meta, bytes, order;
     if (typeof mesh === 'string') {
       const ext = format ? '.' + format.toLowerCase().replace(/^\./, '') : path.extname(mesh).toLowerCase();
       if (!FORMATS[ext]) throw new TypeError(`cannot tell the format of ${mesh} (obj, ply, off, stl, gltf, glb)`);
       bytes = fs.readFileSync(mesh);
-      meta = { format: FORMATS[ext], name: name === undefined ? path.basename(mesh) : name, weld, weld_tolerance: weldTolerance, total_bytes: bytes.length };
+      meta = { format: FORMATS[ext], name: name === undefined ? path.basename(mesh) : name, weld, weld_tolerance: weldTolerance,
+               total_bytes: bytes.length, keep_skin: keepSkin };
       order = 'stored';
     } else {
       const v = Float64Array.from(mesh.vertices.flat ? mesh.vertices.flat(2) : mesh.vertices);

@@ -1,7 +1,8 @@
 # Workers: meshattn-worker runs the deployment's jobs from the shared queue, only those of the
 # models in its image (name@version), so a rolling update never mixes versions. SIGTERM: running
 # jobs finish for --grace_seconds, the rest go back to the queue; a killed pod's leases expire and
-# another process requeues them. Scaled on the backlog (autoscaling.yaml).
+# another process requeues them. Scaled on the backlog (autoscaling.yaml). Port 9464 serves
+# /metrics (the jobs it ran, its operator cache) and the probes: /readyz turns 503 when it drains.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -15,6 +16,9 @@ spec:
     metadata:
       labels:
         app.kubernetes.io/component: worker
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9464"
     spec:
       terminationGracePeriodSeconds: 40
       automountServiceAccountToken: false
@@ -33,7 +37,18 @@ spec:
                  "--models", "/opt/meshattn/models", "--workers", "1", "--threads", "2",
                  "--lease_seconds", "10", "--max_attempts", "3", "--grace_seconds", "25",
                  "--memory_budget_bytes", "4294967296", "--cache_memory_bytes", "1073741824",
-                 "--cache_disk_bytes", "53687091200"]
+                 "--cache_disk_bytes", "53687091200", "--metrics_listen", "0.0.0.0:9464"]
+          ports:
+            - name: metrics
+              containerPort: 9464
+          readinessProbe:
+            httpGet: {path: /readyz, port: metrics}
+            periodSeconds: 5
+          livenessProbe:
+            httpGet: {path: /healthz, port: metrics}
+            initialDelaySeconds: 30
+            periodSeconds: 10
+            failureThreshold: 6
           env:
             - name: MESHATTN_DATABASE
               valueFrom:
@@ -67,7 +82,7 @@ spec:
     matchLabels:
       app.kubernetes.io/component: worker
 ---
-# Workers accept no connections; out only to DNS and PostgreSQL.
+# Workers accept only scrapes and probes of their metrics port; out only to DNS and PostgreSQL.
 apiVersion: networking.k8s.io/v1
 kind: NetworkPolicy
 metadata:
@@ -77,7 +92,9 @@ spec:
     matchLabels:
       app.kubernetes.io/component: worker
   policyTypes: [Ingress, Egress]
-  ingress: []
+  ingress:
+    - ports:
+        - {port: metrics, protocol: TCP}
   egress:
     - ports:
         - {port: 53, protocol: UDP}

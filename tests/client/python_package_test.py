@@ -32,8 +32,9 @@ def torus(n_major=24, n_minor=12, R=1.0, r=0.35):
     return verts, np.asarray(faces, dtype=np.int64)
 
 
-def glb(vertices32, faces, translation=None, binary=True):
-    """A one-node glTF 2.0 asset of the arrays (positions float32, indices uint32)."""
+def glb(vertices32, faces, translation=None, binary=True, weights=None):
+    """A one-node glTF 2.0 asset of the arrays (positions float32, indices uint32); with
+    `weights` ((V, 2) floats) a skin of two joints, "base" and "tip"."""
     pos, idx = vertices32.astype("<f4").tobytes(), faces.astype("<u4").tobytes()
     blob = pos + idx
     node = {"mesh": 0}
@@ -54,6 +55,23 @@ def glb(vertices32, faces, translation=None, binary=True):
                         {"buffer": 0, "byteOffset": len(pos), "byteLength": len(idx)}],
         "buffers": [{"byteLength": len(blob)}],
     }
+    if weights is not None:
+        n = len(vertices32)
+        joints = np.tile(np.array([0, 1, 0, 0], dtype=np.uint8), (n, 1)).tobytes()
+        w4 = np.zeros((n, 4), dtype="<f4")
+        w4[:, :2] = weights
+        views = doc["bufferViews"]
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(joints)})
+        blob += joints
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": w4.nbytes})
+        blob += w4.tobytes()
+        doc["buffers"][0]["byteLength"] = len(blob)
+        doc["accessors"] += [{"bufferView": 2, "componentType": 5121, "count": n, "type": "VEC4"},
+                             {"bufferView": 3, "componentType": 5126, "count": n, "type": "VEC4"}]
+        doc["meshes"][0]["primitives"][0]["attributes"].update({"JOINTS_0": 2, "WEIGHTS_0": 3})
+        doc["nodes"] = [{"mesh": 0, "skin": 0}, {"name": "base", "children": [2]}, {"name": "tip"}]
+        doc["scenes"][0]["nodes"] = [0, 1]
+        doc["skins"] = [{"joints": [1, 2]}]
     if not binary:
         import base64
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
@@ -155,6 +173,25 @@ class PackageTest(unittest.TestCase):
             with open(path, "wb") as out:
                 out.write(glb(v32, f, translation=t, binary=binary))
             self.assertEqual(self.c.upload(path).id, moved.id, ext + " with a node translation")
+
+    def test_a_glb_keeps_its_skin_when_asked(self):
+        v, f = torus(12, 8)
+        share = (v[:, 0] + 1.5) / 3.0  # the tip's weight grows along x
+        path = os.path.join(self.work, "skinned.glb")
+        with open(path, "wb") as out:
+            out.write(glb(v.astype(np.float32), f, weights=np.stack([1 - share, share], -1)))
+        self.assertIsNone(self.c.upload(path).skin)
+        mesh = self.c.upload(path, keep_skin=True)
+        self.assertEqual(mesh.skin["joint_names"], ["base", "tip"])
+        self.assertEqual(mesh.skin["joints"].shape, (len(v), 4))
+        np.testing.assert_allclose(mesh.skin["weights"].sum(1), 1, atol=1e-6)
+        np.testing.assert_allclose(mesh.skin["weights"][:, 1], share, atol=1e-6)
+        # Kept with the mesh: GetMesh with the upload id returns it.
+        pb = self.meshattn.client.pb
+        info = self.c._unary(self.c._stub.GetMesh, pb.GetMeshRequest(mesh_id=mesh.id, include_arrays=True,
+                                                                     upload_id=mesh.upload_id), mesh.id)
+        self.assertEqual(list(info.skin.joint_names), ["base", "tip"])
+        np.testing.assert_allclose(np.asarray(info.skin.weights).reshape(-1, 4), mesh.skin["weights"])
 
     def test_gltf_external_uri_is_refused(self):
         v, f = torus(6, 4)

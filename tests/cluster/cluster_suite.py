@@ -31,6 +31,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from local_cluster import LocalCluster  # noqa: E402
@@ -195,7 +196,23 @@ class Suite:
         check(got.state == pb.JOB_STATE_SUCCEEDED and got.kind == "describe", "GetJob on another front end")
         ids = [j.job_id for j in fe2.ListJobs(pb.ListJobsRequest(limit=50), timeout=10).jobs]
         check(job.job_id in ids, "ListJobs on another front end")
+        # Page tokens from one front end continue on another.
+        first = fe1.ListJobs(pb.ListJobsRequest(limit=1), timeout=10)
+        rest = fe2.ListJobs(pb.ListJobsRequest(limit=50, page_token=first.next_page_token), timeout=10)
+        check(first.next_page_token and [j.job_id for j in first.jobs] + [j.job_id for j in rest.jobs] == ids,
+              "a ListJobs page token from one front end continues on another")
         COUNTS["jobs_succeeded"] += 1
+        # The workers' metrics count what they ran; their probes answer.
+        ran = 0
+        for name, w in c.workers.items():
+            base = f"http://127.0.0.1:{w.metrics_port}"
+            check(urllib.request.urlopen(base + "/readyz", timeout=5).status == 200, f"worker {name} is ready")
+            text = urllib.request.urlopen(base + "/metrics", timeout=5).read().decode()
+            for line in text.splitlines():
+                if line.startswith('meshattn_jobs_total{') and 'kind="describe"' in line and 'state="succeeded"' in line:
+                    ran += int(float(line.split()[-1]))
+            check("meshattn_operator_cache_hits_total" in text, f"worker {name} exports its operator cache")
+        check(ran >= 3, f"the workers' metrics count the describe jobs they ran ({ran})")
         disk = self.upload(fe2, "disk", data=off_to_obj(open(os.path.join(self.args.data, "disk.off")).read()).encode())
         self.reference[disk] = self.describe(fe2, disk)[0]
         fe2.DeleteMesh(pb.DeleteMeshRequest(mesh_id=disk), timeout=10, metadata=(("x-mesh-id", disk),))

@@ -148,7 +148,10 @@ class LocalCluster:
                 "--models", self.models, "--threads", "1", "--lease_seconds", str(self.lease_seconds),
                 "--max_attempts", str(self.max_attempts), "--queue_capacity", str(self.queue_capacity),
                 "--grace_seconds", "5", "--runner_id", name]
+        metrics_port = free_port()
+        args += ["--metrics_listen", f"127.0.0.1:{metrics_port}"]
         self.workers[name] = Process(name, args + list(extra), log).wait_serving(f"worker {name}")
+        self.workers[name].metrics_port = metrics_port
         return self.workers[name]
 
     def start_haproxy(self):

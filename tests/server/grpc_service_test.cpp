@@ -602,7 +602,7 @@ TEST_F(GrpcService, APassedDeadlineEndsTheCallAndFreesTheWorker) {
   // cancelled (the call ended) or expired (its own deadline; whichever the worker sees first)
   // during a stage, not succeeded. Its state says so on a loaded machine too, where a bound on the
   // next request's wall time would not.
-  const std::vector<pool::JobPtr> newest = server_->server->service()->jobs(1, std::nullopt);
+  const std::vector<pool::JobPtr> newest = server_->server->service()->listJobs(1, std::nullopt)->first;
   ASSERT_EQ(newest.size(), 1u);
   const auto* task = std::get_if<tasks::ComputeOperatorsTask>(&newest[0]->spec());
   ASSERT_NE(task, nullptr);

@@ -1,4 +1,5 @@
-// InferenceService without gRPC: draining when a job is stuck past every check point.
+// InferenceService without gRPC: draining when a job is stuck past every check point; ListJobs
+// pages.
 #include "server/inference_service.h"
 
 #include <gtest/gtest.h>
@@ -109,6 +110,51 @@ TEST(InferenceServiceDrain, AbandonsAJobStuckPastItsCheckPointsAndKeepsTheMeshes
       MeshStore::open(MeshStoreOptions{(std::filesystem::path(options.data_directory) / "meshes").string()});
   ASSERT_TRUE(reopened.ok()) << reopened.status();
   EXPECT_TRUE((*reopened)->record(id).ok());
+}
+
+// ListJobs pages newest first with tokens that survive new submissions, and filter by state
+// within a page; a bad token names the field.
+TEST(InferenceServiceJobs, ListJobsPagesWithStableTokens) {
+  InferenceServiceOptions options;
+  options.data_directory = testing::scratchDirectory("list_jobs");
+  options.workers = 1;
+  absl::StatusOr<std::unique_ptr<InferenceService>> created = InferenceService::create(
+      options, std::make_unique<tasks::ModelRegistry>(std::vector<std::shared_ptr<const tasks::ServedModel>>{}));
+  ASSERT_TRUE(created.ok()) << created.status();
+  std::unique_ptr<InferenceService> service = *std::move(created);
+  geometry::LoadedMesh loaded;
+  loaded.mesh = geometry::icosphere(1);
+  const std::string id = service->meshStore().put(loaded, "ico", "obj", 0)->record.id;
+  std::vector<std::string> submitted;
+  for (int k = 0; k < 7; ++k) submitted.push_back((*service->submit(computeOperators(id)))->id());
+  ASSERT_TRUE(waitFor(
+      [&] {
+        const auto all = service->listJobs(0, std::nullopt);
+        for (const pool::JobPtr& j : all->first)
+          if (!pool::isTerminal(j->snapshot().state)) return false;
+        return true;
+      },
+      std::chrono::seconds(60)));
+
+  std::vector<std::string> seen;
+  std::string token;
+  int pages = 0;
+  do {
+    auto page = service->listJobs(3, std::nullopt, token);
+    ASSERT_TRUE(page.ok()) << page.status();
+    for (const pool::JobPtr& j : page->first) seen.push_back(j->id());
+    token = page->second;
+    ++pages;
+    // A submission between pages does not move the next page.
+    if (pages == 1) (void)service->submit(computeOperators(id));
+  } while (!token.empty());
+  EXPECT_EQ(pages, 3);
+  EXPECT_EQ(seen, std::vector<std::string>(submitted.rbegin(), submitted.rend()));
+  auto none = service->listJobs(3, pool::JobState::kFailed);
+  ASSERT_TRUE(none.ok());
+  EXPECT_TRUE(none->first.empty());
+  EXPECT_TRUE(none->second.empty());
+  EXPECT_EQ(service->listJobs(3, std::nullopt, "x").status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace

@@ -106,8 +106,9 @@ TEST_F(SharedJobTableTest, OldJobsArePrunedWithTheBlobsNoJobNames) {
     ASSERT_TRUE(r.ok());
     keys.push_back(r->result_blob);
   }
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-  while (queue_->get("j1").ok() && std::chrono::steady_clock::now() < until) {
+  // A prune deletes the rows, then the blobs they named: wait for both.
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while ((queue_->get("j1").ok() || blobs_->get(keys[1]).ok()) && std::chrono::steady_clock::now() < until) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   EXPECT_TRUE(absl::IsNotFound(queue_->get("j0").status()));

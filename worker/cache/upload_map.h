@@ -4,8 +4,10 @@
 // the mesh under an upload id (the hex SHA-256 of their encoding) and deleted with it. Stored as
 // checksummed (checksummed_file.h) bytes
 //   "MAUPLD01" | mesh id (64 hex) | #uploaded V u64 | #uploaded faces u64 | #stored F u64 |
-//   vertex_map (#uploaded V int64) | face_map (#uploaded faces int64) | triangle_face (#stored F int64)
-// The same bytes name the same maps on every machine.
+//   vertex_map (#uploaded V int64) | face_map (#uploaded faces int64) | triangle_face (#stored F int64) |
+//   #joint names u64 | each name: length u64, bytes | joints (#uploaded V*4 int32) | weights (#uploaded V*4 float32)
+// (the skin part is empty unless a glTF upload asked to keep its skin). The same bytes name the
+// same maps on every machine.
 #pragma once
 
 #include <cstdint>
@@ -14,6 +16,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "worker/geometry/mesh_parsers.h"
 
 namespace meshattn::cache {
 
@@ -22,6 +25,7 @@ struct UploadMap {
   std::vector<int64_t> vertex_map;     // uploaded vertex -> stored row, -1 when dropped (welded ones share)
   std::vector<int64_t> face_map;       // uploaded face -> its first stored triangle, -1 when dropped
   std::vector<int64_t> triangle_face;  // stored triangle -> the uploaded face it comes from
+  geometry::VertexSkin skin = {};      // per uploaded vertex (glTF uploads that kept it)
 
   // For each stored vertex, the first uploaded vertex that became it (#stored V = `stored_vertices`).
   std::vector<int64_t> firstUploadedVertex(int64_t stored_vertices) const;

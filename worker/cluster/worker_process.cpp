@@ -4,12 +4,15 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <iostream>
 #include <thread>
 
 #include "nlohmann/json.hpp"
+#include "server/metrics_endpoint.h"
+#include "server/service_metrics.h"
 #include "tools/command_line.h"
 #include "worker/cache/operator_cache.h"
 #include "worker/cluster/advisory_lock.h"
@@ -44,6 +47,7 @@ tools::CommandLine commandLine(WorkerProcessConfig& c) {
       .option("memory_budget_bytes", &c.memory_budget_bytes, "memory of all running tasks (0: 3/4 of the limit)")
       .option("max_eigenpairs", &c.max_eigenpairs, "most eigenpairs a job may ask for")
       .option("runner_id", &c.runner_id, "this runner's id in the queue (empty: host:pid:random)")
+      .option("metrics_listen", &c.metrics_listen, "HOST:PORT of /metrics, /healthz, /readyz (empty: none)")
       .option("test_hold_seconds", &c.test_hold_seconds, "tests only: each job first waits this long at check points")
       .option("test_crash_mesh", &c.test_crash_mesh, "tests only: a job on this mesh id kills the process");
   return cl;
@@ -128,6 +132,23 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
         return std::make_shared<const geometry::SurfaceMesh>(*std::move(m));
       },
       ro);
+  // Metrics and probes: what this process ran, its operator cache; ready until it drains.
+  auto registry = std::make_shared<prometheus::Registry>();
+  server::ServiceMetrics metrics(*registry);
+  auto cache_collector = std::make_shared<server::OperatorCacheCollector>(operators);
+  std::atomic<bool> draining{false};
+  std::unique_ptr<server::MetricsEndpoint> endpoint;
+  if (!c.metrics_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<server::MetricsEndpoint>> e = server::MetricsEndpoint::start(c.metrics_listen);
+    if (!e.ok()) {
+      log("start_failed", std::string(e.status().message()));
+      return 1;
+    }
+    endpoint = *std::move(e);
+    endpoint->add(registry);
+    endpoint->add(cache_collector);
+    endpoint->setReadiness([&draining] { return !draining.load(); });
+  }
   pool::WorkerPoolOptions po;
   po.workers = c.workers;
   po.thread_budget = threads;
@@ -136,11 +157,14 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
   pool::WorkerPool workers(source, hooks, po);
   workers.on_result = [&](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
     source.complete(job, result);
+    metrics.recordOutcome(job, result);
+    metrics.setRunningJobs(workers.running());
   };
   log("serving", source.runnerId() + ", " + std::to_string(ro.models.size()) + " models, " + std::to_string(c.workers) +
-                     " workers");
+                     " workers" + (endpoint ? ", metrics port " + std::to_string(endpoint->port()) : ""));
   int signal = 0;
   sigwait(&signals, &signal);
+  draining = true;
   log("draining", signal == SIGTERM ? "SIGTERM" : "SIGINT");
   source.close();
   const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(c.grace_seconds);

@@ -8,6 +8,7 @@
 // and new workers never run each other's versions. SIGTERM or SIGINT: claims stop, running jobs
 // finish for --grace_seconds, the rest are handed back to the queue (no attempt counted), and the
 // process exits 0. A SIGKILL leaves its leases to expire; another process's reaper requeues them.
+// With --metrics_listen it serves /metrics, /healthz and /readyz (not ready once it drains).
 #pragma once
 
 #include <cstdint>
@@ -29,7 +30,11 @@ struct WorkerProcessConfig {
   int64_t cache_disk_bytes = int64_t{10} << 30;   // operators on the shared volume (0: no limit)
   int64_t memory_budget_bytes = 0;                // all running tasks together (0: 3/4 of the limit)
   int max_eigenpairs = 512;
-  std::string runner_id;         // empty: host:pid:random
+  std::string runner_id;  // empty: host:pid:random
+  // HTTP for Prometheus and the probes (server/metrics_endpoint.h): /metrics (the jobs this
+  // process ran, its operator cache), /healthz, /readyz (200 from start until draining). Empty:
+  // none.
+  std::string metrics_listen;
   double test_hold_seconds = 0;  // tests only (worker_process.cpp, TestHooks)
   std::string test_crash_mesh;   // tests only
 };

@@ -6,11 +6,13 @@
 // with its node's world transform applied (a mirroring transform reverses the winding, as glTF
 // asks); points and lines are skipped. A mesh instanced by several nodes appears once per node.
 // No file is ever read: the filesystem callbacks refuse every external URI (a buffer that names
-// one is an error, an image that names one is ignored) and images are never decoded.
+// one is an error, an image that names one is ignored) and images are never decoded. On request
+// the skins' JOINTS_0 / WEIGHTS_0 come along (bind pose positions; skinning is not applied).
 #include <tiny_gltf.h>
 
 #include <Eigen/Dense>
 #include <cstring>
+#include <map>
 
 #include "absl/strings/str_cat.h"
 #include "worker/geometry/mesh_parsers.h"
@@ -114,8 +116,8 @@ class AccessorReader {
 
 class SoupWriter {
  public:
-  SoupWriter(const tinygltf::Model& model, const MeshLimits& limits, const CheckPoint& check)
-      : model_(model), limits_(limits), check_(check) {}
+  SoupWriter(const tinygltf::Model& model, const MeshLimits& limits, const CheckPoint& check, bool keep_skin)
+      : model_(model), limits_(limits), check_(check), keep_skin_(keep_skin) {}
 
   // The node and its descendants, depth first with an explicit stack (a deep hierarchy cannot
   // exhaust the call stack). glTF's nodes form disjoint trees: a node reached twice (a cycle, or
@@ -141,7 +143,7 @@ class SoupWriter {
         const tinygltf::Mesh& mesh = model_.meshes[node.mesh];
         for (size_t p = 0; p < mesh.primitives.size(); ++p) {
           const std::string what = absl::StrCat("mesh ", node.mesh, " primitive ", p);
-          if (absl::Status s = addPrimitive(mesh.primitives[p], world, what); !s.ok()) return s;
+          if (absl::Status s = addPrimitive(mesh.primitives[p], world, node.skin, what); !s.ok()) return s;
         }
       }
       for (auto c = node.children.rbegin(); c != node.children.rend(); ++c) stack.emplace_back(*c, world);
@@ -153,11 +155,13 @@ class SoupWriter {
     if (soup_.positions.empty()) return invalid("has no vertices in triangle primitives");
     if (soup_.triangles.empty()) return invalid("has no triangles");
     soup_.file_faces = static_cast<int64_t>(soup_.triangle_face.size());
+    if (soup_.skin.joint_names.empty()) soup_.skin = {};  // nothing was skinned
     return std::move(soup_);
   }
 
  private:
-  absl::Status addPrimitive(const tinygltf::Primitive& prim, const Eigen::Matrix4d& world, const std::string& what) {
+  absl::Status addPrimitive(const tinygltf::Primitive& prim, const Eigen::Matrix4d& world, int skin,
+                            const std::string& what) {
     if (prim.mode != TINYGLTF_MODE_TRIANGLES && prim.mode != TINYGLTF_MODE_TRIANGLE_STRIP &&
         prim.mode != TINYGLTF_MODE_TRIANGLE_FAN && prim.mode != -1) {
       return absl::OkStatus();  // points and lines have no surface
@@ -186,6 +190,9 @@ class SoupWriter {
       if ((i & 0xffff) == 0xffff && check_) {
         if (absl::Status s = check_(); !s.ok()) return s;
       }
+    }
+    if (keep_skin_) {
+      if (absl::Status s = addSkin(prim, skin, nv, what); !s.ok()) return s;
     }
 
     // Corner indices: the index accessor, or 0..nv-1.
@@ -252,6 +259,82 @@ class SoupWriter {
     return s;
   }
 
+  // The primitive's JOINTS_0 / WEIGHTS_0 (when its node has a skin) for its `nv` vertices, or
+  // empty slots; joints become indices into the list of every skin's joint nodes.
+  absl::Status addSkin(const tinygltf::Primitive& prim, int skin, int64_t nv, const std::string& what) {
+    VertexSkin& out = soup_.skin;
+    const size_t first = out.joints.size();
+    out.joints.resize(first + 4 * size_t(nv), -1);
+    out.weights.resize(first + 4 * size_t(nv), 0.0f);
+    auto j = prim.attributes.find("JOINTS_0");
+    auto w = prim.attributes.find("WEIGHTS_0");
+    if (skin < 0 || j == prim.attributes.end() || w == prim.attributes.end()) return absl::OkStatus();
+    if (skin >= static_cast<int>(model_.skins.size())) {
+      return invalid(absl::StrCat(what, " names skin ", skin, ", which does not exist"));
+    }
+    const std::vector<int>& skin_joints = model_.skins[skin].joints;
+    AccessorReader joints(model_), weights(model_);
+    if (absl::Status s = joints.check(j->second, 4, what + " JOINTS_0"); !s.ok()) return s;
+    if (absl::Status s = weights.check(w->second, 4, what + " WEIGHTS_0"); !s.ok()) return s;
+    const tinygltf::Accessor& ja = model_.accessors[j->second];
+    const tinygltf::Accessor& wa = model_.accessors[w->second];
+    if (int64_t(ja.count) != nv || int64_t(wa.count) != nv) {
+      return invalid(absl::StrCat(what, " has ", nv, " vertices but ", ja.count, " joints and ", wa.count, " weights"));
+    }
+    for (int64_t i = 0; i < nv; ++i) {
+      float sum = 0;
+      float ws[4];
+      for (int k = 0; k < 4; ++k) {
+        absl::StatusOr<double> jk = component(joints.element(uint64_t(i)), ja.componentType, k, false);
+        absl::StatusOr<double> wk = component(weights.element(uint64_t(i)), wa.componentType, k, true);
+        if (!jk.ok() || !wk.ok()) return invalid(absl::StrCat(what, " has joints or weights of an unsupported type"));
+        const int64_t joint = int64_t(*jk);
+        ws[k] = std::isfinite(*wk) && *wk > 0 ? float(*wk) : 0.0f;
+        if (ws[k] == 0) continue;
+        if (joint < 0 || joint >= int64_t(skin_joints.size()) || skin_joints[joint] < 0 ||
+            skin_joints[joint] >= static_cast<int>(model_.nodes.size())) {
+          return invalid(
+              absl::StrCat(what, " vertex ", i, " names joint ", joint, " of a skin of ", skin_joints.size()));
+        }
+        out.joints[first + 4 * i + k] = jointIndex(skin_joints[joint]);
+        sum += ws[k];
+      }
+      for (int k = 0; k < 4; ++k) out.weights[first + 4 * i + k] = sum > 0 ? ws[k] / sum : 0.0f;
+    }
+    return absl::OkStatus();
+  }
+
+  // Component k of an element: unsigned integers (normalised to [0, 1] for weights) or floats.
+  static absl::StatusOr<double> component(const unsigned char* e, int type, int k, bool normalized) {
+    switch (type) {
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE:
+        return normalized ? e[k] / 255.0 : double(e[k]);
+      case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
+        uint16_t v;
+        std::memcpy(&v, e + 2 * k, 2);
+        return normalized ? v / 65535.0 : double(v);
+      }
+      case TINYGLTF_COMPONENT_TYPE_FLOAT: {
+        if (!normalized) break;
+        float v;
+        std::memcpy(&v, e + 4 * k, 4);
+        return double(v);
+      }
+      default:
+        break;
+    }
+    return absl::InvalidArgumentError("unsupported component type");
+  }
+
+  int32_t jointIndex(int node) {
+    auto [it, inserted] = joint_index_.emplace(node, int32_t(soup_.skin.joint_names.size()));
+    if (inserted) {
+      const std::string& name = model_.nodes[node].name;
+      soup_.skin.joint_names.push_back(name.empty() ? absl::StrCat("node ", node) : name.substr(0, 128));
+    }
+    return it->second;
+  }
+
   absl::Status exceeded() const {
     return invalid(
         absl::StrCat("exceeds the limits of ", limits_.max_vertices, " vertices or ", limits_.max_faces, " faces"));
@@ -262,12 +345,14 @@ class SoupWriter {
   const CheckPoint& check_;
   MeshSoup soup_;
   std::vector<char> visited_;  // nodes already walked
+  bool keep_skin_ = false;
+  std::map<int, int32_t> joint_index_;  // joint node -> index in soup_.skin.joint_names
 };
 
 }  // namespace
 
 absl::StatusOr<MeshSoup> parseGltf(std::string_view bytes, bool binary, const MeshLimits& limits,
-                                   const CheckPoint& check) {
+                                   const CheckPoint& check, bool keep_skin) {
   if (bytes.size() > std::numeric_limits<unsigned int>::max()) return invalid("is larger than glTF allows");
   tinygltf::TinyGLTF loader;
   loader.SetFsCallbacks(tinygltf::FsCallbacks{refuseFileExists, keepPath, refuseRead, refuseWrite, nullptr});
@@ -285,7 +370,7 @@ absl::StatusOr<MeshSoup> parseGltf(std::string_view bytes, bool binary, const Me
   if (check) {
     if (absl::Status s = check(); !s.ok()) return s;
   }
-  SoupWriter writer(model, limits, check);
+  SoupWriter writer(model, limits, check, keep_skin);
   const int scene = model.defaultScene >= 0 ? model.defaultScene : 0;
   if (scene < static_cast<int>(model.scenes.size())) {
     for (int node : model.scenes[scene].nodes) {

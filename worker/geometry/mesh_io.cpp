@@ -95,7 +95,8 @@ absl::StatusOr<MeshSoup> parse(std::string_view bytes, const MeshReadOptions& op
       return parseStl(bytes, options.limits, options.check_point);
     case MeshFormat::kGltf:
     case MeshFormat::kGlb:
-      return parseGltf(bytes, options.format == MeshFormat::kGlb, options.limits, options.check_point);
+      return parseGltf(bytes, options.format == MeshFormat::kGlb, options.limits, options.check_point,
+                       options.keep_skin);
     case MeshFormat::kAuto:
       break;
   }
@@ -279,6 +280,7 @@ absl::StatusOr<LoadedMesh> readMeshFromBytes(std::string_view bytes, const MeshR
   // Triangles of the soup -> faces of the file (polygons were fanned into several).
   for (int64_t& f : loaded.triangle_face) f = soup->triangle_face[f];
   setFaceMap(loaded, soup->file_faces);
+  loaded.skin = std::move(soup->skin);
   return loaded;
 }
 

@@ -33,6 +33,7 @@ struct MeshReadOptions {
   bool weld = false;                      // merge vertices at the same position (always done for STL)
   double weld_tolerance = 0.0;            // relative to the bounding-box diagonal; 0 merges equal positions
   bool drop_unreferenced = true;          // remove vertices that no face uses
+  bool keep_skin = false;                 // glTF: keep the skins' joints and weights (LoadedMesh::skin)
   MeshLimits limits;
   CheckPoint check_point;  // polled while parsing (cancellation, deadline); empty: none
 };
@@ -50,6 +51,8 @@ struct LoadedMesh {
   // For each face of the file, the first triangle of `mesh` made from it, or -1 if every one was
   // dropped (#faces in the file; a polygon's triangles follow its first one).
   std::vector<int64_t> face_map;
+  // glTF with keep_skin: joints and weights per vertex of the file (empty otherwise).
+  VertexSkin skin;
   int64_t file_vertices = 0;
   int64_t polygons_triangulated = 0;    // faces with more than 3 corners, split into fans
   int64_t vertices_welded = 0;          // vertices merged into another

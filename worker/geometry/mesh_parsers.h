@@ -34,6 +34,14 @@ struct MeshLimits {
 // as it is (an upload passes one that reports cancellation and the deadline). May be empty.
 using CheckPoint = std::function<absl::Status()>;
 
+// Skinning weights of a glTF upload: up to four joints per vertex of the file.
+struct VertexSkin {
+  std::vector<std::string> joint_names;  // the skins' joint nodes (their names, or "node <k>")
+  std::vector<int32_t> joints;           // #V*4 indices into joint_names, -1 for an unused slot
+  std::vector<float> weights;            // #V*4, each vertex's summing to 1 (0 for a vertex without skin)
+  bool empty() const { return joint_names.empty(); }
+};
+
 // A polygon soup as the file has it, polygons fan-triangulated.
 struct MeshSoup {
   std::vector<double> positions;       // #V*3: x0 y0 z0 x1 ...
@@ -41,6 +49,7 @@ struct MeshSoup {
   std::vector<int64_t> triangle_face;  // #F: the face of the file each triangle comes from
   int64_t file_faces = 0;              // faces in the file (polygons count once)
   int64_t polygons_triangulated = 0;   // faces with more than 3 corners
+  VertexSkin skin;                     // glTF with keep_skin only
 };
 
 absl::StatusOr<MeshSoup> parseObj(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
@@ -49,9 +58,10 @@ absl::StatusOr<MeshSoup> parseOff(std::string_view bytes, const MeshLimits& limi
 absl::StatusOr<MeshSoup> parseStl(std::string_view bytes, const MeshLimits& limits, const CheckPoint& check = {});
 // glTF 2.0, as JSON (`binary` false; buffers as data URIs) or GLB (`binary` true): every triangle
 // primitive of the default scene with its node transforms applied; no external URI is read and no
-// image decoded (worker/geometry/gltf_parser.cpp). Each triangle is a face of the file.
+// image decoded (worker/geometry/gltf_parser.cpp). Each triangle is a face of the file. With
+// `keep_skin`, the JOINTS_0 / WEIGHTS_0 of skinned primitives go to MeshSoup::skin.
 absl::StatusOr<MeshSoup> parseGltf(std::string_view bytes, bool binary, const MeshLimits& limits,
-                                   const CheckPoint& check = {});
+                                   const CheckPoint& check = {}, bool keep_skin = false);
 
 // At most `max_chars` of `text` as printable ASCII, in double quotes, for quoting input in an
 // error message: other bytes become '?', a longer text ends in "...".

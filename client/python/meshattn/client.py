@@ -63,6 +63,13 @@ class Mesh:
         self.face_map = np.asarray(response.face_map, dtype=np.int64)
         self.triangle_faces = np.asarray(response.triangle_faces, dtype=np.int64)
         self.order = order
+        # glTF uploads with keep_skin: joint names, and (V, 4) joints and weights per uploaded vertex.
+        self.skin = None
+        if response.HasField("skin"):
+            s = response.skin
+            self.skin = {"joint_names": list(s.joint_names),
+                         "joints": np.asarray(s.joints, dtype=np.int32).reshape(-1, 4),
+                         "weights": np.asarray(s.weights, dtype=np.float32).reshape(-1, 4)}
 
     @property
     def num_vertices(self):
@@ -260,11 +267,13 @@ class Client:
         reply = self._retrying(lambda t: check(None, metadata=self._auth, timeout=t), timeout)
         return reply == b"\x08\x01"  # HealthCheckResponse{status: SERVING}
 
-    def upload(self, mesh, faces=None, name=None, weld=False, weld_tolerance=0.0, format=None, timeout=None):
+    def upload(self, mesh, faces=None, name=None, weld=False, weld_tolerance=0.0, format=None, keep_skin=False,
+               timeout=None):
         """Uploads a file (a path), (vertices, faces) arrays, or an object with .vertices and .faces.
 
         Returns a Mesh. Arrays travel as RAW float64 / int32; a file goes as it is, its format
-        from `format` ("obj", "glb", ...) or its extension.
+        from `format` ("obj", "glb", ...) or its extension. `keep_skin` (glTF / GLB) keeps the
+        skins' joints and weights with the upload (Mesh.skin).
         """
         if isinstance(mesh, (str, os.PathLike)) and faces is None:
             path = os.fspath(mesh)
@@ -273,7 +282,7 @@ class Client:
                 raise ValueError("cannot tell the format of %r (obj, ply, off, stl, gltf, glb)" % path)
             size = os.path.getsize(path)
             meta = pb.UploadMetadata(format=_FORMATS[ext], name=name if name is not None else os.path.basename(path),
-                                     weld=weld, weld_tolerance=weld_tolerance, total_bytes=size)
+                                     weld=weld, weld_tolerance=weld_tolerance, total_bytes=size, keep_skin=keep_skin)
 
             def messages():
                 yield pb.UploadMeshRequest(metadata=meta)

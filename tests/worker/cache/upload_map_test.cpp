@@ -30,6 +30,22 @@ TEST(UploadMap, RoundTripsAndItsIdIsItsContent) {
   EXPECT_NE(uploadId(encodeUploadMap(other)), uploadId(bytes));
 }
 
+TEST(UploadMap, AKeptSkinRoundTrips) {
+  UploadMap m = sample();
+  m.skin.joint_names = {"root", "a joint"};
+  m.skin.joints.assign(20, -1);
+  m.skin.weights.assign(20, 0.0f);
+  m.skin.joints[0] = 1;
+  m.skin.weights[0] = 1.0f;
+  const std::string bytes = encodeUploadMap(m);
+  absl::StatusOr<UploadMap> back = decodeUploadMap(bytes, "upload");
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->skin.joint_names, m.skin.joint_names);
+  EXPECT_EQ(back->skin.joints, m.skin.joints);
+  EXPECT_EQ(back->skin.weights, m.skin.weights);
+  EXPECT_NE(uploadId(bytes), uploadId(encodeUploadMap(sample())));
+}
+
 TEST(UploadMap, DamageIsDataLossNamingIt) {
   std::string bytes = encodeUploadMap(sample());
   for (size_t at : {size_t{0}, size_t{20}, bytes.size() / 2, bytes.size() - 1}) {

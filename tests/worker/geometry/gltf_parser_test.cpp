@@ -233,6 +233,51 @@ TEST(GltfParser, EveryTruncationIsACleanError) {
   }
 }
 
+// A skinned triangle: joints as unsigned bytes into a skin of two named joint nodes, weights as
+// floats (one vertex's not normalised); kept only when asked.
+TEST(GltfParser, KeepsTheSkinsJointsAndWeightsWhenAsked) {
+  Asset a = triangleAsset(kTriangle, {0, 1, 2});
+  const size_t joints_offset = a.bin.size();
+  const uint8_t joints[12] = {0, 1, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0};
+  a.bin.append(reinterpret_cast<const char*>(joints), sizeof joints);
+  const size_t weights_offset = a.bin.size();
+  appendFloats(a.bin, {0.75f, 0.25f, 0, 0, 1, 0, 0, 0, 2, 2, 0, 0});
+  a.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", joints_offset}, {"byteLength", 12}});
+  a.doc["bufferViews"].push_back({{"buffer", 0}, {"byteOffset", weights_offset}, {"byteLength", 48}});
+  a.doc["buffers"][0]["byteLength"] = a.bin.size();
+  a.doc["accessors"].push_back({{"bufferView", 2}, {"componentType", 5121}, {"count", 3}, {"type", "VEC4"}});
+  a.doc["accessors"].push_back({{"bufferView", 3}, {"componentType", 5126}, {"count", 3}, {"type", "VEC4"}});
+  a.doc["meshes"][0]["primitives"][0]["attributes"]["JOINTS_0"] = 2;
+  a.doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"] = 3;
+  a.doc["nodes"] = {{{"mesh", 0}, {"skin", 0}}, {{"name", "root"}, {"children", {2}}}, {{"name", "tip"}}};
+  a.doc["scenes"][0]["nodes"] = {0, 1};
+  a.doc["skins"] = {{{"joints", {1, 2}}}};
+  const std::string bytes = glb(a);
+
+  absl::StatusOr<MeshSoup> plain = parseGltf(bytes, true, {});
+  ASSERT_TRUE(plain.ok()) << plain.status();
+  EXPECT_TRUE(plain->skin.empty());
+  absl::StatusOr<MeshSoup> soup = parseGltf(bytes, true, {}, {}, /*keep_skin=*/true);
+  ASSERT_TRUE(soup.ok()) << soup.status();
+  EXPECT_EQ(soup->skin.joint_names, (std::vector<std::string>{"root", "tip"}));
+  EXPECT_EQ(soup->skin.joints, (std::vector<int32_t>{0, 1, -1, -1, 1, -1, -1, -1, 0, 1, -1, -1}));
+  EXPECT_EQ(soup->skin.weights, (std::vector<float>{0.75f, 0.25f, 0, 0, 1, 0, 0, 0, 0.5f, 0.5f, 0, 0}));
+
+  // Through the reader, for an upload: the skin stays per vertex of the file.
+  MeshReadOptions o;
+  o.format = MeshFormat::kGlb;
+  o.keep_skin = true;
+  absl::StatusOr<LoadedMesh> m = readMeshFromBytes(bytes, o);
+  ASSERT_TRUE(m.ok()) << m.status();
+  EXPECT_EQ(m->skin.joints.size(), 12u);
+
+  // A joint index outside the skin is refused, naming the vertex.
+  a.bin[joints_offset + 4] = 7;
+  absl::StatusOr<MeshSoup> bad = parseGltf(glb(a), true, {}, {}, true);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(std::string(bad.status().message()).find("vertex 1 names joint 7"), std::string::npos) << bad.status();
+}
+
 TEST(GltfParser, UploadsThroughTheSameReaderAsEveryFormat) {
   MeshReadOptions o;
   o.format = MeshFormat::kGlb;
