@@ -159,6 +159,7 @@ add_library(meshattn_cluster
   worker/cluster/schema_migrations.cpp
   worker/cluster/shared_job_queue.cpp
   worker/cluster/shared_mesh_index.cpp
+  worker/cluster/shared_operator_index.cpp
 )
 target_link_libraries(meshattn_cluster PUBLIC meshattn_worker PkgConfig::PQXX absl::status absl::strings)
 meshattn_target_warnings(meshattn_cluster)

@@ -15,6 +15,7 @@
 #include "worker/cluster/schema_migrations.h"
 #include "worker/cluster/shared_job_queue.h"
 #include "worker/cluster/shared_mesh_index.h"
+#include "worker/cluster/shared_operator_index.h"
 #include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 #include "worker/tasks/task_codec.h"
@@ -64,6 +65,7 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
     co.cross_process_lock = [db](const std::string& key, const std::function<bool()>& cancelled) {
       return cluster::acquireAdvisoryLock(*db, "operators/" + key, cancelled);
     };
+    co.shared_index = s->operator_index_.get();  // cache_disk_bytes is the deployment's budget
   }
   s->cache_ = std::make_unique<cache::OperatorCache>(co);
   s->runner_ = std::make_unique<tasks::TaskRunner>(*s->cache_, *s->models_, s->options_.runner);
@@ -152,6 +154,7 @@ absl::Status InferenceService::openCluster() {
   if (!blobs.ok()) return blobs.status();
   blobs_ = *std::move(blobs);
   mesh_index_ = std::make_unique<cluster::SharedMeshIndex>(*database_);
+  operator_index_ = std::make_unique<cluster::SharedOperatorIndex>(*database_);
   cluster::SharedJobQueueOptions qo;
   qo.capacity = options_.queue_capacity;
   qo.retry_delay_seconds = options_.retry_delay_seconds;

@@ -39,6 +39,7 @@ namespace meshattn::cluster {
 class PostgresPool;
 class VolumeBlobStore;
 class SharedMeshIndex;
+class SharedOperatorIndex;
 class SharedJobQueue;
 class ClusterRunner;
 }  // namespace meshattn::cluster
@@ -168,6 +169,7 @@ class InferenceService {
   std::unique_ptr<cluster::PostgresPool> database_;
   std::unique_ptr<cluster::VolumeBlobStore> blobs_;
   std::unique_ptr<cluster::SharedMeshIndex> mesh_index_;
+  std::unique_ptr<cluster::SharedOperatorIndex> operator_index_;
   std::unique_ptr<cluster::SharedJobQueue> shared_queue_;
   std::unique_ptr<SharedJobTable> shared_jobs_;
   std::unique_ptr<cluster::ClusterRunner> cluster_runner_;

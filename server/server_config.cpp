@@ -84,7 +84,7 @@ std::vector<Setting> settings(ServerConfig& c) {
       number("retry_delay_seconds", &s.retry_delay_seconds, "retry delay suggested when the queue is full"),
       number("cache_memory_bytes", &s.cache_memory_bytes, "operator cache in memory"),
       number("cache_disk_bytes", &s.cache_disk_bytes,
-             "operator cache on disk, least recently used evicted (0: no limit)"),
+             "operator cache on disk, least recently used evicted; distributed: of the whole deployment (0: no limit)"),
       number("mesh_memory_bytes", &s.mesh_memory_bytes, "parsed meshes kept in memory"),
       number("mesh_store_bytes", &s.mesh_store_bytes,
              "stored meshes on disk; past it uploads are refused (0: no limit)"),

@@ -83,6 +83,8 @@ meshattn_target_warnings(meshattn_test_postgres)
 meshattn_add_test(blob_store_test worker/cluster/blob_store_test.cpp cluster meshattn_cluster)
 meshattn_add_test(shared_job_queue_test worker/cluster/shared_job_queue_test.cpp cluster meshattn_cluster
   meshattn_test_postgres)
+meshattn_add_test(shared_operator_index_test worker/cluster/shared_operator_index_test.cpp cluster meshattn_cluster
+  meshattn_test_postgres)
 meshattn_add_test(shared_mesh_store_test server/shared_mesh_store_test.cpp cluster meshattn_service
   meshattn_test_postgres)
 meshattn_add_test(shared_job_table_test server/shared_job_table_test.cpp cluster meshattn_service

@@ -73,6 +73,12 @@ void OperatorCache::indexDisk() {
     disk_[it->path().stem().string()] = e;
     stats_.disk_bytes += e.bytes;
   }
+  if (options_.shared_index) {
+    // Entries written before the index knew of them join it; known ones keep their last use.
+    for (const auto& [hex, e] : disk_) (void)options_.shared_index->found(hex, e.mesh, e.bytes);
+    evictShared("");
+    return;
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   evictDiskLocked("");
 }
@@ -86,6 +92,7 @@ void OperatorCache::touchDiskLocked(const std::string& hex) {
 }
 
 void OperatorCache::eraseDiskLocked(const std::string& hex) {
+  if (options_.shared_index) (void)options_.shared_index->removed(hex);
   auto it = disk_.find(hex);
   if (it == disk_.end()) return;
   std::error_code ec;
@@ -96,8 +103,27 @@ void OperatorCache::eraseDiskLocked(const std::string& hex) {
   disk_.erase(it);
 }
 
+void OperatorCache::evictShared(const std::string& keep) {
+  if (!options_.shared_index || options_.disk_budget_bytes <= 0) return;
+  absl::StatusOr<std::vector<std::pair<std::string, std::string>>> victims =
+      options_.shared_index->evict(options_.disk_budget_bytes, keep);
+  if (!victims.ok()) return;  // the index is away: nothing is evicted until it is back
+  std::lock_guard<std::mutex> lock(mutex_);
+  for (const auto& [hex, mesh] : *victims) {
+    std::error_code ec;
+    const fs::path path = entryPath(mesh, hex);
+    fs::remove(path, ec);
+    fs::remove(path.parent_path(), ec);  // only when it was the mesh's last entry
+    if (auto it = disk_.find(hex); it != disk_.end()) {
+      stats_.disk_bytes -= it->second.bytes;
+      disk_.erase(it);
+    }
+    ++stats_.disk_evictions;
+  }
+}
+
 void OperatorCache::evictDiskLocked(const std::string& keep) {
-  if (options_.disk_budget_bytes <= 0) return;
+  if (options_.disk_budget_bytes <= 0 || options_.shared_index) return;
   while (stats_.disk_bytes > options_.disk_budget_bytes && disk_.size() > (keep.empty() ? 0u : 1u)) {
     auto victim = disk_.end();
     for (auto it = disk_.begin(); it != disk_.end(); ++it) {
@@ -178,6 +204,7 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key, const 
     std::lock_guard<std::mutex> lock(mutex_);
     touchDiskLocked(hex);
   }
+  if (options_.shared_index) (void)options_.shared_index->used(hex);
   return std::make_shared<const geometry::OperatorSet>(std::move(*ops));
 }
 
@@ -192,13 +219,19 @@ void OperatorCache::writeDisk(const Digest& key, const std::string& mesh, const 
     return;  // a cache that cannot write still serves from memory
   }
   stats_.disk_bytes_written += static_cast<int64_t>(bytes.size());
-  std::lock_guard<std::mutex> lock(mutex_);
-  DiskEntry& e = disk_[hex];
-  e.mesh = mesh;
-  stats_.disk_bytes += static_cast<int64_t>(bytes.size()) - e.bytes;
-  e.bytes = static_cast<int64_t>(bytes.size());
-  e.last_use = fs::file_time_type::clock::now();
-  evictDiskLocked(hex);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    DiskEntry& e = disk_[hex];
+    e.mesh = mesh;
+    stats_.disk_bytes += static_cast<int64_t>(bytes.size()) - e.bytes;
+    e.bytes = static_cast<int64_t>(bytes.size());
+    e.last_use = fs::file_time_type::clock::now();
+    evictDiskLocked(hex);
+  }
+  if (options_.shared_index) {
+    (void)options_.shared_index->stored(hex, mesh, static_cast<int64_t>(bytes.size()));
+    evictShared(hex);
+  }
 }
 
 absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const geometry::SurfaceMesh& mesh,

@@ -7,7 +7,8 @@
 // (worker/storage/atomic_file.h), carrying a checksum: a corrupt or truncated entry is detected,
 // deleted and recomputed, never returned. The disk store has a byte budget too, evicting the
 // least recently used entries (last use is the file's modification time, set on every read, so it
-// survives restarts); temporaries a killed process left are swept when the cache opens. Concurrent requests for one key
+// survives restarts; with a shared index, last use and the budget are the deployment's);
+// temporaries a killed process left are swept when the cache opens. Concurrent requests for one key
 // compute once (single flight); the others wait for that result, see the leader's progress reports and stop waiting
 // when their own request is cancelled. Thread safe.
 #pragma once
@@ -26,6 +27,7 @@
 
 #include "absl/status/statusor.h"
 #include "worker/cache/content_hash.h"
+#include "worker/cache/operator_disk_index.h"
 #include "worker/geometry/operator_set.h"
 
 namespace meshattn::cache {
@@ -39,6 +41,11 @@ struct OperatorCacheOptions {
   // or nullptr to compute without it (cancelled, or the lock service is away). Empty: no lock.
   std::function<std::shared_ptr<void>(const std::string& key, const std::function<bool()>& cancelled)>
       cross_process_lock = {};
+  // Processes sharing the on-disk store: the index every one records its entries and their last
+  // use in; `disk_budget_bytes` is then the budget of the whole store, and eviction takes the
+  // least recently used entries whoever wrote them (operator_disk_index.h). Null: this process's
+  // view of the folder. Must outlive the cache.
+  OperatorDiskIndex* shared_index = nullptr;
 };
 
 // Counters, ready to be exported as metrics.
@@ -120,6 +127,8 @@ class OperatorCache {
   void indexDisk();
   void touchDiskLocked(const std::string& hex);
   void evictDiskLocked(const std::string& keep);
+  // The shared index's eviction after a write of `keep` (outside the lock: it asks the database).
+  void evictShared(const std::string& keep);
   struct DiskEntry {
     std::string mesh;  // the folder: hex content digest of the mesh
     int64_t bytes = 0;

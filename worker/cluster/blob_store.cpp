@@ -95,19 +95,20 @@ absl::StatusOr<std::shared_ptr<const std::string>> VolumeBlobStore::get(const st
   }
   auto shared = std::make_shared<const std::string>(std::move(*bytes));
   std::lock_guard<std::mutex> lock(mutex_);
-  rememberLocked(key, shared);
+  // Cached only if still stored: a remove() that ran since the read (it deletes the file under
+  // this lock) must not leave a copy in memory that outlives the blob.
+  struct stat st;
+  if (::stat(pathFor(key).c_str(), &st) == 0) rememberLocked(key, shared);
   return shared;
 }
 
 absl::Status VolumeBlobStore::remove(const std::string& key) {
   if (absl::Status s = checkBlobKey(key); !s.ok()) return s;
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (auto it = index_.find(key); it != index_.end()) {
-      memory_bytes_ -= int64_t(it->second->second->size());
-      lru_.erase(it->second);
-      index_.erase(it);
-    }
+  std::lock_guard<std::mutex> lock(mutex_);  // with the file's removal: see get()
+  if (auto it = index_.find(key); it != index_.end()) {
+    memory_bytes_ -= int64_t(it->second->second->size());
+    lru_.erase(it->second);
+    index_.erase(it);
   }
   const std::string path = pathFor(key);
   if (std::remove(path.c_str()) != 0 && errno != ENOENT) {

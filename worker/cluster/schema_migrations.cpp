@@ -84,11 +84,21 @@ CREATE TABLE meshattn_uploads (
 CREATE INDEX meshattn_uploads_mesh ON meshattn_uploads (mesh_id);
 )sql";
 
+// The operator cache's entries with their sizes and last use (shared_operator_index.h): the
+// deployment's disk budget evicts by them.
+constexpr const char* kOperatorUsage = R"sql(
+ALTER TABLE meshattn_operators ADD COLUMN bytes bigint NOT NULL DEFAULT 0;
+ALTER TABLE meshattn_operators ADD COLUMN last_used timestamptz NOT NULL DEFAULT clock_timestamp();
+CREATE INDEX meshattn_operators_lru ON meshattn_operators (last_used, key);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& schemaMigrations() {
-  static const std::vector<Migration> migrations = {
-      {1, "initial", kInitial}, {2, "inline_results", kInlineResults}, {3, "upload_maps", kUploadMaps}};
+  static const std::vector<Migration> migrations = {{1, "initial", kInitial},
+                                                    {2, "inline_results", kInlineResults},
+                                                    {3, "upload_maps", kUploadMaps},
+                                                    {4, "operator_usage", kOperatorUsage}};
   return migrations;
 }
 

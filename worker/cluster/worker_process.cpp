@@ -22,6 +22,7 @@
 #include "worker/cluster/schema_migrations.h"
 #include "worker/cluster/shared_job_queue.h"
 #include "worker/cluster/shared_mesh_index.h"
+#include "worker/cluster/shared_operator_index.h"
 #include "worker/pool/worker_pool.h"
 #include "worker/runtime/process_setup.h"
 #include "worker/tasks/model_registry.h"
@@ -43,7 +44,8 @@ tools::CommandLine commandLine(WorkerProcessConfig& c) {
       .option("lease_seconds", &c.lease_seconds, "a claim lives this long without a heartbeat")
       .option("grace_seconds", &c.grace_seconds, "on SIGTERM, running jobs finish for this long, then go back")
       .option("cache_memory_bytes", &c.cache_memory_bytes, "operator cache in memory")
-      .option("cache_disk_bytes", &c.cache_disk_bytes, "operator cache on the shared volume (0: no limit)")
+      .option("cache_disk_bytes", &c.cache_disk_bytes,
+              "operator cache on the shared volume, for the whole deployment (0: no limit)")
       .option("memory_budget_bytes", &c.memory_budget_bytes, "memory of all running tasks (0: 3/4 of the limit)")
       .option("max_eigenpairs", &c.max_eigenpairs, "most eigenpairs a job may ask for")
       .option("runner_id", &c.runner_id, "this runner's id in the queue (empty: host:pid:random)")
@@ -109,6 +111,8 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
   co.cross_process_lock = [&database](const std::string& key, const std::function<bool()>& cancelled) {
     return acquireAdvisoryLock(database, "operators/" + key, cancelled);
   };
+  SharedOperatorIndex operator_index(database);
+  co.shared_index = &operator_index;  // --cache_disk_bytes is the deployment's budget
   cache::OperatorCache operators(co);
   tasks::TaskRunnerOptions to;
   to.memory_budget_bytes = c.memory_budget_bytes;

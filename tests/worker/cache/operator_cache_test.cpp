@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <map>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -308,6 +309,113 @@ TEST_F(OperatorCacheTest, TheDiskStoreKeepsItsBudgetByLeastRecentUseAcrossRestar
   reopened.forgetMesh(toHex(meshDigest(c)));
   EXPECT_FALSE(fs::exists(reopened.pathFor(c, options_)));
   EXPECT_EQ(reopened.stats().disk_bytes.load(), 0);
+}
+
+// An OperatorDiskIndex kept in memory, standing for the deployment's database
+// (worker/cluster/shared_operator_index.h has the PostgreSQL one and its own test): a counter
+// orders uses.
+class MemoryDiskIndex : public OperatorDiskIndex {
+ public:
+  absl::Status stored(const std::string& key, const std::string& mesh, int64_t bytes) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    rows_[key] = {mesh, bytes, ++clock_};
+    return absl::OkStatus();
+  }
+  absl::Status found(const std::string& key, const std::string& mesh, int64_t bytes) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!rows_.count(key)) rows_[key] = {mesh, bytes, ++clock_};
+    return absl::OkStatus();
+  }
+  absl::Status used(const std::string& key) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (auto it = rows_.find(key); it != rows_.end()) it->second.last = ++clock_;
+    return absl::OkStatus();
+  }
+  absl::Status removed(const std::string& key) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    rows_.erase(key);
+    return absl::OkStatus();
+  }
+  absl::StatusOr<std::vector<std::pair<std::string, std::string>>> evict(int64_t budget,
+                                                                         const std::string& keep) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::vector<std::pair<std::string, std::string>> out;
+    int64_t total = 0;
+    for (const auto& [k, r] : rows_) total += r.bytes;
+    while (total > budget) {
+      auto victim = rows_.end();
+      for (auto it = rows_.begin(); it != rows_.end(); ++it)
+        if (it->first != keep && (victim == rows_.end() || it->second.last < victim->second.last)) victim = it;
+      if (victim == rows_.end()) break;
+      total -= victim->second.bytes;
+      out.emplace_back(victim->first, victim->second.mesh);
+      rows_.erase(victim);
+    }
+    return out;
+  }
+  absl::StatusOr<int64_t> storedBytes() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    int64_t total = 0;
+    for (const auto& [k, r] : rows_) total += r.bytes;
+    return total;
+  }
+  size_t size() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return rows_.size();
+  }
+
+ private:
+  struct Row {
+    std::string mesh;
+    int64_t bytes = 0;
+    int64_t last = 0;
+  };
+  std::mutex mutex_;
+  std::map<std::string, Row> rows_;
+  int64_t clock_ = 0;
+};
+
+// Two processes on one folder with a shared index: the budget is the folder's, and eviction takes
+// the least recently used entry whoever wrote it (here one the evicting cache never saw); a use
+// in either process counts.
+TEST_F(OperatorCacheTest, ASharedIndexMakesTheBudgetAndTheOrderTheDeployments) {
+  geometry::SurfaceMesh a = mesh_, b = mesh_, c = mesh_;
+  b.V *= 2.0;
+  c.V *= 3.0;
+  MemoryDiskIndex index;
+  OperatorCacheOptions first{dir_, int64_t{1} << 30, 0};
+  first.shared_index = &index;
+  OperatorCache one(first);
+  ASSERT_TRUE(one.get(a, options_).ok());
+  const int64_t entry = *index.storedBytes();
+  ASSERT_GT(entry, 0);
+  OperatorCacheOptions second{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
+  second.shared_index = &index;
+  OperatorCache two(second);  // opens the folder: finds `a` (already indexed)
+  EXPECT_EQ(index.size(), 1u);
+  ASSERT_TRUE(two.get(b, options_).ok());
+  ASSERT_TRUE(one.lookup(a, options_).ok());  // memory hit in `one`: not a disk use
+  one.clearMemory();
+  ASSERT_TRUE(one.lookup(a, options_).ok());  // a disk read in `one` makes `a` the most recent
+  ASSERT_TRUE(two.get(c, options_).ok());     // over the budget: `b`, the least recent, goes
+  EXPECT_EQ(two.stats().disk_evictions.load(), 1);
+  EXPECT_TRUE(fs::exists(two.pathFor(a, options_)));
+  EXPECT_FALSE(fs::exists(two.pathFor(b, options_)));
+  EXPECT_TRUE(fs::exists(two.pathFor(c, options_)));
+  EXPECT_EQ(*index.storedBytes(), 2 * entry);
+  // A process with the same folder and no entry of its own evicts what others wrote.
+  geometry::SurfaceMesh d = mesh_;
+  d.V *= 4.0;
+  OperatorCacheOptions third{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
+  third.shared_index = &index;
+  OperatorCache three(third);
+  ASSERT_TRUE(three.get(d, options_).ok());
+  EXPECT_FALSE(fs::exists(three.pathFor(a, options_)));  // `a` (used before `c`) was the least recent
+  EXPECT_TRUE(fs::exists(three.pathFor(c, options_)));
+  EXPECT_EQ(index.size(), 2u);
+  // Forgetting a mesh leaves the index too.
+  three.forgetMesh(toHex(meshDigest(d)));
+  EXPECT_EQ(index.size(), 1u);
 }
 
 // A deleted mesh's operators are removed under every option set, by a process that never computed
