@@ -193,18 +193,34 @@ absl::StatusOr<std::string> MeshStore::putUpload(const cache::UploadMap& map) {
   if (shared()) {
     absl::StatusOr<std::string> key = options_.blobs->put("upload", encoded);
     if (!key.ok()) return key.status();
-    if (absl::Status s = options_.shared_index->putUpload(map.mesh_id, id, *key); !s.ok()) return s;
+    if (absl::Status s = options_.shared_index->putUpload(map.mesh_id, id, *key, int64_t(encoded.size()),
+                                                          options_.disk_budget_bytes);
+        !s.ok()) {
+      return s;
+    }
     return id;
   }
   const std::string path = uploadPath(map.mesh_id, id);
   std::error_code ec;
   if (fs::exists(path, ec)) return id;
+  // The maps count against the store's budget like the meshes: uploads of one small surface with
+  // ever other unreferenced vertices must not fill the disk.
+  const int64_t bytes = int64_t(encoded.size());
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (options_.disk_budget_bytes > 0 && stored_bytes_ + bytes > options_.disk_budget_bytes) {
+      return absl::ResourceExhaustedError(absl::StrCat("the mesh store holds ", stored_bytes_,
+                                                       " bytes of its budget of ", options_.disk_budget_bytes,
+                                                       "; this upload's vertex and face maps need ", bytes,
+                                                       " more: delete meshes (DeleteMesh) or raise mesh_store_bytes"));
+    }
+  }
   fs::create_directories(fs::path(path).parent_path(), ec);
   if (absl::Status s = storage::writeFileAtomically(path, encoded); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mutex_);
   if (auto it = entry_bytes_.find(map.mesh_id); it != entry_bytes_.end()) {
-    it->second += int64_t(encoded.size());
-    stored_bytes_ += int64_t(encoded.size());
+    it->second += bytes;
+    stored_bytes_ += bytes;
   }
   return id;
 }

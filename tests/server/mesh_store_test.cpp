@@ -193,6 +193,39 @@ TEST(MeshStore, KeepsEachUploadsMapsWithTheMesh) {
   EXPECT_EQ(store->uploadMap(id, plain_upload).status().code(), absl::StatusCode::kNotFound);
 }
 
+// The maps count against the disk budget: the same small surface uploaded with ever other
+// unreferenced vertices is refused once the budget is spent, and what is stored stays.
+TEST(MeshStore, UploadMapsCountAgainstTheDiskBudget) {
+  const std::string dir = testing::scratchDirectory("store");
+  const geometry::SurfaceMesh& torus = testing::testMeshes()[0].mesh;
+  auto withUnused = [&](int unused) {
+    std::vector<double> positions;
+    for (int k = 0; k < unused; ++k) positions.insert(positions.end(), {9.0 + k, 9.0, 9.0});
+    for (int64_t v = 0; v < torus.numVertices(); ++v)
+      for (int c = 0; c < 3; ++c) positions.push_back(torus.V(v, c));
+    std::vector<int64_t> triangles;
+    for (int64_t f = 0; f < torus.numFaces(); ++f)
+      for (int c = 0; c < 3; ++c) triangles.push_back(torus.F(f, c) + unused);
+    return *geometry::meshFromArrays(positions, triangles);
+  };
+  int64_t first_bytes = 0;
+  {
+    auto probe = *MeshStore::open({dir + "_probe"});
+    ASSERT_TRUE(probe->put(withUnused(1), "t", "raw", 0).ok());
+    first_bytes = probe->storedBytes();
+  }
+  MeshStoreOptions o{dir};
+  o.disk_budget_bytes = first_bytes + 500;  // the first upload and little more
+  auto store = *MeshStore::open(o);
+  auto a = store->put(withUnused(1), "t", "raw", 0);
+  ASSERT_TRUE(a.ok()) << a.status();
+  auto b = store->put(withUnused(2000), "t", "raw", 0);  // a map of 2,288 moved rows: 9 KB
+  ASSERT_EQ(b.status().code(), absl::StatusCode::kResourceExhausted) << b.status();
+  EXPECT_NE(std::string(b.status().message()).find("maps"), std::string::npos);
+  EXPECT_TRUE(store->uploadMap(a->record.id, a->upload_id).ok());
+  EXPECT_LE(store->storedBytes(), o.disk_budget_bytes);
+}
+
 TEST(MeshRecord, JsonRoundTrip) {
   MeshRecord r;
   r.id = std::string(64, 'a');

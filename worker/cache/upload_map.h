@@ -3,11 +3,12 @@
 // of one surface share the mesh but not necessarily the maps; each upload's maps are kept with
 // the mesh under an upload id (the hex SHA-256 of their encoding) and deleted with it. Stored as
 // checksummed (checksummed_file.h) bytes
-//   "MAUPLD01" | mesh id (64 hex) | #uploaded V u64 | #uploaded faces u64 | #stored F u64 |
-//   vertex_map (#uploaded V int64) | face_map (#uploaded faces int64) | triangle_face (#stored F int64) |
+//   "MAUPLD02" | mesh id (64 hex) | vertex_map | face_map | triangle_face |
 //   #joint names u64 | each name: length u64, bytes | joints (#uploaded V*4 int32) | weights (#uploaded V*4 float32)
-// (the skin part is empty unless a glTF upload asked to keep its skin). The same bytes name the
-// same maps on every machine.
+// where each map is: count u64 | form u8 (0: the identity 0..count-1, nothing follows; 1: int32
+// values; 2: int64 values), so the common upload that keeps every vertex and face in place costs
+// a few bytes. The skin part is empty unless a glTF upload asked to keep its skin. The same bytes
+// name the same maps on every machine.
 #pragma once
 
 #include <cstdint>

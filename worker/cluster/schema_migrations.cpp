@@ -79,7 +79,8 @@ constexpr const char* kUploadMaps = R"sql(
 CREATE TABLE meshattn_uploads (
   id       text PRIMARY KEY,                 -- the upload id (hex SHA-256 of the maps)
   mesh_id  text NOT NULL,
-  blob     text NOT NULL
+  blob     text NOT NULL,
+  bytes    bigint NOT NULL                   -- counted in the mesh store's budget
 );
 CREATE INDEX meshattn_uploads_mesh ON meshattn_uploads (mesh_id);
 )sql";

@@ -10,6 +10,15 @@ namespace {
 
 constexpr int64_t kMeshBudgetLock = 0x6d65736861747433;  // "meshatt3": serialises budget checks
 
+// Bytes of the stored meshes and their upload maps: what the store's budget counts.
+int64_t storedBytes(pqxx::transaction_base& tx) {
+  return tx
+      .exec(
+          "SELECT (SELECT coalesce(sum(bytes), 0) FROM meshattn_meshes) + (SELECT coalesce(sum(bytes), 0) FROM "
+          "meshattn_uploads)")[0][0]
+      .as<int64_t>();
+}
+
 SharedMeshEntry entryOf(const pqxx::row& row) {
   return SharedMeshEntry{row[0].as<std::string>(), row[1].as<std::string>(), row[2].as<std::string>(),
                          row[3].as<int64_t>()};
@@ -23,7 +32,7 @@ absl::StatusOr<bool> SharedMeshIndex::put(const SharedMeshEntry& e, int64_t budg
     if (budget_bytes > 0) {
       tx.exec_params("SELECT pg_advisory_xact_lock($1)", kMeshBudgetLock);
       if (!tx.exec_params("SELECT 1 FROM meshattn_meshes WHERE id = $1", e.id).empty()) return false;
-      const int64_t stored = tx.exec("SELECT coalesce(sum(bytes), 0) FROM meshattn_meshes")[0][0].as<int64_t>();
+      const int64_t stored = storedBytes(tx);
       if (stored + e.bytes > budget_bytes) {
         return absl::ResourceExhaustedError(
             absl::StrCat("the mesh store holds ", stored, " bytes of its budget of ", budget_bytes,
@@ -76,11 +85,24 @@ absl::StatusOr<SharedMeshEntry> SharedMeshIndex::remove(const std::string& id) {
 }
 
 absl::Status SharedMeshIndex::putUpload(const std::string& mesh_id, const std::string& upload_id,
-                                        const std::string& blob) {
+                                        const std::string& blob, int64_t bytes, int64_t budget_bytes) {
   return pool_.run([&](pqxx::connection& c) -> absl::Status {
-    pqxx::nontransaction tx(c);
-    tx.exec_params("INSERT INTO meshattn_uploads (id, mesh_id, blob) VALUES ($1, $2, $3) ON CONFLICT (id) DO NOTHING",
-                   upload_id, mesh_id, blob);
+    pqxx::work tx(c);
+    if (budget_bytes > 0) {
+      tx.exec_params("SELECT pg_advisory_xact_lock($1)", kMeshBudgetLock);
+      if (!tx.exec_params("SELECT 1 FROM meshattn_uploads WHERE id = $1", upload_id).empty()) return absl::OkStatus();
+      const int64_t stored = storedBytes(tx);
+      if (stored + bytes > budget_bytes) {
+        return absl::ResourceExhaustedError(
+            absl::StrCat("the mesh store holds ", stored, " bytes of its budget of ", budget_bytes,
+                         "; this upload's vertex and face ", "maps need ", bytes,
+                         " more: delete meshes (DeleteMesh) or raise mesh_store_bytes"));
+      }
+    }
+    tx.exec_params(
+        "INSERT INTO meshattn_uploads (id, mesh_id, blob, bytes) VALUES ($1, $2, $3, $4) ON CONFLICT (id) DO NOTHING",
+        upload_id, mesh_id, blob, bytes);
+    tx.commit();
     return absl::OkStatus();
   });
 }
@@ -89,8 +111,8 @@ absl::StatusOr<std::pair<int64_t, int64_t>> SharedMeshIndex::totals() {
   using Totals = std::pair<int64_t, int64_t>;
   return pool_.fetch<Totals>([&](pqxx::connection& c) -> absl::StatusOr<Totals> {
     pqxx::nontransaction tx(c);
-    pqxx::row r = tx.exec("SELECT count(*), coalesce(sum(bytes), 0) FROM meshattn_meshes")[0];
-    return Totals{r[0].as<int64_t>(), r[1].as<int64_t>()};
+    const int64_t meshes = tx.exec("SELECT count(*) FROM meshattn_meshes")[0][0].as<int64_t>();
+    return Totals{meshes, storedBytes(tx)};
   });
 }
 

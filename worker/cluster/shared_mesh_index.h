@@ -35,12 +35,15 @@ class SharedMeshIndex {
   absl::StatusOr<SharedMeshEntry> get(const std::string& id);
   // Newest first, at most `limit`.
   absl::StatusOr<std::vector<SharedMeshEntry>> list(int64_t limit);
-  // Records an upload's maps (worker/cache/upload_map.h) of a stored mesh; idempotent.
-  absl::Status putUpload(const std::string& mesh_id, const std::string& upload_id, const std::string& blob);
+  // Records an upload's maps (worker/cache/upload_map.h, `bytes` long) of a stored mesh;
+  // idempotent. With a budget above 0, RESOURCE_EXHAUSTED when meshes and maps together would
+  // pass it.
+  absl::Status putUpload(const std::string& mesh_id, const std::string& upload_id, const std::string& blob,
+                         int64_t bytes, int64_t budget_bytes);
   // Deletes the record (and the operator index and upload rows of the mesh); returns what it
   // deleted, or NOT_FOUND. The caller removes the blobs.
   absl::StatusOr<SharedMeshEntry> remove(const std::string& id);
-  // Meshes stored and their bytes.
+  // Meshes stored and their bytes (with their upload maps').
   absl::StatusOr<std::pair<int64_t, int64_t>> totals();
 
   // The mesh of a stored id: NOT_FOUND, or DATA_LOSS for a damaged or missing blob.

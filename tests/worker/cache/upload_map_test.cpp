@@ -59,6 +59,27 @@ TEST(UploadMap, DamageIsDataLossNamingIt) {
   EXPECT_EQ(decodeUploadMap(bytes.substr(0, 30), "u").status().code(), absl::StatusCode::kDataLoss);
 }
 
+// An upload that keeps every vertex and face in place is stored as counts alone; maps that move
+// rows take 4 bytes a row.
+TEST(UploadMap, IdentityMapsCostAFewBytes) {
+  UploadMap m;
+  m.mesh_id = std::string(64, 'a');
+  for (int64_t i = 0; i < 100000; ++i) m.vertex_map.push_back(i);
+  for (int64_t i = 0; i < 200000; ++i) m.face_map.push_back(i);
+  m.triangle_face = m.face_map;
+  const std::string identity = encodeUploadMap(m);
+  EXPECT_LT(identity.size(), 200u);
+  absl::StatusOr<UploadMap> back = decodeUploadMap(identity, "upload");
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->vertex_map, m.vertex_map);
+  EXPECT_EQ(back->face_map, m.face_map);
+  m.vertex_map[7] = -1;
+  const std::string moved = encodeUploadMap(m);
+  EXPECT_GT(moved.size(), 4u * 100000);
+  EXPECT_LT(moved.size(), 4u * 100000 + 200);
+  EXPECT_EQ(decodeUploadMap(moved, "upload")->vertex_map, m.vertex_map);
+}
+
 TEST(UploadMap, FirstUploadedVertexInvertsTheMap) {
   EXPECT_EQ(sample().firstUploadedVertex(3), (std::vector<int64_t>{1, 2, 3}));
 }
