@@ -39,7 +39,8 @@ def main():
     stub = rpc.MeshAttnStub(channel)
     health = health_pb2_grpc.HealthStub(channel)
     formats = {"obj": pb.MESH_FORMAT_OBJ, "ply": pb.MESH_FORMAT_PLY, "off": pb.MESH_FORMAT_OFF,
-               "stl": pb.MESH_FORMAT_STL, "raw": pb.MESH_FORMAT_RAW}
+               "stl": pb.MESH_FORMAT_STL, "raw": pb.MESH_FORMAT_RAW, "gltf": pb.MESH_FORMAT_GLTF,
+               "glb": pb.MESH_FORMAT_GLB}
     results = []
     acknowledged = json.load(open(args.state)) if os.path.exists(args.state) else []
 
@@ -175,6 +176,37 @@ def main():
         None))
     case("binary STL declaring 10^9 triangles", lambda: expect_refused(
         b" " * 80 + struct.pack("<I", 10**9) + b"\0" * 50, "stl"))
+
+    # glTF: external files are never read, lying accessors and node graphs are refused, every cut of
+    # the committed GLB ends cleanly.
+    def gltf_doc(**changes):
+        positions = struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0) + struct.pack("<3I", 0, 1, 2)
+        import base64
+        doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+               "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+               "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"},
+                             {"bufferView": 1, "componentType": 5125, "count": 3, "type": "SCALAR"}],
+               "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 36},
+                               {"buffer": 0, "byteOffset": 36, "byteLength": 12}],
+               "buffers": [{"byteLength": 48, "uri": "data:application/octet-stream;base64,"
+                            + base64.b64encode(positions).decode()}]}
+        for path, value in changes.items():
+            node = doc
+            keys = path.split(".")
+            for k in keys[:-1]:
+                node = node[int(k)] if k.isdigit() else node[k]
+            node[int(keys[-1]) if keys[-1].isdigit() else keys[-1]] = value
+        return json.dumps(doc).encode()
+
+    for uri in ("/etc/passwd", "file:///etc/shadow", "../../../../etc/hostname", "/dev/zero"):
+        case(f"glTF buffer at {uri} is refused, not read", lambda uri=uri: expect_refused(
+            gltf_doc(**{"buffers.0.uri": uri}), "gltf"))
+    case("glTF accessor of 10^9 elements", lambda: expect_refused(gltf_doc(**{"accessors.0.count": 10**9}), "gltf"))
+    case("glTF node cycle", lambda: expect_refused(
+        gltf_doc(nodes=[{"mesh": 0, "children": [1]}, {"children": [0]}]), "gltf", words="tree"))
+    case("glTF mesh instanced 10^5 times", lambda: expect_refused(
+        gltf_doc(nodes=[{"mesh": 0}] * 100000, scenes=[{"nodes": list(range(100000))}]), "gltf"))
+    case("two_tetrahedra.glb cut at 40 positions", lambda: every_cut("two_tetrahedra.glb", "glb"))
 
     def raw(vertices, faces):
         return struct.pack(f"<{len(vertices)}d", *vertices) + struct.pack(f"<{len(faces)}i", *faces)
