@@ -56,6 +56,11 @@ class GrpcService final : public ::meshattn::v1::MeshAttn::CallbackService {
   absl::Status admit(Ctx* ctx) const;
   // Only after admit() succeeded.
   InferenceService& service() { return *service_.load(); }
+  // Models loaded and not draining (no authentication: what a readiness probe asks).
+  bool ready() const {
+    InferenceService* s = service_.load();
+    return s != nullptr && !s->draining();
+  }
   // Upload streams watched for idleness.
   IdleStreams& idleUploads() { return idle_uploads_; }
 

@@ -316,8 +316,7 @@ grpc::ServerUnaryReactor* OpenInferenceService::ServerLive(Ctx* ctx, const infer
 grpc::ServerUnaryReactor* OpenInferenceService::ServerReady(Ctx* ctx, const inference::ServerReadyRequest*,
                                                             inference::ServerReadyResponse* response) {
   return unary(ctx, "ServerReady", false, [&] {
-    // Ready: authenticated, models loaded and not draining.
-    response->set_ready(front_.admit(ctx).ok() && !front_.service().draining());
+    response->set_ready(front_.ready());  // models loaded, not draining (like /readyz, no token needed)
     return absl::OkStatus();
   });
 }
@@ -325,7 +324,7 @@ grpc::ServerUnaryReactor* OpenInferenceService::ServerReady(Ctx* ctx, const infe
 grpc::ServerUnaryReactor* OpenInferenceService::ModelReady(Ctx* ctx, const inference::ModelReadyRequest* request,
                                                            inference::ModelReadyResponse* response) {
   return unary(ctx, "ModelReady", false, [&] {
-    if (!front_.admit(ctx).ok() || front_.service().draining()) {
+    if (!front_.ready()) {
       response->set_ready(false);
       return absl::OkStatus();
     }

@@ -14,7 +14,9 @@
 // the same limits and budgets as a RAW upload and is stored like one (content addressed, so
 // repeated requests on one mesh reuse its cached operators); the response's "mesh_id" and
 // "upload_id" parameters name it for meshattn.v1 (DeleteMesh removes it). Errors are the same
-// statuses as meshattn.v1's, with the offending tensor named in the BadRequest field.
+// statuses as meshattn.v1's, with the offending tensor named in the BadRequest field. The
+// liveness and readiness calls (ServerLive, ServerReady, ModelReady) need no token, like the
+// metrics port's probes; every other call is authenticated as meshattn.v1's are.
 //
 // The translation (parseInferRequest, fillInferResponse, modelMetadata) is plain functions, tested
 // without gRPC; the service is a thin layer of handlers over them and InferenceService.

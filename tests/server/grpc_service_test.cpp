@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
+#include "inference/grpc_predict_v2.grpc.pb.h"
 #include "tests/service_fixture.h"
 #include "tests/test_meshes.h"
 #include "worker/geometry/icosphere.h"
@@ -838,6 +839,17 @@ TEST(GrpcServiceAuth, UnauthenticatedCallsAreRefused) {
   EXPECT_EQ(anonymous.client->listModels().status().code(), absl::StatusCode::kUnauthenticated);
   EXPECT_EQ(anonymous.client->uploadFile(torusPath()).status().code(), absl::StatusCode::kUnauthenticated);
   EXPECT_TRUE(*anonymous.client->health());  // probes need no token
+  {
+    // The Open Inference Protocol too: its liveness and readiness need no token, the rest does.
+    auto oip = inference::GRPCInferenceService::NewStub(
+        grpc::CreateChannel(anonymous.target, grpc::InsecureChannelCredentials()));
+    grpc::ClientContext ready_ctx, meta_ctx;
+    inference::ServerReadyResponse ready;
+    ASSERT_TRUE(oip->ServerReady(&ready_ctx, {}, &ready).ok());
+    EXPECT_TRUE(ready.ready());
+    inference::ServerMetadataResponse meta;
+    EXPECT_EQ(oip->ServerMetadata(&meta_ctx, {}, &meta).error_code(), grpc::UNAUTHENTICATED);
+  }
   client::ClientOptions wrong;
   wrong.target = anonymous.target;
   wrong.token = "guess";
