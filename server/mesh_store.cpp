@@ -233,21 +233,20 @@ absl::StatusOr<std::shared_ptr<const cache::UploadMap>> MeshStore::uploadMap(con
         absl::StrCat("\"", upload_id.substr(0, 80), "\" is not an upload id (64 hex digits)"));
   }
   const std::string what = absl::StrCat("upload ", upload_id);
-  absl::StatusOr<std::string> bytes;
+  // The blob store's copy is decoded in place; a file is read into one of its own.
+  absl::StatusOr<std::shared_ptr<const std::string>> bytes;
   if (shared()) {
-    absl::StatusOr<std::shared_ptr<const std::string>> blob = options_.blobs->get("upload/" + upload_id);
-    if (blob.ok())
-      bytes = **blob;
-    else
-      bytes = blob.status();
+    bytes = options_.blobs->get("upload/" + upload_id);
+  } else if (absl::StatusOr<std::string> file = readFile(uploadPath(mesh_id, upload_id)); file.ok()) {
+    bytes = std::make_shared<const std::string>(*std::move(file));
   } else {
-    bytes = readFile(uploadPath(mesh_id, upload_id));
+    bytes = file.status();
   }
   if (!bytes.ok()) {
     if (absl::IsDataLoss(bytes.status())) return bytes.status();
     return absl::NotFoundError(absl::StrCat("no upload ", upload_id, " of mesh ", mesh_id));
   }
-  absl::StatusOr<cache::UploadMap> map = cache::decodeUploadMap(*bytes, what);
+  absl::StatusOr<cache::UploadMap> map = cache::decodeUploadMap(**bytes, what);
   if (!map.ok()) return map.status();
   if (map->mesh_id != mesh_id) return absl::NotFoundError(absl::StrCat("no upload ", upload_id, " of mesh ", mesh_id));
   return std::make_shared<const cache::UploadMap>(*std::move(map));

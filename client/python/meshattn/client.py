@@ -237,8 +237,9 @@ class Client:
         return self._retrying(attempt, timeout, retry_allowed=lambda: not chunks)
 
     @staticmethod
-    def _ref(mesh):
-        return (mesh.id, mesh.upload_id) if isinstance(mesh, Mesh) else (str(mesh), "")
+    def _id(mesh):
+        """The mesh id of a Mesh or of a bare id."""
+        return mesh.id if isinstance(mesh, Mesh) else str(mesh)
 
     @staticmethod
     def _upload_id(mesh, order):
@@ -312,12 +313,12 @@ class Client:
 
     def get_mesh(self, mesh, timeout=None):
         """The stored record (a meshattn.v1.MeshInfo)."""
-        mesh_id, _ = self._ref(mesh)
+        mesh_id = self._id(mesh)
         return self._unary(self._stub.GetMesh, pb.GetMeshRequest(mesh_id=mesh_id), mesh_id, timeout)
 
     def stored_arrays(self, mesh, timeout=None):
         """The stored (cleaned) mesh: vertices (V, 3) float64 and faces (F, 3) int32."""
-        mesh_id, _ = self._ref(mesh)
+        mesh_id = self._id(mesh)
         info = self._unary(self._stub.GetMesh, pb.GetMeshRequest(mesh_id=mesh_id, include_arrays=True), mesh_id,
                            timeout)
         return (np.asarray(info.positions, dtype=np.float64).reshape(-1, 3),
@@ -335,7 +336,7 @@ class Client:
 
     def delete_mesh(self, mesh, timeout=None):
         """Deletes a stored mesh; False if it was not stored."""
-        mesh_id, _ = self._ref(mesh)
+        mesh_id = self._id(mesh)
         return self._unary(self._stub.DeleteMesh, pb.DeleteMeshRequest(mesh_id=mesh_id), mesh_id, timeout).deleted
 
     # --- models -----------------------------------------------------------------------------
@@ -353,11 +354,11 @@ class Client:
         encoding = pb.ARRAY_ENCODING_PACKED
         ops = self._operators(kw.pop("eigenpairs", 0), kw.pop("mode", "strict"))
         if task == "operators":
-            mesh_id, _ = self._ref(mesh)
+            mesh_id = self._id(mesh)
             return mesh_id, pb.ComputeOperatorsRequest(mesh_id=mesh_id, operators=ops, return_eigenvalues=True,
                                                        array_encoding=encoding)
         if task == "describe":
-            mesh_id, _ = self._ref(mesh)
+            mesh_id = self._id(mesh)
             kind = kw.pop("kind", "exact_hks")
             if kind not in _DESCRIPTORS:
                 raise ValueError("kind must be one of %s, not %r" % (sorted(_DESCRIPTORS), kind))
@@ -366,14 +367,14 @@ class Client:
                                                operators=ops, array_encoding=encoding,
                                                upload_id=self._upload_id(mesh, order))
         if task == "deform":
-            mesh_id, _ = self._ref(mesh)
+            mesh_id = self._id(mesh)
             pose = np.asarray(kw.pop("pose"), dtype=np.float32).reshape(-1)
             return mesh_id, pb.DeformRequest(mesh_id=mesh_id, pose=pose.tolist(), model=kw.pop("model", ""),
                                              operators=ops, array_encoding=encoding,
                                              upload_id=self._upload_id(mesh, order))
         if task == "correspond":
-            source_id, _ = self._ref(mesh)
-            target_id, _ = self._ref(target)
+            source_id = self._id(mesh)
+            target_id = self._id(target)
             return target_id, pb.CorrespondRequest(
                 source_mesh_id=source_id, target_mesh_id=target_id, model=kw.pop("model", ""),
                 use_hks=kw.pop("use_hks", False), operators=ops, array_encoding=encoding,
