@@ -109,6 +109,7 @@ meshattn_target_warnings(meshattn_cache)
 # --- nn: attention kernels and layers, backbones, heads (LibTorch, CPU) -----------------------
 add_library(meshattn_nn
   worker/nn/attention_kernel.cpp
+  worker/nn/fused_attention.cpp
   worker/nn/mass_attention.cpp
   worker/nn/cross_attention.cpp
   worker/nn/mesh_tensors.cpp

@@ -14,6 +14,8 @@ struct BenchOptions {
   int block = 0;                         // operators: Lanczos block width (0: the solver's default)
   int64_t channels = 126;                // attention: channels of all heads together
   int64_t heads = 1;                     // attention
+  int64_t query_tile = 0;                // attention: fused kernel's query tile (0: its default)
+  int64_t key_tile = 0;                  // attention: fused kernel's key tile (0: its default)
   int64_t dense_below = 8192;            // attention: the dense formula is checked below this many vertices
   int64_t sa_max_vertices = 50000;       // models: SA (quadratic) skipped above this many vertices
   std::vector<std::string> models;       // models: bundled models by name instead of the fixed variants

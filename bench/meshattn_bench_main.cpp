@@ -1,7 +1,8 @@
 // meshattn-bench: performance benchmarks that print JSON, one line per case.
 //   meshattn-bench operators MESH... [--k 128] [--block B] [--json]
-//   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--dense-below N] [--json]
-//   meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--model NAME... [--models DIR]] [--json]
+//   meshattn-bench attention --vertices N... [--channels 126] [--heads 1] [--query-tile 0] [--key-tile 0]
+//   [--dense-below N] [--json] meshattn-bench models --mesh MESH... [--sa-max-vertices 50000] [--model NAME...
+//   [--models DIR]] [--json]
 // Values after the first of --vertices or --mesh are taken as more of them.
 #include <ATen/Parallel.h>
 
@@ -31,6 +32,8 @@ int main(int argc, char** argv) {
   cl.option("block", &o.block, "operators: Lanczos block width (0: the solver's default)");
   cl.option("channels", &o.channels, "attention: channels of all heads");
   cl.option("heads", &o.heads, "attention: heads");
+  cl.option("query-tile", &o.query_tile, "attention: rows of a query tile (0: each kernel's default)");
+  cl.option("key-tile", &o.key_tile, "attention: columns of a key tile (0: each kernel's default)");
   cl.option("dense-below", &o.dense_below, "attention: check against the dense formula below this size");
   cl.option("sa-max-vertices", &o.sa_max_vertices, "models: skip SA above this many vertices");
   cl.flag("json", &o.json, "print JSON lines");

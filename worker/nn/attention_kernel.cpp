@@ -7,6 +7,8 @@
 #include <limits>
 #include <vector>
 
+#include "worker/nn/fused_attention.h"
+
 namespace meshattn::nn {
 namespace {
 
@@ -24,6 +26,17 @@ void checkInputs(const torch::Tensor& q, const torch::Tensor& k, const torch::Te
   TORCH_CHECK(q.scalar_type() == k.scalar_type() && k.scalar_type() == v.scalar_type(),
               "attention: q, k, v must share a dtype");
   TORCH_CHECK(k.size(1) > 0, "attention: there are no keys");
+  TORCH_CHECK(torch::isfinite(bias).all().item<bool>(), "attention: the bias must be finite");
+}
+
+// The tile sizes options ask for, or the kernel's defaults.
+struct Tiles {
+  int64_t query, key;
+};
+
+Tiles tilesOf(const AttentionOptions& options, bool fused) {
+  return {options.query_tile > 0 ? options.query_tile : (fused ? 128 : 1024),
+          options.key_tile > 0 ? options.key_tile : (fused ? 512 : 4096)};
 }
 
 struct ForwardResult {
@@ -31,8 +44,8 @@ struct ForwardResult {
   torch::Tensor lse;  // [H, Nq]
 };
 
-ForwardResult forwardTiles(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                           const torch::Tensor& bias, double scale, const AttentionTiles& tiles) {
+ForwardResult referenceForward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                               const torch::Tensor& bias, double scale, const Tiles& tiles) {
   const int64_t H = q.size(0), Nq = q.size(1), Nk = k.size(1), Dv = v.size(2);
   torch::Tensor out = torch::empty({H, Nq, Dv}, q.options());
   torch::Tensor lse = torch::empty({H, Nq}, q.options());
@@ -68,18 +81,89 @@ ForwardResult forwardTiles(const torch::Tensor& q, const torch::Tensor& k, const
   return {out, lse};
 }
 
+struct GradientResult {
+  torch::Tensor dq, dk, dv;
+};
+
+GradientResult referenceBackward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                 const torch::Tensor& bias, double scale, const Tiles& tiles, const torch::Tensor& out,
+                                 const torch::Tensor& lse, const torch::Tensor& dout_in) {
+  const int64_t tq = tiles.query, tk = tiles.key;
+  const torch::Tensor dout = dout_in.contiguous();
+  const int64_t H = q.size(0), Nq = q.size(1), Nk = k.size(1);
+  const torch::Tensor b = bias.to(q.scalar_type()).contiguous();
+  const torch::Tensor delta = (dout * out).sum(2);  // [H, Nq]
+  torch::Tensor dq = torch::zeros_like(q);
+  // dK and dV: one accumulator per thread, summed at the end (linear memory, no races).
+  const int threads = at::get_num_threads();
+  std::vector<torch::Tensor> dk_parts(threads), dv_parts(threads);
+  for (int t = 0; t < threads; ++t) {
+    dk_parts[t] = torch::zeros_like(k);
+    dv_parts[t] = torch::zeros_like(v);
+  }
+  const int64_t q_tiles = (Nq + tq - 1) / tq;
+  at::parallel_for(0, H * q_tiles, 1, [&](int64_t begin, int64_t end) {
+    torch::NoGradGuard no_grad;
+    const int t = at::get_thread_num();
+    torch::Tensor& dk = dk_parts[t];
+    torch::Tensor& dv = dv_parts[t];
+    for (int64_t item = begin; item < end; ++item) {
+      const int64_t h = item / q_tiles, q0 = (item % q_tiles) * tq, q1 = std::min(Nq, q0 + tq);
+      const torch::Tensor qi = q[h].narrow(0, q0, q1 - q0);
+      const torch::Tensor doi = dout[h].narrow(0, q0, q1 - q0);
+      const torch::Tensor lsei = lse[h].narrow(0, q0, q1 - q0).unsqueeze(1);
+      const torch::Tensor di = delta[h].narrow(0, q0, q1 - q0).unsqueeze(1);
+      torch::Tensor dqi = dq[h].narrow(0, q0, q1 - q0);
+      for (int64_t k0 = 0; k0 < Nk; k0 += tk) {
+        const int64_t k1 = std::min(Nk, k0 + tk);
+        const torch::Tensor kj = k[h].narrow(0, k0, k1 - k0), vj = v[h].narrow(0, k0, k1 - k0);
+        // p = exp(s - lse)
+        torch::Tensor p = torch::addmm(b.narrow(0, k0, k1 - k0).unsqueeze(0), qi, kj.t(), 1.0, scale);
+        p.sub_(lsei).exp_();
+        dv[h].narrow(0, k0, k1 - k0).addmm_(p.t(), doi);
+        // dS = p * (dO V^T - delta)
+        torch::Tensor ds = torch::mm(doi, vj.t());
+        ds.sub_(di).mul_(p);
+        dqi.addmm_(ds, kj, 1.0, scale);
+        dk[h].narrow(0, k0, k1 - k0).addmm_(ds.t(), qi, 1.0, scale);
+      }
+    }
+  });
+  torch::Tensor dk = dk_parts[0], dv = dv_parts[0];
+  for (int t = 1; t < threads; ++t) {
+    dk.add_(dk_parts[t]);
+    dv.add_(dv_parts[t]);
+  }
+  return {dq, dk, dv};
+}
+
 class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttentionFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
-                               const torch::Tensor& v, const torch::Tensor& bias, double scale, int64_t tile_q,
-                               int64_t tile_k) {
-    const torch::Tensor qc = q.contiguous(), kc = k.contiguous(), vc = v.contiguous();
-    ForwardResult r = forwardTiles(qc, kc, vc, bias, scale, {tile_q, tile_k});
-    ctx->save_for_backward({qc, kc, vc, bias, r.out, r.lse});
+                               const torch::Tensor& v, const torch::Tensor& bias, double scale, bool fused,
+                               int64_t tile_q, int64_t tile_k) {
+    torch::Tensor out, lse, qs = q, ks = k, vs = v, b = bias.to(q.scalar_type()).contiguous();
+    if (fused) {
+      qs = fused::readable(q) ? q : q.contiguous();
+      ks = fused::readable(k) ? k : k.contiguous();
+      vs = fused::readable(v) ? v : v.contiguous();
+      fused::Forward r = fused::forward(qs, ks, vs, b, static_cast<float>(scale), tile_q, tile_k);
+      out = r.out;
+      lse = r.lse;
+    } else {
+      qs = q.contiguous();
+      ks = k.contiguous();
+      vs = v.contiguous();
+      ForwardResult r = referenceForward(qs, ks, vs, b, scale, {tile_q, tile_k});
+      out = r.out;
+      lse = r.lse;
+    }
+    ctx->save_for_backward({qs, ks, vs, b, out, lse});
     ctx->saved_data["scale"] = scale;
+    ctx->saved_data["fused"] = fused;
     ctx->saved_data["tile_q"] = tile_q;
     ctx->saved_data["tile_k"] = tile_k;
-    return r.out;
+    return out;
   }
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
@@ -88,62 +172,34 @@ class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttenti
     const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &bias = saved[3], &out = saved[4], &lse = saved[5];
     const double scale = ctx->saved_data["scale"].toDouble();
     const int64_t tq = ctx->saved_data["tile_q"].toInt(), tk = ctx->saved_data["tile_k"].toInt();
-    const torch::Tensor dout = grads[0].contiguous();
-    const int64_t H = q.size(0), Nq = q.size(1), Nk = k.size(1);
-    const torch::Tensor b = bias.to(q.scalar_type()).contiguous();
-    const torch::Tensor delta = (dout * out).sum(2);  // [H, Nq]
-    torch::Tensor dq = torch::zeros_like(q);
-    // dK and dV: one accumulator per thread, summed at the end (linear memory, no races).
-    const int threads = at::get_num_threads();
-    std::vector<torch::Tensor> dk_parts(threads), dv_parts(threads);
-    for (int t = 0; t < threads; ++t) {
-      dk_parts[t] = torch::zeros_like(k);
-      dv_parts[t] = torch::zeros_like(v);
+    torch::Tensor dq, dk, dv;
+    if (ctx->saved_data["fused"].toBool()) {
+      fused::Gradients g = fused::backward(q, k, v, bias, static_cast<float>(scale), tq, tk, out, lse, grads[0]);
+      dq = g.dq;
+      dk = g.dk;
+      dv = g.dv;
+    } else {
+      GradientResult g = referenceBackward(q, k, v, bias, scale, {tq, tk}, out, lse, grads[0]);
+      dq = g.dq;
+      dk = g.dk;
+      dv = g.dv;
     }
-    const int64_t q_tiles = (Nq + tq - 1) / tq;
-    at::parallel_for(0, H * q_tiles, 1, [&](int64_t begin, int64_t end) {
-      torch::NoGradGuard no_grad;
-      const int t = at::get_thread_num();
-      torch::Tensor& dk = dk_parts[t];
-      torch::Tensor& dv = dv_parts[t];
-      for (int64_t item = begin; item < end; ++item) {
-        const int64_t h = item / q_tiles, q0 = (item % q_tiles) * tq, q1 = std::min(Nq, q0 + tq);
-        const torch::Tensor qi = q[h].narrow(0, q0, q1 - q0);
-        const torch::Tensor doi = dout[h].narrow(0, q0, q1 - q0);
-        const torch::Tensor lsei = lse[h].narrow(0, q0, q1 - q0).unsqueeze(1);
-        const torch::Tensor di = delta[h].narrow(0, q0, q1 - q0).unsqueeze(1);
-        torch::Tensor dqi = dq[h].narrow(0, q0, q1 - q0);
-        for (int64_t k0 = 0; k0 < Nk; k0 += tk) {
-          const int64_t k1 = std::min(Nk, k0 + tk);
-          const torch::Tensor kj = k[h].narrow(0, k0, k1 - k0), vj = v[h].narrow(0, k0, k1 - k0);
-          // p = exp(s - lse)
-          torch::Tensor p = torch::addmm(b.narrow(0, k0, k1 - k0).unsqueeze(0), qi, kj.t(), 1.0, scale);
-          p.sub_(lsei).exp_();
-          dv[h].narrow(0, k0, k1 - k0).addmm_(p.t(), doi);
-          // dS = p * (dO V^T - delta)
-          torch::Tensor ds = torch::mm(doi, vj.t());
-          ds.sub_(di).mul_(p);
-          dqi.addmm_(ds, kj, 1.0, scale);
-          dk[h].narrow(0, k0, k1 - k0).addmm_(ds.t(), qi, 1.0, scale);
-        }
-      }
-    });
-    torch::Tensor dk = dk_parts[0], dv = dv_parts[0];
-    for (int t = 1; t < threads; ++t) {
-      dk.add_(dk_parts[t]);
-      dv.add_(dv_parts[t]);
-    }
-    return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
   }
 };
 
 }  // namespace
 
 torch::Tensor chunkedAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                               const torch::Tensor& bias, double scale, const AttentionTiles& tiles) {
+                               const torch::Tensor& bias, double scale, const AttentionOptions& options) {
   checkInputs(q, k, v, bias);
-  TORCH_CHECK(tiles.query > 0 && tiles.key > 0, "attention: tile sizes must be positive");
-  return ChunkedAttentionFunction::apply(q, k, v, bias.detach(), scale, tiles.query, tiles.key);
+  TORCH_CHECK(options.query_tile >= 0 && options.key_tile >= 0,
+              "attention: tile sizes must be positive (or 0 for the kernel's defaults), got ", options.query_tile,
+              " x ", options.key_tile);
+  const bool fused =
+      options.kernel == AttentionKernel::kFused && q.scalar_type() == torch::kFloat32 && q.device().is_cpu();
+  const Tiles tiles = tilesOf(options, fused);
+  return ChunkedAttentionFunction::apply(q, k, v, bias.detach(), scale, fused, tiles.query, tiles.key);
 }
 
 torch::Tensor denseAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,

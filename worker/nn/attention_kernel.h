@@ -11,22 +11,35 @@
 // (the FlashAttention recurrence); dK and dV accumulate in one buffer per thread, so training
 // memory is linear in N too. The bias is a constant (no gradient).
 //
-// Shapes: q [H, Nq, D], k [H, Nk, D], v [H, Nk, Dv], bias [Nk]; returns [H, Nq, Dv]. float32 or
-// float64, CPU, contiguous.
+// Two kernels compute it. The fused one (fused_attention.h) runs every head of a query tile
+// together, multiplies tiles with oneDNN's sgemm and exponentiates with a vectorised polynomial in
+// place; it is float32 only. The reference expresses the same recurrence in torch ops, one head
+// at a time; it takes float32 or float64 and is the oracle the fused kernel is tested and
+// benchmarked against.
+//
+// Shapes: q [H, Nq, D], k [H, Nk, D], v [H, Nk, Dv], bias [Nk] (finite); returns [H, Nq, Dv].
+// CPU; any strides (views of a row-major [N, H x D] projection are read in place by the fused
+// kernel, whose result is an [H, Nq, Dv] view of a row-major [Nq, H x Dv] tensor).
 #pragma once
 
 #include <torch/types.h>
 
 namespace meshattn::nn {
 
-struct AttentionTiles {
-  int64_t query = 1024;  // rows of a query tile (the unit of parallel work)
-  int64_t key = 4096;    // columns of a key tile
+enum class AttentionKernel {
+  kFused,      // every head of a query tile together, sgemm tiles, vectorised exp (float32)
+  kReference,  // the recurrence in torch ops, head by head (float32 or float64)
+};
+
+struct AttentionOptions {
+  AttentionKernel kernel = AttentionKernel::kFused;  // float64 inputs always take the reference
+  int64_t query_tile = 0;  // rows of a query tile (the unit of parallel work); 0: 128 fused, 1024 reference
+  int64_t key_tile = 0;    // columns of a key tile; 0: 512 fused, 4096 reference
 };
 
 // Differentiable in q, k and v.
 torch::Tensor chunkedAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                               const torch::Tensor& bias, double scale, const AttentionTiles& tiles = {});
+                               const torch::Tensor& bias, double scale, const AttentionOptions& options = {});
 
 // The same formula materialising the [H, Nq, Nk] scores: the reference for tests and small N.
 torch::Tensor denseAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,

@@ -24,7 +24,7 @@ Operand operand(const torch::Tensor& t) {
 }
 
 // out = a b + beta out, out [m, n] contiguous.
-void sgemm(const torch::Tensor& a, const torch::Tensor& b, float beta, torch::Tensor& out) {
+void multiplyInto(const torch::Tensor& a, const torch::Tensor& b, float beta, torch::Tensor& out) {
   const int64_t m = a.size(0), k = a.size(1), n = b.size(1);
   if (m == 0 || n == 0) return;
   if (k == 0) {
@@ -32,10 +32,8 @@ void sgemm(const torch::Tensor& a, const torch::Tensor& b, float beta, torch::Te
     return;
   }
   const Operand A = operand(a), B = operand(b);
-  const dnnl_status_t status =
-      dnnl_sgemm(A.transpose, B.transpose, m, n, k, 1.0f, A.tensor.data_ptr<float>(), A.leading,
-                 B.tensor.data_ptr<float>(), B.leading, beta, out.data_ptr<float>(), std::max<int64_t>(n, 1));
-  TORCH_CHECK(status == dnnl_success, "gemm: oneDNN sgemm failed with status ", static_cast<int>(status));
+  sgemm(A.transpose, B.transpose, m, n, k, 1.0f, A.tensor.data_ptr<float>(), A.leading, B.tensor.data_ptr<float>(),
+        B.leading, beta, out.data_ptr<float>(), std::max<int64_t>(n, 1));
 }
 
 torch::Tensor gemmRaw(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& c) {
@@ -47,7 +45,7 @@ torch::Tensor gemmRaw(const torch::Tensor& a, const torch::Tensor& b, const torc
   } else {
     out = torch::empty({m, n}, a.options());
   }
-  sgemm(a, b, c.defined() ? 1.0f : 0.0f, out);
+  multiplyInto(a, b, c.defined() ? 1.0f : 0.0f, out);
   return out;
 }
 
@@ -76,6 +74,12 @@ class GemmFunction : public torch::autograd::Function<GemmFunction> {
 };
 
 }  // namespace
+
+void sgemm(char transa, char transb, int64_t m, int64_t n, int64_t k, float alpha, const float* a, int64_t lda,
+           const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+  const dnnl_status_t status = dnnl_sgemm(transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+  TORCH_CHECK(status == dnnl_success, "gemm: oneDNN sgemm failed with status ", static_cast<int>(status));
+}
 
 torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& c) {
   TORCH_CHECK(a.dim() == 2 && b.dim() == 2 && a.size(1) == b.size(0), "gemm: cannot multiply ", a.sizes(), " by ",

@@ -9,7 +9,7 @@
 // the like) oneDNN's sgemm is the faster of the two.
 // a and b may be transposed or row-strided views (no copy); anything else is made contiguous first.
 // Differentiable in a, b and c; other dtypes and devices fall back to torch::mm / torch::addmm.
-// Threads: OpenMP, the process's one thread budget.
+// Threads: OpenMP, the process's one thread budget (one thread when called inside a parallel region).
 #pragma once
 
 #include <torch/nn/modules/container/sequential.h>
@@ -19,6 +19,12 @@
 namespace meshattn::nn {
 
 torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& c = {});
+
+// c = alpha op(a) op(b) + beta c on row-major float32 buffers, op(x) = x ('N') or x^T ('T'):
+// op(a) [m, k], op(b) [k, n], c [m, n]; lda, ldb, ldc are the row strides of a, b, c as stored.
+// The raw form for kernels that multiply tiles in place; throws c10::Error if oneDNN fails.
+void sgemm(char transa, char transb, int64_t m, int64_t n, int64_t k, float alpha, const float* a, int64_t lda,
+           const float* b, int64_t ldb, float beta, float* c, int64_t ldc);
 
 // torch::nn::Linear's forward through gemm: x W^T + b. x: [n, in] -> [n, out].
 torch::Tensor linear(const torch::nn::Linear& layer, const torch::Tensor& x);

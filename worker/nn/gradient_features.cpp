@@ -8,15 +8,11 @@
 #include <cstdint>
 #include <cstring>
 
+#include "worker/nn/lanes.h"
 #include "worker/nn/mesh_autograd.h"
 
 namespace meshattn::nn {
 namespace {
-
-// 16 floats; the target clones lower it to one AVX-512, two AVX2 or four SSE registers.
-typedef float Lanes __attribute__((vector_size(64), aligned(4)));
-typedef int32_t LaneBits __attribute__((vector_size(64), aligned(4)));
-constexpr int64_t kLanes = 16;
 
 // (sum_j a_ij q_j[o], the same at o + c and at o + 2c) over row i of A, for one lane group
 // (T = Lanes) or one channel (T = float); q rows have 3c floats.
@@ -39,9 +35,8 @@ inline void rowSums(const SparseF& A, int64_t i, const float* q, int64_t c, int6
 }
 
 // x = tanh(x) on 16 lanes, within 4e-7 relative of the correctly rounded value. |x| < 1/2: the Taylor
-// series to x^15 (truncation below 1e-8 relative). Otherwise 1 - 2 / (e^{2|x|} + 1), e^y as 2^n e^r with
-// |r| <= ln(2)/2 and a degree-7 polynomial for e^r; |x| is clamped at 9.5, where tanh is 1 in float.
-// (In place: a vector argument by value would change the calling convention between the clones.)
+// series to x^15 (truncation below 1e-8 relative). Otherwise 1 - 2 / (e^{2|x|} + 1) with lanes.h's
+// exponential; |x| is clamped at 9.5, where tanh is 1 in float.
 inline void tanhInPlace(Lanes& x) {
   const Lanes zero{};
   const LaneBits bits = (LaneBits)x;
@@ -57,20 +52,9 @@ inline void tanhInPlace(Lanes& x) {
   series = series * a2 + 2.0f / 15.0f;
   series = series * a2 - 1.0f / 3.0f;
   series = a + a * a2 * series;
-  // Large |x|: e^{2|x|}. Adding 1.5 * 2^23 rounds y log2(e) to the integer n, held in the low bits.
-  const Lanes y = a + a;
-  const Lanes shifted = y * 1.44269504088896341f + 12582912.0f;
-  const Lanes n = shifted - 12582912.0f;
-  const Lanes r = (y - n * 0.693145751953125f) - n * 1.42860682030941723212e-6f;  // ln 2 in two parts
-  Lanes e = zero + 1.0f / 5040.0f;
-  e = e * r + 1.0f / 720.0f;
-  e = e * r + 1.0f / 120.0f;
-  e = e * r + 1.0f / 24.0f;
-  e = e * r + 1.0f / 6.0f;
-  e = e * r + 0.5f;
-  e = e * r + 1.0f;
-  e = e * r + 1.0f;
-  e *= (Lanes)((((LaneBits)shifted) - 0x4b400000 + 127) << 23);  // 2^n
+  // Large |x|: e^{2|x|}.
+  Lanes e = a + a;
+  expInPlace(e);
   const Lanes large = 1.0f - 2.0f / (e + 1.0f);
   const Lanes result = a < 0.5f ? series : large;
   x = (Lanes)(((LaneBits)result) | (bits & static_cast<int32_t>(0x80000000u)));

@@ -36,14 +36,15 @@ torch::Tensor MassAttentionImpl::forward(const torch::Tensor& x, const torch::Te
   TORCH_CHECK(mass.dim() == 1 && mass.size(0) == x.size(0), "MassAttention: mass must be [", x.size(0), "], got ",
               mass.sizes());
   const int64_t n = x.size(0), h = options.heads(), w = attentionWidth(), d = w / h;
-  auto split = [&](const torch::Tensor& t) { return t.view({n, h, d}).permute({1, 0, 2}).contiguous(); };
+  // [N, W] -> [H, N, d] views: the fused kernel reads them in place.
+  auto split = [&](const torch::Tensor& t) { return t.view({n, h, d}).permute({1, 0, 2}); };
   const torch::Tensor bias = options.naive() ? torch::zeros({n}, x.options()) : massBias(mass.to(x.scalar_type()));
   // Q, K and V in one product.
   const auto qkv =
       gemm(options.normalize() ? norm(x) : x, torch::cat({query->weight, key->weight, value->weight}, 0).t())
           .chunk(3, 1);
-  const torch::Tensor attended =
-      chunkedAttention(split(qkv[0]), split(qkv[1]), split(qkv[2]), bias, 1.0 / std::sqrt(double(d)), options.tiles());
+  const torch::Tensor attended = chunkedAttention(split(qkv[0]), split(qkv[1]), split(qkv[2]), bias,
+                                                  1.0 / std::sqrt(double(d)), options.attention());
   torch::Tensor y = linear(output, attended.permute({1, 0, 2}).reshape({n, w}));
   return options.residual() ? x + y : y;
 }

@@ -29,7 +29,7 @@ struct MassAttentionOptions {
   TORCH_ARG(bool, naive) = false;      // plain softmax attention, without the mass
   TORCH_ARG(bool, residual) = true;    // add the input (skip connection)
   TORCH_ARG(bool, normalize) = false;  // q, k and v from LayerNorm(x) over the C channels
-  TORCH_ARG(AttentionTiles, tiles) = AttentionTiles{};
+  TORCH_ARG(AttentionOptions, attention) = AttentionOptions{};  // kernel and tiles
 };
 
 class MassAttentionImpl : public torch::nn::Module {

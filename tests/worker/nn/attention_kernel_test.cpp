@@ -4,6 +4,10 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
+#include <utility>
+#include <vector>
+
 namespace meshattn::nn {
 namespace {
 
@@ -25,11 +29,95 @@ TEST(AttentionKernel, ChunkedEqualsDenseWhenTilesDoNotDivide) {
              v = torch::randn({2, 61, 3}, f64());
   const auto bias = torch::randn({61}, f64());
   const auto dense = denseAttention(q, k, v, bias, 0.4);
-  for (const AttentionTiles tiles :
-       {AttentionTiles{7, 13}, AttentionTiles{50, 61}, AttentionTiles{1, 1}, AttentionTiles{1024, 4096}}) {
-    const auto chunked = chunkedAttention(q, k, v, bias, 0.4, tiles);
-    EXPECT_LT((chunked - dense).abs().max().item<double>(), 1e-10) << tiles.query << "x" << tiles.key;
+  for (const auto& [tq, tk] : std::vector<std::pair<int64_t, int64_t>>{{7, 13}, {50, 61}, {1, 1}, {1024, 4096}}) {
+    const auto chunked = chunkedAttention(q, k, v, bias, 0.4, {AttentionKernel::kReference, tq, tk});
+    EXPECT_LT((chunked - dense).abs().max().item<double>(), 1e-10) << tq << "x" << tk;
+    // float64 always takes the reference, whatever the options ask for.
+    EXPECT_LT(
+        (chunkedAttention(q, k, v, bias, 0.4, {AttentionKernel::kFused, tq, tk}) - dense).abs().max().item<double>(),
+        1e-10);
   }
+}
+
+// The fused float32 kernel against the float64 formula, at tiles that split the 16-lane vectors
+// (61 keys: 3 full lane groups and a tail of 13) and at tiles of one row or one key.
+TEST(AttentionKernel, FusedEqualsDenseToFloatRounding) {
+  torch::manual_seed(11);
+  const auto q = torch::randn({3, 70, 16}), k = torch::randn({3, 61, 16}), v = torch::randn({3, 61, 8});
+  const auto bias = massBias(torch::rand({61}) + 0.05);
+  const auto dense = denseAttention(q.to(torch::kFloat64), k.to(torch::kFloat64), v.to(torch::kFloat64),
+                                    bias.to(torch::kFloat64), 0.25);
+  for (const auto& [tq, tk] :
+       std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {7, 13}, {70, 61}, {1, 1}, {64, 16}, {5, 1000}}) {
+    const auto fused = chunkedAttention(q, k, v, bias, 0.25, {AttentionKernel::kFused, tq, tk});
+    ASSERT_EQ(fused.sizes(), dense.sizes());
+    EXPECT_LT((fused.to(torch::kFloat64) - dense).abs().max().item<double>(), 2e-6) << tq << "x" << tk;
+  }
+}
+
+TEST(AttentionKernel, FusedGradientsEqualTheReference) {
+  torch::manual_seed(12);
+  auto make = [](std::vector<int64_t> shape) { return torch::randn(shape).requires_grad_(true); };
+  const auto q = make({4, 45, 8}), k = make({4, 53, 8}), v = make({4, 53, 12});
+  const auto bias = massBias(torch::rand({53}) + 0.05);
+  const auto w = torch::randn({4, 45, 12});
+  auto gradients = [&](const AttentionOptions& options) {
+    for (const auto& t : {q, k, v}) {
+      if (t.grad().defined()) t.grad().zero_();
+    }
+    (chunkedAttention(q, k, v, bias, 0.35, options) * w).sum().backward();
+    return std::vector<torch::Tensor>{q.grad().clone(), k.grad().clone(), v.grad().clone()};
+  };
+  const auto reference = gradients({AttentionKernel::kReference, 0, 0});
+  for (const auto& [tq, tk] : std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {6, 17}, {1, 1}, {45, 53}}) {
+    const auto fused = gradients({AttentionKernel::kFused, tq, tk});
+    for (size_t i = 0; i < 3; ++i) {
+      const double scale = reference[i].abs().max().item<double>();
+      EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale) << i << " at " << tq << "x" << tk;
+    }
+  }
+}
+
+// The [N, 3W] projection's per-head views are read in place; the result is the same as from
+// contiguous copies, and it is an [H, N, Dv] view of row-major [N, H x Dv] storage.
+TEST(AttentionKernel, FusedReadsHeadViewsInPlace) {
+  torch::manual_seed(13);
+  const int64_t n = 90, h = 4, d = 8;
+  const auto qkv = torch::randn({n, 3 * h * d});
+  auto split = [&](int64_t i) { return qkv.narrow(1, i * h * d, h * d).view({n, h, d}).permute({1, 0, 2}); };
+  const auto bias = massBias(torch::rand({n}) + 0.05);
+  const auto in_place = chunkedAttention(split(0), split(1), split(2), bias, 0.3);
+  const auto copied = chunkedAttention(split(0).contiguous(), split(1).contiguous(), split(2).contiguous(), bias, 0.3);
+  EXPECT_EQ((in_place - copied).abs().max().item<float>(), 0.0f);
+  EXPECT_TRUE(in_place.permute({1, 0, 2}).is_contiguous());
+}
+
+// Every thread count gives the reference's answer to float rounding (the work split and the
+// per-thread dK/dV accumulators change with it).
+TEST(AttentionKernel, FusedEqualsTheReferenceAtOneToFourThreads) {
+  torch::manual_seed(14);
+  const auto q = torch::randn({2, 300, 16}).requires_grad_(true), k = torch::randn({2, 300, 16}).requires_grad_(true),
+             v = torch::randn({2, 300, 16}).requires_grad_(true);
+  const auto bias = massBias(torch::rand({300}) + 0.05);
+  const auto w = torch::randn({2, 300, 16});
+  auto run = [&](AttentionKernel kernel) {
+    for (const auto& t : {q, k, v}) {
+      if (t.grad().defined()) t.grad().zero_();
+    }
+    const auto out = chunkedAttention(q, k, v, bias, 0.25, {kernel, 32, 64});
+    (out * w).sum().backward();
+    return std::vector<torch::Tensor>{out.detach().clone(), q.grad().clone(), k.grad().clone(), v.grad().clone()};
+  };
+  const auto reference = run(AttentionKernel::kReference);
+  for (int threads = 1; threads <= 4; ++threads) {
+    at::set_num_threads(threads);
+    const auto fused = run(AttentionKernel::kFused);
+    for (size_t i = 0; i < fused.size(); ++i) {
+      const double scale = reference[i].abs().max().item<double>();
+      EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale) << i << " on " << threads;
+    }
+  }
+  at::set_num_threads(2);
 }
 
 TEST(AttentionKernel, GradientsEqualAutogradThroughTheDenseFormula) {
@@ -38,7 +126,7 @@ TEST(AttentionKernel, GradientsEqualAutogradThroughTheDenseFormula) {
   const auto q = make({2, 37, 4}), k = make({2, 29, 4}), v = make({2, 29, 6});
   const auto bias = torch::randn({29}, f64());
   const auto w = torch::randn({2, 37, 6}, f64());  // a random linear functional of the output
-  (chunkedAttention(q, k, v, bias, 0.7, {8, 5}) * w).sum().backward();
+  (chunkedAttention(q, k, v, bias, 0.7, {AttentionKernel::kReference, 8, 5}) * w).sum().backward();
   const auto gq = q.grad().clone(), gk = k.grad().clone(), gv = v.grad().clone();
   q.grad().zero_();
   k.grad().zero_();
@@ -72,16 +160,18 @@ TEST(AttentionKernel, Float32AndLargeScoresStayFinite) {
   // Scores in the thousands would overflow a naive exp; the running max keeps everything finite.
   torch::manual_seed(4);
   const auto q = torch::randn({1, 300, 8}) * 30, k = torch::randn({1, 300, 8}) * 30, v = torch::randn({1, 300, 8});
-  const auto out = chunkedAttention(q, k, v, torch::zeros({300}), 1.0, {64, 100});
-  EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
   // Against the float64 formula: float32 rounds each score by about 6e-8 |s|, which moves the
   // output by at most that times the largest |v| (softmax is 1-Lipschitz per logit in the max norm).
   const auto reference = denseAttention(q.to(torch::kFloat64), k.to(torch::kFloat64), v.to(torch::kFloat64),
                                         torch::zeros({300}, torch::kFloat64), 1.0);
   const double s_max = torch::matmul(q, k.transpose(1, 2)).abs().max().item<double>();
   const double tolerance = 8 * 6e-8 * s_max * v.abs().max().item<double>();
-  EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance);
   EXPECT_GT(s_max, 1000.0);
+  for (const AttentionKernel kernel : {AttentionKernel::kReference, AttentionKernel::kFused}) {
+    const auto out = chunkedAttention(q, k, v, torch::zeros({300}), 1.0, {kernel, 64, 100});
+    EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
+    EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance);
+  }
 }
 
 TEST(AttentionKernel, BadShapesAreRefusedWithAMessage) {
@@ -93,7 +183,13 @@ TEST(AttentionKernel, BadShapesAreRefusedWithAMessage) {
     EXPECT_NE(std::string(e.what()).find("bias must be [5]"), std::string::npos) << e.what();
   }
   EXPECT_THROW(chunkedAttention(q, torch::randn({1, 5, 4}), v, torch::zeros({5}), 1.0), c10::Error);
-  EXPECT_THROW(chunkedAttention(q, k, v, torch::zeros({5}), 1.0, {0, 4}), c10::Error);
+  EXPECT_THROW(chunkedAttention(q, k, v, torch::zeros({5}), 1.0, {AttentionKernel::kFused, -1, 4}), c10::Error);
+  try {
+    chunkedAttention(q, k, v, torch::tensor({0.0f, 0.0f, -INFINITY, 0.0f, 0.0f}), 1.0);
+    FAIL();
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("bias must be finite"), std::string::npos) << e.what();
+  }
   EXPECT_THROW(massBias(-torch::ones({3})), c10::Error);
 }
 
