@@ -47,6 +47,7 @@ meshattn_add_test(upload_map_test worker/cache/upload_map_test.cpp geometry mesh
 
 meshattn_add_test(attention_kernel_test worker/nn/attention_kernel_test.cpp nn meshattn_nn)
 meshattn_add_test(lanes_test worker/nn/lanes_test.cpp nn meshattn_nn)
+meshattn_add_test(complex_linear_test worker/nn/complex_linear_test.cpp nn meshattn_nn)
 meshattn_add_test(mass_attention_test worker/nn/mass_attention_test.cpp nn meshattn_nn)
 meshattn_add_test(cross_attention_test worker/nn/cross_attention_test.cpp nn meshattn_nn)
 meshattn_add_test(mesh_autograd_test worker/nn/mesh_autograd_test.cpp nn meshattn_nn)

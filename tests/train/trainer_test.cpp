@@ -28,7 +28,7 @@ TrainingConfig tiny(tasks::ModelTask task = tasks::ModelTask::kSignals) {
                            model + R"(, "data": {"character": "characters/hand/left.glb", "targets": "", "train": )" +
                            (signals ? "6" : "2") + R"(, "validation": 2, "test": 2, "seed": 3},
                               "training": {"steps": 40, "batch_meshes": )" +
-                           (signals ? "3" : "2") + R"(, "learning_rate": )" + (signals ? "0.01" : "0.05") +
+                           (signals ? "3" : "2") + R"(, "learning_rate": )" + (signals ? "0.01" : "0.03") +
                            R"(, "warmup_steps": 5, "threads": 1, "validate_every": 10}})";
   return *parseTrainingConfig(text);
 }
@@ -55,8 +55,10 @@ TEST(Trainer, LossFallsOverAFewDozenStepsForSignalsAndDeformation) {
     meanLoss(t, 30);
     const double last = meanLoss(t, 5);
     EXPECT_TRUE(t.done());
-    // Measured: signals 1.10 -> 0.54; deformation 0.787 -> 0.753 (its Jacobian term dominates).
-    const double ratio = task == tasks::ModelTask::kSignals ? 0.8 : 0.975;
+    // Measured: signals 1.10 -> 0.54; deformation 0.790 -> 0.760 (its Jacobian term dominates).
+    // At a deformation learning rate of 0.05 the 40 steps amplify float rounding: a relative
+    // change of 2e-7 in the face areas moved its last loss between 0.740 and 0.770.
+    const double ratio = task == tasks::ModelTask::kSignals ? 0.8 : 0.98;
     RecordProperty(std::string(tasks::toString(task)) + "_loss", std::to_string(first) + " -> " + std::to_string(last));
     EXPECT_LT(last, ratio * first) << tasks::toString(task) << ": " << first << " -> " << last;
     const ValidationReport v = t.validate();

@@ -1,9 +1,13 @@
 #include "worker/geometry/poisson_solver.h"
 
+#include <omp.h>
+
+#include <algorithm>
 #include <string>
 
 #include "worker/geometry/connected_components.h"
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/parallel_exceptions.h"
 
 namespace meshattn::geometry {
 
@@ -54,43 +58,71 @@ PoissonSolver::PoissonSolver(const SparseMatrix& L, const Eigen::VectorXd& M, co
   if (nr > 0) factor_ = std::make_unique<SparseCholesky>(Lr, options);
 }
 
-void PoissonSolver::removeUniformMean(Eigen::MatrixXd& X) const {
-  Eigen::MatrixXd sums = Eigen::MatrixXd::Zero(num_components_, X.cols());
-  for (int64_t v = 0; v < X.rows(); ++v) sums.row(component_[v]) += X.row(v);
-  for (int c = 0; c < num_components_; ++c) sums.row(c) /= component_count_[c];
-  for (int64_t v = 0; v < X.rows(); ++v) X.row(v) -= sums.row(component_[v]);
-}
+// Every pass below runs column by column (X is column-major: each column is contiguous), the
+// columns split over the threads; one pass reads the right-hand side into the pinned system and
+// one writes the solution back, each with its projection folded in.
 
-void PoissonSolver::removeMassMean(Eigen::MatrixXd& X) const {
-  Eigen::MatrixXd sums = Eigen::MatrixXd::Zero(num_components_, X.cols());
-  for (int64_t v = 0; v < X.rows(); ++v) sums.row(component_[v]) += mass_[v] * X.row(v);
-  for (int c = 0; c < num_components_; ++c) {
-    if (component_mass_[c] > 0.0)
-      sums.row(c) /= component_mass_[c];
-    else
-      sums.row(c).setZero();
+template <typename Body>
+void PoissonSolver::forEachColumn(int64_t columns, const Body& body) const {
+  const int threads = columns > 1 && size() * columns > 65536 ? std::min<int>(omp_get_max_threads(), columns) : 1;
+  ParallelExceptions errors;  // an allocation failure must not escape the parallel region
+#pragma omp parallel num_threads(threads)
+  {
+    std::vector<double> sums(static_cast<size_t>(num_components_));
+#pragma omp for schedule(static)
+    for (int64_t j = 0; j < columns; ++j) errors.run([&] { body(j, sums); });
   }
-  for (int64_t v = 0; v < X.rows(); ++v) X.row(v) -= sums.row(component_[v]);
+  errors.rethrow();
 }
 
-void PoissonSolver::removeMassMeanAdjoint(Eigen::MatrixXd& X) const {
-  // (I - 1 m^T / |m|)^T = I - m 1^T / |m|, per component.
-  Eigen::MatrixXd sums = Eigen::MatrixXd::Zero(num_components_, X.cols());
-  for (int64_t v = 0; v < X.rows(); ++v) sums.row(component_[v]) += X.row(v);
-  for (int64_t v = 0; v < X.rows(); ++v) {
-    const int c = component_[v];
-    if (component_mass_[c] > 0.0) X.row(v) -= (mass_[v] / component_mass_[c]) * sums.row(c);
-  }
+Eigen::MatrixXd PoissonSolver::gather(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const {
+  const int64_t n = size(), nr = static_cast<int64_t>(free_vertex_.size());
+  Eigen::MatrixXd Br(nr, B.cols());
+  forEachColumn(B.cols(), [&](int64_t j, std::vector<double>& sums) {
+    const double* b = B.col(j).data();
+    double* br = Br.col(j).data();
+    std::fill(sums.begin(), sums.end(), 0.0);
+    for (int64_t v = 0; v < n; ++v) sums[component_[v]] += b[v];
+    if (!adjoint) {
+      // P: each component's uniform mean removed (the projection onto range(L)).
+      for (int c = 0; c < num_components_; ++c) sums[c] /= component_count_[c];
+      for (int64_t r = 0; r < nr; ++r) br[r] = b[free_vertex_[r]] - sums[component_[free_vertex_[r]]];
+    } else {
+      // C_M^T = I - m 1^T / |m| per component.
+      for (int c = 0; c < num_components_; ++c) sums[c] = component_mass_[c] > 0.0 ? sums[c] / component_mass_[c] : 0.0;
+      for (int64_t r = 0; r < nr; ++r) {
+        const int64_t v = free_vertex_[r];
+        br[r] = b[v] - mass_[v] * sums[component_[v]];
+      }
+    }
+  });
+  return Br;
 }
 
-Eigen::MatrixXd PoissonSolver::pinnedSolve(const Eigen::MatrixXd& B) const {
-  Eigen::MatrixXd X = Eigen::MatrixXd::Zero(B.rows(), B.cols());
-  if (!factor_) return X;
-  Eigen::MatrixXd Br(static_cast<Eigen::Index>(free_vertex_.size()), B.cols());
-  for (size_t r = 0; r < free_vertex_.size(); ++r) Br.row(r) = B.row(free_vertex_[r]);
-  const Eigen::MatrixXd Xr = factor_->solve(Br);
-  for (size_t r = 0; r < free_vertex_.size(); ++r) X.row(free_vertex_[r]) = Xr.row(r);
+Eigen::MatrixXd PoissonSolver::scatter(const Eigen::MatrixXd& Xr, bool adjoint) const {
+  const int64_t n = size();
+  Eigen::MatrixXd X(n, Xr.cols());
+  forEachColumn(Xr.cols(), [&](int64_t j, std::vector<double>& sums) {
+    const double* xr = Xr.col(j).data();
+    double* x = X.col(j).data();
+    std::fill(sums.begin(), sums.end(), 0.0);
+    for (int64_t v = 0; v < n; ++v) {
+      x[v] = reduced_[v] < 0 ? 0.0 : xr[reduced_[v]];  // pinned vertices are 0
+      sums[component_[v]] += adjoint ? x[v] : mass_[v] * x[v];
+    }
+    // Forward: C_M, each component's mass-weighted mean removed; adjoint: P, its uniform mean.
+    for (int c = 0; c < num_components_; ++c) {
+      const double weight = adjoint ? component_count_[c] : component_mass_[c];
+      sums[c] = weight > 0.0 ? sums[c] / weight : 0.0;
+    }
+    for (int64_t v = 0; v < n; ++v) x[v] -= sums[component_[v]];
+  });
   return X;
+}
+
+Eigen::MatrixXd PoissonSolver::pinnedSolve(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const {
+  const Eigen::MatrixXd Br = gather(B, adjoint);
+  return scatter(factor_ ? factor_->solve(Br) : Br, adjoint);  // no factor: every vertex is pinned
 }
 
 Eigen::MatrixXd PoissonSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
@@ -98,10 +130,7 @@ Eigen::MatrixXd PoissonSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& B)
     throw GeometryError(GeometryErrorKind::kInvalidArgument, "Poisson right-hand side has " + std::to_string(B.rows()) +
                                                                  " rows for " + std::to_string(size()) + " vertices");
   }
-  Eigen::MatrixXd b = B;
-  removeUniformMean(b);
-  Eigen::MatrixXd u = pinnedSolve(b);
-  removeMassMean(u);
+  Eigen::MatrixXd u = pinnedSolve(B, /*adjoint=*/false);
   requireFinite(u, "Poisson solution");
   return u;
 }
@@ -112,10 +141,7 @@ Eigen::MatrixXd PoissonSolver::solveAdjoint(const Eigen::Ref<const Eigen::Matrix
                                                                  std::to_string(B.rows()) + " rows for " +
                                                                  std::to_string(size()) + " vertices");
   }
-  Eigen::MatrixXd g = B;
-  removeMassMeanAdjoint(g);
-  Eigen::MatrixXd u = pinnedSolve(g);
-  removeUniformMean(u);
+  Eigen::MatrixXd u = pinnedSolve(B, /*adjoint=*/true);
   requireFinite(u, "Poisson adjoint solution");
   return u;
 }

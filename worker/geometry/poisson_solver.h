@@ -36,10 +36,14 @@ class PoissonSolver {
   const SparseCholesky& factor() const { return *factor_; }
 
  private:
-  void removeUniformMean(Eigen::MatrixXd& X) const;
-  void removeMassMean(Eigen::MatrixXd& X) const;
-  void removeMassMeanAdjoint(Eigen::MatrixXd& X) const;
-  Eigen::MatrixXd pinnedSolve(const Eigen::MatrixXd& B) const;
+  // S with its projections: forward C_M S P B, adjoint P S C_M^T B.
+  Eigen::MatrixXd pinnedSolve(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const;
+  // The free rows of P B (forward) or C_M^T B (adjoint): the pinned system's right-hand side.
+  Eigen::MatrixXd gather(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const;
+  // The pinned system's solution on every vertex (0 where pinned), then C_M (forward) or P.
+  Eigen::MatrixXd scatter(const Eigen::MatrixXd& Xr, bool adjoint) const;
+  template <typename Body>
+  void forEachColumn(int64_t columns, const Body& body) const;
 
   std::vector<int32_t> component_;    // #V
   std::vector<int64_t> reduced_;      // #V: index in the pinned system, -1 for pinned vertices

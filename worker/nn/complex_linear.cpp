@@ -1,12 +1,26 @@
 #include "worker/nn/complex_linear.h"
 
+#include <ATen/Parallel.h>
 #include <torch/torch.h>
 
 #include <cmath>
 
 #include "worker/nn/gemm.h"
+#include "worker/nn/lanes.h"
 
 namespace meshattn::nn {
+
+torch::Tensor packComplex(const torch::Tensor& re, const torch::Tensor& im) {
+  const bool halves = re.dim() == 2 && re.sizes() == im.sizes() && re.scalar_type() == im.scalar_type() &&
+                      re.stride(1) == 1 && im.stride(1) == 1 && re.stride(0) == 2 * re.size(1) &&
+                      im.stride(0) == re.stride(0) && re.storage().is_alias_of(im.storage()) &&
+                      im.storage_offset() == re.storage_offset() + re.size(1);
+  // Autograd tracks re and im separately: the shared view is taken only where no graph is built.
+  if (halves && !torch::GradMode::is_enabled()) {
+    return re.as_strided({re.size(0), 2 * re.size(1)}, {re.stride(0), 1});
+  }
+  return torch::cat({re, im}, 1);
+}
 
 ComplexLinearImpl::ComplexLinearImpl(int64_t in, int64_t out) {
   TORCH_CHECK(in > 0 && out > 0, "ComplexLinear: sizes must be positive");
@@ -20,10 +34,111 @@ ComplexPair ComplexLinearImpl::forward(const torch::Tensor& re, const torch::Ten
   // faster than four GEMMs of a quarter the size.
   const torch::Tensor real_form =
       torch::cat({torch::cat({weight_re.t(), weight_im.t()}, 1), torch::cat({-weight_im.t(), weight_re.t()}, 1)}, 0);
-  const torch::Tensor out = gemm(torch::cat({re, im}, 1), real_form);
+  const torch::Tensor out = gemm(packComplex(re, im), real_form);
   const int64_t n = weight_re.size(0);
   return {out.narrow(1, 0, n), out.narrow(1, n, n)};
 }
+
+namespace {
+
+// Inference writes both results into the halves of one [F, 2C] tensor, in place where it can, so
+// the next layer's product reads them without a copy (packComplex); training keeps the graph.
+ComplexPair packedHalves(const torch::Tensor& like) {
+  const int64_t c = like.size(1);
+  const torch::Tensor z = torch::empty({like.size(0), 2 * c}, like.options());
+  return {z.narrow(1, 0, c), z.narrow(1, c, c)};
+}
+
+// z = (re + i im) e^{i phase} (softplus(raw + ln(e - 1)) + 1e-8) for rows [begin, end), into the
+// halves of z ([F, 2C], row-major): the modulation of the graph-building path below in one pass,
+// with lanes.h's sine, cosine and softplus. re, im, phase and raw are row-strided (unit stride
+// along C); a lane group with a phase beyond sinCos's range takes the library's functions.
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void modulateRows(
+    const float* re, const float* im, int64_t ld_in, const float* phase, const float* raw, int64_t ld_mod, int64_t c,
+    int64_t begin, int64_t end, float* z) {
+  const float shift = static_cast<float>(std::log(std::exp(1.0) - 1.0));
+  const int64_t vector_end = c - c % kLanes;
+  auto scalar = [&](const float* zr_in, const float* zi_in, const float* p, const float* q, float* zr, float* zi,
+                    int64_t k) {
+    const float x = q[k] + shift;
+    const float scale = (x > 20.0f ? x : std::log1p(std::exp(x))) + 1e-8f;
+    const float cs = std::cos(p[k]) * scale, sn = std::sin(p[k]) * scale;
+    zr[k] = zr_in[k] * cs - zi_in[k] * sn;
+    zi[k] = zr_in[k] * sn + zi_in[k] * cs;
+  };
+  for (int64_t i = begin; i < end; ++i) {
+    const float *r = re + i * ld_in, *m = im + i * ld_in, *p = phase + i * ld_mod, *q = raw + i * ld_mod;
+    float* zr = z + i * 2 * c;
+    float* zi = zr + c;
+    for (int64_t k = 0; k < vector_end; k += kLanes) {
+      Lanes angle, scale, a, b;
+      loadLanes(angle, p + k);
+      const Lanes magnitude = (Lanes)((LaneBits)angle & 0x7fffffff);
+      bool in_range = true;
+      for (int64_t l = 0; l < kLanes; ++l) in_range = in_range && magnitude[l] <= 8192.0f;
+      if (!in_range) {
+        for (int64_t l = k; l < k + kLanes; ++l) scalar(r, m, p, q, zr, zi, l);
+        continue;
+      }
+      loadLanes(scale, q + k);
+      scale += shift;
+      softplusInPlace(scale);
+      scale += 1e-8f;
+      Lanes sn, cs;
+      sinCos(angle, sn, cs);
+      cs *= scale;
+      sn *= scale;
+      loadLanes(a, r + k);
+      loadLanes(b, m + k);
+      const Lanes out_re = a * cs - b * sn, out_im = a * sn + b * cs;
+      storeLanes(zr + k, out_re);
+      storeLanes(zi + k, out_im);
+    }
+    for (int64_t k = vector_end; k < c; ++k) scalar(r, m, p, q, zr, zi, k);
+  }
+}
+
+// (re + i im)(c + i s).
+ComplexPair rotateComplex(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& c,
+                          const torch::Tensor& s) {
+  if (torch::GradMode::is_enabled()) return {re * c - im * s, re * s + im * c};
+  auto [zr, zi] = packedHalves(re);
+  torch::mul_out(zr, re, c).addcmul_(im, s, -1.0);
+  torch::mul_out(zi, re, s).addcmul_(im, c);
+  return {zr, zi};
+}
+
+// (re + i im) g for a real g.
+ComplexPair scaleComplex(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& g) {
+  if (torch::GradMode::is_enabled()) return {re * g, im * g};
+  auto [zr, zi] = packedHalves(re);
+  torch::mul_out(zr, re, g);
+  torch::mul_out(zi, im, g);
+  return {zr, zi};
+}
+
+// The modulation: mod [F, 2C] holds each channel's phase, then its raw log-scale.
+ComplexPair modulate(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& mod) {
+  const int64_t c = re.size(1);
+  const bool fused = !torch::GradMode::is_enabled() && re.scalar_type() == torch::kFloat32 &&
+                     im.scalar_type() == torch::kFloat32 && mod.scalar_type() == torch::kFloat32 && re.stride(1) == 1 &&
+                     im.stride(1) == 1 && im.stride(0) == re.stride(0) && mod.is_contiguous();
+  if (fused) {
+    const torch::Tensor z = torch::empty({re.size(0), 2 * c}, re.options());
+    const float *r = re.data_ptr<float>(), *m = im.data_ptr<float>(), *p = mod.data_ptr<float>();
+    float* out = z.data_ptr<float>();
+    at::parallel_for(0, re.size(0), 256, [&](int64_t begin, int64_t end) {
+      modulateRows(r, m, re.stride(0), p, p + c, 2 * c, c, begin, end, out);
+    });
+    return {z.narrow(1, 0, c), z.narrow(1, c, c)};
+  }
+  const auto chunks = mod.chunk(2, 1);
+  // softplus(0) = ln 2: scale so that zero output means scale 1.
+  const torch::Tensor scale = torch::softplus(chunks[1] + std::log(std::exp(1.0) - 1.0)) + 1e-8;
+  return rotateComplex(re, im, torch::cos(chunks[0]) * scale, torch::sin(chunks[0]) * scale);
+}
+
+}  // namespace
 
 ComplexMlpImpl::ComplexMlpImpl(const ComplexMlpOptions& options_) : options(options_) {
   TORCH_CHECK(options.layers() >= 1, "ComplexMlp: at least one layer");
@@ -51,20 +166,14 @@ ComplexPair ComplexMlpImpl::forward(torch::Tensor re, torch::Tensor im, const to
   if (modulation) {
     TORCH_CHECK(invariant.defined() && invariant.size(0) == re.size(0), "ComplexMlp: modulation needs [", re.size(0),
                 ", ", options.modulation_in(), "] invariant features");
-    const auto chunks = sequential(modulation, invariant).chunk(2, 1);
-    const torch::Tensor phase = chunks[0];
-    // softplus(0) = ln 2: scale so that zero output means scale 1.
-    const torch::Tensor scale = torch::softplus(chunks[1] + std::log(std::exp(1.0) - 1.0)) + 1e-8;
-    const torch::Tensor c = torch::cos(phase) * scale, s = torch::sin(phase) * scale;
-    std::tie(re, im) = ComplexPair{re * c - im * s, re * s + im * c};
+    std::tie(re, im) = modulate(re, im, sequential(modulation, invariant));
   }
   for (size_t l = 0; l < layers.size(); ++l) {
     std::tie(re, im) = layers[l]->forward(re, im);
     if (l + 1 < layers.size()) {
       const torch::Tensor magnitude = torch::sqrt(re * re + im * im + 1e-8);
       const torch::Tensor gain = torch::gelu(magnitude + magnitude_bias[l]) / magnitude;
-      re = re * gain;
-      im = im * gain;
+      std::tie(re, im) = scaleComplex(re, im, gain);
     }
   }
   return {re, im};

@@ -21,6 +21,11 @@ namespace meshattn::nn {
 
 using ComplexPair = std::pair<torch::Tensor, torch::Tensor>;  // (re, im)
 
+// [re | im] as one [F, 2C] tensor (row f: C real parts, then C imaginary parts; viewed as
+// [2F, C] it is the faces' interleaved rows). A view without a copy when re and im are the two
+// halves of one such tensor, as the layers below produce them; a copy otherwise.
+torch::Tensor packComplex(const torch::Tensor& re, const torch::Tensor& im);
+
 // z -> W z with complex W (no bias: a bias would not commute with rotations).
 class ComplexLinearImpl : public torch::nn::Module {
  public:

@@ -60,4 +60,59 @@ inline void expInPlace(Lanes& x) {
   x = (Lanes)((LaneBits)e & ~underflow);
 }
 
+// (s, c) = (sin x, cos x) on 16 lanes for |x| <= 8192, within 2 ulp of float: x is reduced by
+// multiples of pi/2 in three parts (Cody-Waite, exact below 8192) to |r| <= pi/4, where the
+// minimax polynomials of Cephes' sinf and cosf apply. Callers keep larger arguments off this path.
+inline void sinCos(const Lanes& x, Lanes& s, Lanes& c) {
+  const Lanes zero{};
+  const LaneBits sign_bit = LaneBits{} + static_cast<int32_t>(0x80000000u);
+  const LaneBits x_sign = (LaneBits)x & sign_bit;
+  const Lanes a = (Lanes)((LaneBits)x & ~sign_bit);
+  // j = the even integer nearest |x| 4/pi from above (Cephes: (j + 1) & ~1).
+  LaneBits j = __builtin_convertvector(a * 1.27323954473516f, LaneBits);
+  j = (j + 1) & ~1;
+  const Lanes y = __builtin_convertvector(j, Lanes);
+  const Lanes r = ((a - y * 0.78515625f) - y * 2.4187564849853515625e-4f) - y * 3.77489497744594108e-8f;
+  const Lanes r2 = r * r;
+  Lanes sin_r = zero - 1.9515295891e-4f;
+  sin_r = sin_r * r2 + 8.3321608736e-3f;
+  sin_r = sin_r * r2 - 1.6666654611e-1f;
+  sin_r = sin_r * r2 * r + r;
+  Lanes cos_r = zero + 2.443315711809948e-5f;
+  cos_r = cos_r * r2 - 1.388731625493765e-3f;
+  cos_r = cos_r * r2 + 4.166664568298827e-2f;
+  cos_r = cos_r * r2 * r2 - 0.5f * r2 + 1.0f;
+  // Quadrant j in {0, 2, 4, 6}: sin = (sin_r, cos_r, -sin_r, -cos_r), cos = (cos_r, -sin_r, -cos_r, sin_r).
+  const LaneBits swap = (j & 2) != 0;
+  const Lanes s_abs = swap ? cos_r : sin_r, c_abs = swap ? sin_r : cos_r;
+  const LaneBits s_flip = ((j & 4) != 0) & sign_bit;
+  const LaneBits c_flip = (((j & 4) != 0) ^ swap) & sign_bit;
+  s = (Lanes)((LaneBits)s_abs ^ s_flip ^ x_sign);  // sine is odd
+  c = (Lanes)((LaneBits)c_abs ^ c_flip);
+}
+
+// x = log(1 + e^x) (softplus) on 16 lanes, within 3.2e-7 relative: max(x, 0) + log1p(e^{-|x|}),
+// log1p(e) for e in (0, 1] as log(u) e / (u - 1) with u = 1 + e (which cancels the rounding of u)
+// and log(u) = 2 atanh(t), t = (u - 1) / (u + 1) <= 1/3, by its odd series to t^17.
+inline void softplusInPlace(Lanes& x) {
+  const Lanes zero{};
+  Lanes e = (Lanes)((LaneBits)x | static_cast<int32_t>(0x80000000u));  // -|x|
+  expInPlace(e);
+  const Lanes u = 1.0f + e, w = u - 1.0f;
+  const Lanes t = w / (u + 1.0f), t2 = t * t;
+  Lanes series = zero + 1.0f / 17.0f;
+  series = series * t2 + 1.0f / 15.0f;
+  series = series * t2 + 1.0f / 13.0f;
+  series = series * t2 + 1.0f / 11.0f;
+  series = series * t2 + 1.0f / 9.0f;
+  series = series * t2 + 1.0f / 7.0f;
+  series = series * t2 + 1.0f / 5.0f;
+  series = series * t2 + 1.0f / 3.0f;
+  series = series * t2 + 1.0f;
+  const Lanes log_u = 2.0f * t * series;
+  const Lanes w_safe = w != 0.0f ? w : zero + 1.0f;
+  const Lanes log1p = w != 0.0f ? log_u * e / w_safe : e;
+  x = (x > 0.0f ? x : zero) + log1p;
+}
+
 }  // namespace meshattn::nn

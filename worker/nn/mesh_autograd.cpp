@@ -40,15 +40,24 @@ class SparseApplyFunction : public torch::autograd::Function<SparseApplyFunction
   }
 };
 
+// One pass converts the float rows to double columns and one converts the solution back.
 torch::Tensor solveRaw(const geometry::PoissonSolver& solver, const torch::Tensor& b, bool adjoint) {
   TORCH_CHECK(b.dim() == 2 && b.size(0) == solver.size(), "Poisson solve: right-hand side must be [", solver.size(),
               ", C], got ", b.sizes());
-  const torch::Tensor bd = b.to(torch::kFloat64).contiguous();
-  const Eigen::MatrixXd B = Eigen::Map<const RowMajorD>(bd.data_ptr<double>(), bd.size(0), bd.size(1));
-  const RowMajorD U = adjoint ? solver.solveAdjoint(B) : solver.solve(B);
-  return torch::from_blob(const_cast<double*>(U.data()), {U.rows(), U.cols()}, torch::kFloat64)
-      .clone()
-      .to(b.scalar_type());
+  const bool single = b.scalar_type() == torch::kFloat32;
+  const torch::Tensor bc = single ? b.contiguous() : b.to(torch::kFloat64).contiguous();
+  const Eigen::MatrixXd B =
+      single ? Eigen::MatrixXd(Eigen::Map<const RowMajorF>(bc.data_ptr<float>(), bc.size(0), bc.size(1)).cast<double>())
+             : Eigen::MatrixXd(Eigen::Map<const RowMajorD>(bc.data_ptr<double>(), bc.size(0), bc.size(1)));
+  const Eigen::MatrixXd U = adjoint ? solver.solveAdjoint(B) : solver.solve(B);
+  if (single) {
+    torch::Tensor u = torch::empty({U.rows(), U.cols()}, torch::kFloat32);
+    Eigen::Map<RowMajorF>(u.data_ptr<float>(), U.rows(), U.cols()) = U.cast<float>();
+    return u;
+  }
+  torch::Tensor u = torch::empty({U.rows(), U.cols()}, torch::kFloat64);
+  Eigen::Map<RowMajorD>(u.data_ptr<double>(), U.rows(), U.cols()) = U;
+  return u.to(b.scalar_type());
 }
 
 struct SolverHolder : torch::CustomClassHolder {

@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <vector>
+
 namespace meshattn::nn {
 namespace {
 
@@ -32,6 +34,23 @@ MeshTensors makeMeshTensors(const geometry::SurfaceMesh& mesh, const geometry::O
   t.face_areas = toTensor(ops.face_areas * (s * s)).squeeze(1);
   t.gradient = toFloat(ops.G, inv);
   t.gradient_t = toFloat(geometry::SparseMatrix(ops.G.transpose()), inv);
+  {
+    const int64_t f = t.num_faces;
+    Eigen::VectorXd rows_area(2 * f);
+    for (int64_t i = 0; i < f; ++i) rows_area[2 * i] = rows_area[2 * i + 1] = ops.face_areas[i];
+    const geometry::SparseMatrix D = ops.G.transpose() * rows_area.asDiagonal();
+    t.divergence = toFloat(D, inv * s * s);  // gradients scale by 1/s, areas by s^2
+    t.divergence_t = toFloat(geometry::SparseMatrix(D.transpose()), inv * s * s);
+    std::vector<Eigen::Triplet<double>> corners;
+    corners.reserve(static_cast<size_t>(3 * f));
+    for (int64_t i = 0; i < f; ++i) {
+      for (int c = 0; c < 3; ++c) corners.emplace_back(static_cast<int>(i), ops.faces(i, c), 1.0 / 3.0);
+    }
+    geometry::SparseMatrix average(f, t.num_vertices);
+    average.setFromTriplets(corners.begin(), corners.end());
+    t.face_average = toFloat(average);
+    t.face_average_t = toFloat(geometry::SparseMatrix(average.transpose()));
+  }
   if (ops.vertex_gradient.grad_x.size() > 0) {
     t.grad_x = toFloat(ops.vertex_gradient.grad_x, inv);
     t.grad_x_t = toFloat(geometry::SparseMatrix(ops.vertex_gradient.grad_x.transpose()), inv);

@@ -24,6 +24,9 @@ struct MeshTensors {
   // Intrinsic face gradient G (2F x V, rows interleaved) and its transpose; the divergence of a
   // face field X is G^T (A2 * X).
   std::shared_ptr<const SparseF> gradient, gradient_t;
+  // The same divergence as one operator, D = G^T A2 (V x 2F: each face's area on its two gradient
+  // rows), and the face average (F x V, 1/3 per corner), each with its transpose for backward.
+  std::shared_ptr<const SparseF> divergence, divergence_t, face_average, face_average_t;
   // DiffusionNet vertex gradients (V x V) and transposes.
   std::shared_ptr<const SparseF> grad_x, grad_x_t, grad_y, grad_y_t;
   torch::Tensor eigenvalues;          // [k] float32

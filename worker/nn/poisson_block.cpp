@@ -13,13 +13,12 @@ ComplexPair faceGradients(const MeshTensors& mesh, const torch::Tensor& x) {
 }
 
 torch::Tensor faceDivergence(const MeshTensors& mesh, const torch::Tensor& re, const torch::Tensor& im) {
-  const torch::Tensor a = mesh.face_areas.unsqueeze(1);
-  const torch::Tensor interleaved = torch::stack({re * a, im * a}, 1).view({2 * mesh.num_faces, re.size(1)});
-  return sparseApply(mesh.gradient_t, mesh.gradient, interleaved);
+  const torch::Tensor interleaved = packComplex(re, im).view({2 * mesh.num_faces, re.size(1)});
+  return sparseApply(mesh.divergence, mesh.divergence_t, interleaved);
 }
 
 torch::Tensor faceMean(const MeshTensors& mesh, const torch::Tensor& x) {
-  return x.index_select(0, mesh.faces.reshape({-1})).view({mesh.num_faces, 3, x.size(1)}).mean(1);
+  return sparseApply(mesh.face_average, mesh.face_average_t, x);
 }
 
 PoissonBlockImpl::PoissonBlockImpl(const PoissonBlockOptions& options_) : options(options_) {

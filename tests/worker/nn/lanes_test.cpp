@@ -43,6 +43,47 @@ TEST(Lanes, ExpUnderflowsToZeroAndSaturatesWithoutInfinity) {
   EXPECT_EQ(x[4], x[5]);
 }
 
+// sinCos over [-8192, 8192] (dense near 0, where the quadrant logic switches every pi/4) against
+// the double-precision functions.
+TEST(Lanes, SinCosAreWithinFloatRoundingOverTheirRange) {
+  double worst_sin = 0, worst_cos = 0;
+  auto check = [&](const Lanes& x) {
+    Lanes s, c;
+    sinCos(x, s, c);
+    for (int64_t j = 0; j < kLanes; ++j) {
+      worst_sin = std::max(worst_sin, std::abs(s[j] - std::sin(static_cast<double>(x[j]))));
+      worst_cos = std::max(worst_cos, std::abs(c[j] - std::cos(static_cast<double>(x[j]))));
+    }
+  };
+  for (int64_t i = 0; i < 200000; i += kLanes) {
+    Lanes x;
+    for (int64_t j = 0; j < kLanes; ++j) x[j] = -20.0f + 0.0002f * static_cast<float>(i + j);
+    check(x);
+  }
+  for (int64_t i = 0; i < 160000; i += kLanes) {
+    Lanes x;
+    for (int64_t j = 0; j < kLanes; ++j) x[j] = -8192.0f + 0.1024f * static_cast<float>(i + j);
+    check(x);
+  }
+  EXPECT_LT(worst_sin, 2.5e-7);
+  EXPECT_LT(worst_cos, 2.5e-7);
+}
+
+TEST(Lanes, SoftplusIsWithinThreeUnitsOfFloatRounding) {
+  double worst = 0;
+  for (int64_t i = 0; i < 160000; i += kLanes) {
+    Lanes x;
+    for (int64_t j = 0; j < kLanes; ++j) x[j] = -80.0f + 0.001f * static_cast<float>(i + j);
+    Lanes y = x;
+    softplusInPlace(y);
+    for (int64_t j = 0; j < kLanes; ++j) {
+      const double exact = std::log1p(std::exp(static_cast<double>(x[j])));
+      worst = std::max(worst, std::abs(y[j] - exact) / exact);
+    }
+  }
+  EXPECT_LT(worst, 3.2e-7);
+}
+
 TEST(Lanes, SumAndMaxReduceEveryLane) {
   Lanes x;
   for (int64_t j = 0; j < kLanes; ++j) x[j] = static_cast<float>(j * (j % 2 ? 1 : -1));
