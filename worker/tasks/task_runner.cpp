@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/heat_kernel_signature.h"
+#include "worker/geometry/scoped_omp_threads.h"
 #include "worker/runtime/memory_limit.h"
 #include "worker/runtime/status_details.h"
 #include "worker/tasks/model_inputs.h"
@@ -337,6 +338,7 @@ torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh,
   input.features = modelFeatures(model.model->config, *mesh.mesh, *prepared.ops);
   input.pose = pose;
   nn::MeshModel network = model.model;  // shares the module; forward is read-only under NoGradGuard
+  const geometry::ScopedOmpThreads threads(tensors->num_vertices < options_.single_thread_below_vertices ? 1 : 0);
   std::vector<nn::ModelOutput> out = network->forward({input}, progress);
   result->model_seconds += secondsSince(start);
   result->model = model.qualifiedName();

@@ -9,7 +9,10 @@ namespace meshattn::tasks {
 
 struct TaskRunnerOptions {
   int mesh_tensor_entries = 16;  // meshes whose tensors stay prepared
-  int max_eigenpairs = 512;      // upper limit on OperatorRequest::eigenpairs
+  // Models run on one thread for meshes below this many vertices: their products are too small
+  // for a second thread to win back what waking it costs at every parallel region.
+  int64_t single_thread_below_vertices = 4096;
+  int max_eigenpairs = 512;  // upper limit on OperatorRequest::eigenpairs
   int max_hks_times = 256;
   // What all running tasks may use together; a task whose estimated peak exceeds it is refused
   // (RESOURCE_EXHAUSTED), one that does not fit beside the running ones waits. 0: three quarters

@@ -3,6 +3,9 @@
 #include "worker/tasks/task_runner.h"
 
 #include <gtest/gtest.h>
+#include <omp.h>
+
+#include <string_view>
 
 #include "worker/cache/operator_cache.h"
 #include "worker/geometry/icosphere.h"
@@ -116,6 +119,34 @@ TEST(TaskRunnerOperators, UnsetEigenpairsAreWhatTheTaskNeeds) {
   EXPECT_EQ(cache.lookup(*mesh.mesh, full).status().code(), absl::StatusCode::kNotFound);
   ASSERT_TRUE(runner.run(diffusion, {}).ok());
   EXPECT_TRUE(cache.lookup(*mesh.mesh, full).ok());
+}
+
+// A model on a mesh below single_thread_below_vertices runs on one thread (its progress check
+// points run inside the forward, on the worker's thread, and see the OpenMP count); above it, on
+// the worker's budget; the budget is restored after the task either way.
+TEST(TaskRunnerThreads, SmallMeshesRunTheirModelOnOneThread) {
+  cache::OperatorCache cache(cache::OperatorCacheOptions{});
+  const ModelRegistry models({servedModel("poisson", R"({"width": 8, "blocks": 2, "out_channels": 4})", true)});
+  TaskRunnerOptions options;
+  options.single_thread_below_vertices = 200;
+  TaskRunner runner(cache, models, options);
+  omp_set_num_threads(2);
+  auto threadsInModel = [&](int subdivisions) {
+    DescribeTask signals;
+    signals.mesh = MeshRef{"m", std::make_shared<const geometry::SurfaceMesh>(geometry::icosphere(subdivisions))};
+    signals.kind = DescriptorKind::kCanonicalSignals;
+    int seen = -1;
+    geometry::Progress progress;
+    progress.report = [&](std::string_view stage, double) {
+      if (stage == "model") seen = omp_get_max_threads();
+    };
+    EXPECT_TRUE(runner.run(signals, progress).ok());
+    return seen;
+  };
+  EXPECT_EQ(threadsInModel(2), 1);  // 162 vertices
+  EXPECT_EQ(omp_get_max_threads(), 2);
+  EXPECT_EQ(threadsInModel(3), 2);  // 642 vertices
+  EXPECT_EQ(omp_get_max_threads(), 2);
 }
 
 }  // namespace
