@@ -36,7 +36,7 @@ struct Tiles {
 
 Tiles tilesOf(const AttentionOptions& options, bool fused) {
   return {options.query_tile > 0 ? options.query_tile : (fused ? 128 : 1024),
-          options.key_tile > 0 ? options.key_tile : (fused ? 512 : 4096)};
+          options.key_tile > 0 ? options.key_tile : (fused ? 256 : 4096)};
 }
 
 struct ForwardResult {

@@ -34,7 +34,7 @@ enum class AttentionKernel {
 struct AttentionOptions {
   AttentionKernel kernel = AttentionKernel::kFused;  // float64 inputs always take the reference
   int64_t query_tile = 0;  // rows of a query tile (the unit of parallel work); 0: 128 fused, 1024 reference
-  int64_t key_tile = 0;    // columns of a key tile; 0: 512 fused, 4096 reference
+  int64_t key_tile = 0;    // columns of a key tile; 0: 256 fused, 4096 reference
 };
 
 // Differentiable in q, k and v.
