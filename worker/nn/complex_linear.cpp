@@ -98,6 +98,40 @@ __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) vo
   }
 }
 
+// z = (re + i im) gelu(|z| + b) / |z|, |z| = sqrt(re^2 + im^2 + 1e-8), for rows [begin, end) of z
+// ([F, 2C] row-major: re then im), in place: the gate of the graph-building path below in one
+// pass, with lanes.h's GELU.
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) void gateRows(float* z, const float* bias,
+                                                                                            int64_t c, int64_t begin,
+                                                                                            int64_t end) {
+  const int64_t vector_end = c - c % kLanes;
+  for (int64_t i = begin; i < end; ++i) {
+    float* zr = z + i * 2 * c;
+    float* zi = zr + c;
+    for (int64_t k = 0; k < vector_end; k += kLanes) {
+      Lanes a, b, shift;
+      loadLanes(a, zr + k);
+      loadLanes(b, zi + k);
+      loadLanes(shift, bias + k);
+      Lanes magnitude = a * a + b * b + 1e-8f;
+      for (int64_t l = 0; l < kLanes; ++l) magnitude[l] = std::sqrt(magnitude[l]);
+      Lanes g = magnitude + shift;
+      geluInPlace(g);
+      g /= magnitude;
+      a *= g;
+      b *= g;
+      storeLanes(zr + k, a);
+      storeLanes(zi + k, b);
+    }
+    for (int64_t k = vector_end; k < c; ++k) {
+      const float magnitude = std::sqrt(zr[k] * zr[k] + zi[k] * zi[k] + 1e-8f), y = magnitude + bias[k];
+      const float g = 0.5f * y * std::erfc(-y * 0.70710678118654752f) / magnitude;
+      zr[k] *= g;
+      zi[k] *= g;
+    }
+  }
+}
+
 // (re + i im)(c + i s).
 ComplexPair rotateComplex(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& c,
                           const torch::Tensor& s) {
@@ -115,6 +149,23 @@ ComplexPair scaleComplex(const torch::Tensor& re, const torch::Tensor& im, const
   torch::mul_out(zr, re, g);
   torch::mul_out(zi, im, g);
   return {zr, zi};
+}
+
+// The gate after a hidden layer. Inference gates the layer's packed output in place.
+ComplexPair gate(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& bias) {
+  const int64_t c = re.size(1);
+  const bool halves = !torch::GradMode::is_enabled() && re.scalar_type() == torch::kFloat32 && re.stride(1) == 1 &&
+                      re.stride(0) == 2 * c && im.stride(0) == re.stride(0) && im.stride(1) == 1 &&
+                      re.storage().is_alias_of(im.storage()) && im.storage_offset() == re.storage_offset() + c &&
+                      bias.scalar_type() == torch::kFloat32 && bias.is_contiguous();
+  if (halves) {
+    float* z = re.data_ptr<float>();
+    const float* b = bias.data_ptr<float>();
+    at::parallel_for(0, re.size(0), 256, [&](int64_t begin, int64_t end) { gateRows(z, b, c, begin, end); });
+    return {re, im};
+  }
+  const torch::Tensor magnitude = torch::sqrt(re * re + im * im + 1e-8);
+  return scaleComplex(re, im, torch::gelu(magnitude + bias) / magnitude);
 }
 
 // The modulation: mod [F, 2C] holds each channel's phase, then its raw log-scale.
@@ -170,11 +221,7 @@ ComplexPair ComplexMlpImpl::forward(torch::Tensor re, torch::Tensor im, const to
   }
   for (size_t l = 0; l < layers.size(); ++l) {
     std::tie(re, im) = layers[l]->forward(re, im);
-    if (l + 1 < layers.size()) {
-      const torch::Tensor magnitude = torch::sqrt(re * re + im * im + 1e-8);
-      const torch::Tensor gain = torch::gelu(magnitude + magnitude_bias[l]) / magnitude;
-      std::tie(re, im) = scaleComplex(re, im, gain);
-    }
+    if (l + 1 < layers.size()) std::tie(re, im) = gate(re, im, magnitude_bias[l]);
   }
   return {re, im};
 }

@@ -115,4 +115,30 @@ inline void softplusInPlace(Lanes& x) {
   x = (x > 0.0f ? x : zero) + log1p;
 }
 
+// x = gelu(x) = x Phi(x) = x erfc(-x / sqrt 2) / 2 on 16 lanes (the exact GELU, not the tanh
+// form), within 4.5e-7 absolute, and relative for x > 0 (the far negative tail, where gelu is
+// below 1e-6, only absolutely: the rounding of z^2 is relative there): erfc(z), z = |x| / sqrt 2, as
+// t e^{-z^2 + P(t)} with t = 1 / (1 + z / 2) and the degree-9 polynomial P of Numerical Recipes'
+// erfcc (fractional error below 1.2e-7 for every z >= 0); Phi(x) = 1 - erfc(z) / 2 for x >= 0.
+inline void geluInPlace(Lanes& x) {
+  const Lanes zero{};
+  const Lanes z = (Lanes)((LaneBits)x & 0x7fffffff) * 0.70710678118654752f;
+  const Lanes t = 1.0f / (1.0f + 0.5f * z);
+  Lanes p = zero + 0.17087277f;
+  p = p * t - 0.82215223f;
+  p = p * t + 1.48851587f;
+  p = p * t - 1.13520398f;
+  p = p * t + 0.27886807f;
+  p = p * t - 0.18628806f;
+  p = p * t + 0.09678418f;
+  p = p * t + 0.37409196f;
+  p = p * t + 1.00002368f;
+  p = p * t - 1.26551223f;
+  Lanes e = p - z * z;
+  expInPlace(e);
+  const Lanes half_erfc = 0.5f * t * e;
+  const Lanes phi = x >= 0.0f ? 1.0f - half_erfc : half_erfc;
+  x = x * phi;
+}
+
 }  // namespace meshattn::nn

@@ -8,19 +8,25 @@
 namespace meshattn::nn {
 namespace {
 
-// lanes.h's e^x over [-87, 87] against the double-precision exponential, 16 arguments at a time.
+// Calls f(x, y) for `count` arguments first, first + step, ... (16 at a time), y = op(x), each
+// lane converted to double.
+template <typename Op, typename F>
+void overRange(float first, float step, int64_t count, const Op& op, const F& f) {
+  for (int64_t i = 0; i < count; i += kLanes) {
+    Lanes x;
+    for (int64_t j = 0; j < kLanes; ++j) x[j] = first + step * static_cast<float>(i + j);
+    Lanes y = x;
+    op(y);
+    for (int64_t j = 0; j < kLanes; ++j) f(static_cast<double>(x[j]), static_cast<double>(y[j]));
+  }
+}
+
+// lanes.h's e^x over [-87, 87] against the double-precision exponential.
 TEST(Lanes, ExpIsWithinTwoUnitsOfFloatRounding) {
   double worst = 0;
-  for (int64_t i = 0; i < 174 * 1000; i += kLanes) {
-    Lanes x;
-    for (int64_t j = 0; j < kLanes; ++j) x[j] = -87.0f + 0.001f * static_cast<float>(i + j);
-    Lanes e = x;
-    expInPlace(e);
-    for (int64_t j = 0; j < kLanes; ++j) {
-      const double exact = std::exp(static_cast<double>(x[j]));
-      worst = std::max(worst, std::abs(e[j] - exact) / exact);
-    }
-  }
+  overRange(
+      -87.0f, 0.001f, 174 * 1000, [](Lanes& x) { expInPlace(x); },
+      [&](double x, double y) { worst = std::max(worst, std::abs(y - std::exp(x)) / std::exp(x)); });
   EXPECT_LT(worst, 2.4e-7);  // 2 ulp of float
   EXPECT_GT(worst, 0.0);     // it is a polynomial, not the library's exp
 }
@@ -47,41 +53,48 @@ TEST(Lanes, ExpUnderflowsToZeroAndSaturatesWithoutInfinity) {
 // the double-precision functions.
 TEST(Lanes, SinCosAreWithinFloatRoundingOverTheirRange) {
   double worst_sin = 0, worst_cos = 0;
-  auto check = [&](const Lanes& x) {
-    Lanes s, c;
-    sinCos(x, s, c);
-    for (int64_t j = 0; j < kLanes; ++j) {
-      worst_sin = std::max(worst_sin, std::abs(s[j] - std::sin(static_cast<double>(x[j]))));
-      worst_cos = std::max(worst_cos, std::abs(c[j] - std::cos(static_cast<double>(x[j]))));
-    }
+  Lanes cosines{};
+  const auto sine = [&](Lanes& x) {
+    Lanes s;
+    sinCos(x, s, cosines);
+    x = s;
   };
-  for (int64_t i = 0; i < 200000; i += kLanes) {
-    Lanes x;
-    for (int64_t j = 0; j < kLanes; ++j) x[j] = -20.0f + 0.0002f * static_cast<float>(i + j);
-    check(x);
-  }
-  for (int64_t i = 0; i < 160000; i += kLanes) {
-    Lanes x;
-    for (int64_t j = 0; j < kLanes; ++j) x[j] = -8192.0f + 0.1024f * static_cast<float>(i + j);
-    check(x);
-  }
+  int64_t lane = 0;
+  const auto check = [&](double x, double s) {
+    worst_sin = std::max(worst_sin, std::abs(s - std::sin(x)));
+    worst_cos = std::max(worst_cos, std::abs(cosines[lane] - std::cos(x)));
+    lane = (lane + 1) % kLanes;
+  };
+  overRange(-20.0f, 0.0002f, 200000, sine, check);
+  overRange(-8192.0f, 0.1024f, 160000, sine, check);
   EXPECT_LT(worst_sin, 2.5e-7);
   EXPECT_LT(worst_cos, 2.5e-7);
 }
 
 TEST(Lanes, SoftplusIsWithinThreeUnitsOfFloatRounding) {
   double worst = 0;
-  for (int64_t i = 0; i < 160000; i += kLanes) {
-    Lanes x;
-    for (int64_t j = 0; j < kLanes; ++j) x[j] = -80.0f + 0.001f * static_cast<float>(i + j);
-    Lanes y = x;
-    softplusInPlace(y);
-    for (int64_t j = 0; j < kLanes; ++j) {
-      const double exact = std::log1p(std::exp(static_cast<double>(x[j])));
-      worst = std::max(worst, std::abs(y[j] - exact) / exact);
-    }
-  }
+  overRange(
+      -80.0f, 0.001f, 160000, [](Lanes& x) { softplusInPlace(x); },
+      [&](double x, double y) {
+        const double exact = std::log1p(std::exp(x));
+        worst = std::max(worst, std::abs(y - exact) / exact);
+      });
   EXPECT_LT(worst, 3.2e-7);
+}
+
+// The exact GELU, x (1 + erf(x / sqrt 2)) / 2, against double precision over [-12, 12]: absolutely
+// everywhere, relatively for x > 0.
+TEST(Lanes, GeluIsWithinFloatRoundingOfTheExactGelu) {
+  double worst_absolute = 0, worst_relative = 0;
+  overRange(
+      -12.0f, 0.0001f, 240000, [](Lanes& x) { geluInPlace(x); },
+      [&](double x, double y) {
+        const double exact = 0.5 * x * std::erfc(-x / std::sqrt(2.0));
+        worst_absolute = std::max(worst_absolute, std::abs(y - exact));
+        if (x > 0) worst_relative = std::max(worst_relative, std::abs(y - exact) / exact);
+      });
+  EXPECT_LT(worst_absolute, 4.5e-7);
+  EXPECT_LT(worst_relative, 4.5e-7);
 }
 
 TEST(Lanes, SumAndMaxReduceEveryLane) {
