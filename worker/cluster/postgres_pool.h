@@ -13,6 +13,7 @@
 #include <mutex>
 #include <optional>
 #include <pqxx/connection>
+#include <pqxx/nontransaction>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,16 @@ class PostgresPool {
     });
     if (!s.ok()) return s;
     return std::move(*out);
+  }
+
+  // run for one autocommit statement whose result is not needed.
+  template <typename... Params>
+  absl::Status execute(const std::string& sql, const Params&... params) {
+    return run([&](pqxx::connection& c) {
+      pqxx::nontransaction tx(c);
+      tx.exec_params(sql, params...);
+      return absl::OkStatus();
+    });
   }
 
   // A connection owned by the caller (an advisory lock lives as long as it does).

@@ -10,41 +10,25 @@ constexpr int64_t kEvictionLock = 0x6d65736861747434;  // "meshatt4": serialises
 }  // namespace
 
 absl::Status SharedOperatorIndex::stored(const std::string& key, const std::string& mesh, int64_t bytes) {
-  return pool_.run([&](pqxx::connection& c) -> absl::Status {
-    pqxx::nontransaction tx(c);
-    tx.exec_params(
-        "INSERT INTO meshattn_operators (key, mesh_id, blob, bytes, last_used) VALUES ($1, $2, '', $3, "
-        "clock_timestamp()) ON CONFLICT (key) DO UPDATE SET bytes = EXCLUDED.bytes, last_used = clock_timestamp()",
-        key, mesh, bytes);
-    return absl::OkStatus();
-  });
+  return pool_.execute(
+      "INSERT INTO meshattn_operators (key, mesh_id, blob, bytes, last_used) VALUES ($1, $2, '', $3, "
+      "clock_timestamp()) ON CONFLICT (key) DO UPDATE SET bytes = EXCLUDED.bytes, last_used = clock_timestamp()",
+      key, mesh, bytes);
 }
 
 absl::Status SharedOperatorIndex::found(const std::string& key, const std::string& mesh, int64_t bytes) {
-  return pool_.run([&](pqxx::connection& c) -> absl::Status {
-    pqxx::nontransaction tx(c);
-    tx.exec_params(
-        "INSERT INTO meshattn_operators (key, mesh_id, blob, bytes) VALUES ($1, $2, '', $3) ON CONFLICT (key) DO "
-        "NOTHING",
-        key, mesh, bytes);
-    return absl::OkStatus();
-  });
+  return pool_.execute(
+      "INSERT INTO meshattn_operators (key, mesh_id, blob, bytes) VALUES ($1, $2, '', $3) ON CONFLICT (key) DO "
+      "NOTHING",
+      key, mesh, bytes);
 }
 
 absl::Status SharedOperatorIndex::used(const std::string& key) {
-  return pool_.run([&](pqxx::connection& c) -> absl::Status {
-    pqxx::nontransaction tx(c);
-    tx.exec_params("UPDATE meshattn_operators SET last_used = clock_timestamp() WHERE key = $1", key);
-    return absl::OkStatus();
-  });
+  return pool_.execute("UPDATE meshattn_operators SET last_used = clock_timestamp() WHERE key = $1", key);
 }
 
 absl::Status SharedOperatorIndex::removed(const std::string& key) {
-  return pool_.run([&](pqxx::connection& c) -> absl::Status {
-    pqxx::nontransaction tx(c);
-    tx.exec_params("DELETE FROM meshattn_operators WHERE key = $1", key);
-    return absl::OkStatus();
-  });
+  return pool_.execute("DELETE FROM meshattn_operators WHERE key = $1", key);
 }
 
 absl::StatusOr<std::vector<std::pair<std::string, std::string>>> SharedOperatorIndex::evict(int64_t budget_bytes,

@@ -121,29 +121,23 @@ Eigen::MatrixXd PoissonSolver::scatter(const Eigen::MatrixXd& Xr, bool adjoint) 
 }
 
 Eigen::MatrixXd PoissonSolver::pinnedSolve(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const {
+  const std::string what = adjoint ? "Poisson adjoint" : "Poisson";
+  if (B.rows() != size()) {
+    throw GeometryError(GeometryErrorKind::kInvalidArgument, what + " right-hand side has " + std::to_string(B.rows()) +
+                                                                 " rows for " + std::to_string(size()) + " vertices");
+  }
   const Eigen::MatrixXd Br = gather(B, adjoint);
-  return scatter(factor_ ? factor_->solve(Br) : Br, adjoint);  // no factor: every vertex is pinned
+  Eigen::MatrixXd u = scatter(factor_ ? factor_->solve(Br) : Br, adjoint);  // no factor: every vertex is pinned
+  requireFinite(u, (what + " solution").c_str());
+  return u;
 }
 
 Eigen::MatrixXd PoissonSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
-  if (B.rows() != size()) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "Poisson right-hand side has " + std::to_string(B.rows()) +
-                                                                 " rows for " + std::to_string(size()) + " vertices");
-  }
-  Eigen::MatrixXd u = pinnedSolve(B, /*adjoint=*/false);
-  requireFinite(u, "Poisson solution");
-  return u;
+  return pinnedSolve(B, /*adjoint=*/false);
 }
 
 Eigen::MatrixXd PoissonSolver::solveAdjoint(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
-  if (B.rows() != size()) {
-    throw GeometryError(GeometryErrorKind::kInvalidArgument, "Poisson adjoint right-hand side has " +
-                                                                 std::to_string(B.rows()) + " rows for " +
-                                                                 std::to_string(size()) + " vertices");
-  }
-  Eigen::MatrixXd u = pinnedSolve(B, /*adjoint=*/true);
-  requireFinite(u, "Poisson adjoint solution");
-  return u;
+  return pinnedSolve(B, /*adjoint=*/true);
 }
 
 }  // namespace meshattn::geometry

@@ -36,7 +36,8 @@ class PoissonSolver {
   const SparseCholesky& factor() const { return *factor_; }
 
  private:
-  // S with its projections: forward C_M S P B, adjoint P S C_M^T B.
+  // S with its projections: forward C_M S P B, adjoint P S C_M^T B; checks B's rows and the
+  // solution's finiteness.
   Eigen::MatrixXd pinnedSolve(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const;
   // The free rows of P B (forward) or C_M^T B (adjoint): the pinned system's right-hand side.
   Eigen::MatrixXd gather(const Eigen::Ref<const Eigen::MatrixXd>& B, bool adjoint) const;

@@ -39,13 +39,8 @@ Tiles tilesOf(const AttentionOptions& options, bool fused) {
           options.key_tile > 0 ? options.key_tile : (fused ? 256 : 4096)};
 }
 
-struct ForwardResult {
-  torch::Tensor out;  // [H, Nq, Dv]
-  torch::Tensor lse;  // [H, Nq]
-};
-
-ForwardResult referenceForward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                               const torch::Tensor& bias, double scale, const Tiles& tiles) {
+fused::Forward referenceForward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                const torch::Tensor& bias, double scale, const Tiles& tiles) {
   const int64_t H = q.size(0), Nq = q.size(1), Nk = k.size(1), Dv = v.size(2);
   torch::Tensor out = torch::empty({H, Nq, Dv}, q.options());
   torch::Tensor lse = torch::empty({H, Nq}, q.options());
@@ -81,13 +76,9 @@ ForwardResult referenceForward(const torch::Tensor& q, const torch::Tensor& k, c
   return {out, lse};
 }
 
-struct GradientResult {
-  torch::Tensor dq, dk, dv;
-};
-
-GradientResult referenceBackward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
-                                 const torch::Tensor& bias, double scale, const Tiles& tiles, const torch::Tensor& out,
-                                 const torch::Tensor& lse, const torch::Tensor& dout_in) {
+fused::Gradients referenceBackward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                   const torch::Tensor& bias, double scale, const Tiles& tiles,
+                                   const torch::Tensor& out, const torch::Tensor& lse, const torch::Tensor& dout_in) {
   const int64_t tq = tiles.query, tk = tiles.key;
   const torch::Tensor dout = dout_in.contiguous();
   const int64_t H = q.size(0), Nq = q.size(1), Nk = k.size(1);
@@ -142,28 +133,17 @@ class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttenti
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
                                const torch::Tensor& v, const torch::Tensor& bias, double scale, bool fused,
                                int64_t tile_q, int64_t tile_k) {
-    torch::Tensor out, lse, qs = q, ks = k, vs = v, b = bias.to(q.scalar_type()).contiguous();
-    if (fused) {
-      qs = fused::readable(q) ? q : q.contiguous();
-      ks = fused::readable(k) ? k : k.contiguous();
-      vs = fused::readable(v) ? v : v.contiguous();
-      fused::Forward r = fused::forward(qs, ks, vs, b, static_cast<float>(scale), tile_q, tile_k);
-      out = r.out;
-      lse = r.lse;
-    } else {
-      qs = q.contiguous();
-      ks = k.contiguous();
-      vs = v.contiguous();
-      ForwardResult r = referenceForward(qs, ks, vs, b, scale, {tile_q, tile_k});
-      out = r.out;
-      lse = r.lse;
-    }
-    ctx->save_for_backward({qs, ks, vs, b, out, lse});
+    // The fused kernel reads any unit-stride head views in place; the reference needs contiguous ones.
+    auto prepared = [&](const torch::Tensor& t) { return fused && fused::readable(t) ? t : t.contiguous(); };
+    const torch::Tensor qs = prepared(q), ks = prepared(k), vs = prepared(v), b = bias.to(q.scalar_type()).contiguous();
+    const fused::Forward r = fused ? fused::forward(qs, ks, vs, b, static_cast<float>(scale), tile_q, tile_k)
+                                   : referenceForward(qs, ks, vs, b, scale, {tile_q, tile_k});
+    ctx->save_for_backward({qs, ks, vs, b, r.out, r.lse});
     ctx->saved_data["scale"] = scale;
     ctx->saved_data["fused"] = fused;
     ctx->saved_data["tile_q"] = tile_q;
     ctx->saved_data["tile_k"] = tile_k;
-    return out;
+    return r.out;
   }
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
@@ -172,19 +152,11 @@ class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttenti
     const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &bias = saved[3], &out = saved[4], &lse = saved[5];
     const double scale = ctx->saved_data["scale"].toDouble();
     const int64_t tq = ctx->saved_data["tile_q"].toInt(), tk = ctx->saved_data["tile_k"].toInt();
-    torch::Tensor dq, dk, dv;
-    if (ctx->saved_data["fused"].toBool()) {
-      fused::Gradients g = fused::backward(q, k, v, bias, static_cast<float>(scale), tq, tk, out, lse, grads[0]);
-      dq = g.dq;
-      dk = g.dk;
-      dv = g.dv;
-    } else {
-      GradientResult g = referenceBackward(q, k, v, bias, scale, {tq, tk}, out, lse, grads[0]);
-      dq = g.dq;
-      dk = g.dk;
-      dv = g.dv;
-    }
-    return {dq, dk, dv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    const fused::Gradients g =
+        ctx->saved_data["fused"].toBool()
+            ? fused::backward(q, k, v, bias, static_cast<float>(scale), tq, tk, out, lse, grads[0])
+            : referenceBackward(q, k, v, bias, scale, {tq, tk}, out, lse, grads[0]);
+    return {g.dq, g.dk, g.dv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
   }
 };
 

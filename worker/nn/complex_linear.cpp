@@ -10,13 +10,21 @@
 
 namespace meshattn::nn {
 
+namespace {
+
+// Whether re and im are the two halves of one row-major [F, 2C] tensor and no graph is being
+// built (autograd tracks re and im separately, so only inference may treat them as one).
+bool packedHalves(const torch::Tensor& re, const torch::Tensor& im) {
+  return !torch::GradMode::is_enabled() && re.dim() == 2 && re.sizes() == im.sizes() &&
+         re.scalar_type() == im.scalar_type() && re.stride(1) == 1 && im.stride(1) == 1 &&
+         re.stride(0) == 2 * re.size(1) && im.stride(0) == re.stride(0) && re.storage().is_alias_of(im.storage()) &&
+         im.storage_offset() == re.storage_offset() + re.size(1);
+}
+
+}  // namespace
+
 torch::Tensor packComplex(const torch::Tensor& re, const torch::Tensor& im) {
-  const bool halves = re.dim() == 2 && re.sizes() == im.sizes() && re.scalar_type() == im.scalar_type() &&
-                      re.stride(1) == 1 && im.stride(1) == 1 && re.stride(0) == 2 * re.size(1) &&
-                      im.stride(0) == re.stride(0) && re.storage().is_alias_of(im.storage()) &&
-                      im.storage_offset() == re.storage_offset() + re.size(1);
-  // Autograd tracks re and im separately: the shared view is taken only where no graph is built.
-  if (halves && !torch::GradMode::is_enabled()) {
+  if (packedHalves(re, im)) {
     return re.as_strided({re.size(0), 2 * re.size(1)}, {re.stride(0), 1});
   }
   return torch::cat({re, im}, 1);
@@ -40,14 +48,6 @@ ComplexPair ComplexLinearImpl::forward(const torch::Tensor& re, const torch::Ten
 }
 
 namespace {
-
-// Inference writes both results into the halves of one [F, 2C] tensor, in place where it can, so
-// the next layer's product reads them without a copy (packComplex); training keeps the graph.
-ComplexPair packedHalves(const torch::Tensor& like) {
-  const int64_t c = like.size(1);
-  const torch::Tensor z = torch::empty({like.size(0), 2 * c}, like.options());
-  return {z.narrow(1, 0, c), z.narrow(1, c, c)};
-}
 
 // z = (re + i im) e^{i phase} (softplus(raw + ln(e - 1)) + 1e-8) for rows [begin, end), into the
 // halves of z ([F, 2C], row-major): the modulation of the graph-building path below in one pass,
@@ -132,40 +132,19 @@ __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) vo
   }
 }
 
-// (re + i im)(c + i s).
-ComplexPair rotateComplex(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& c,
-                          const torch::Tensor& s) {
-  if (torch::GradMode::is_enabled()) return {re * c - im * s, re * s + im * c};
-  auto [zr, zi] = packedHalves(re);
-  torch::mul_out(zr, re, c).addcmul_(im, s, -1.0);
-  torch::mul_out(zi, re, s).addcmul_(im, c);
-  return {zr, zi};
-}
-
-// (re + i im) g for a real g.
-ComplexPair scaleComplex(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& g) {
-  if (torch::GradMode::is_enabled()) return {re * g, im * g};
-  auto [zr, zi] = packedHalves(re);
-  torch::mul_out(zr, re, g);
-  torch::mul_out(zi, im, g);
-  return {zr, zi};
-}
-
 // The gate after a hidden layer. Inference gates the layer's packed output in place.
 ComplexPair gate(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& bias) {
   const int64_t c = re.size(1);
-  const bool halves = !torch::GradMode::is_enabled() && re.scalar_type() == torch::kFloat32 && re.stride(1) == 1 &&
-                      re.stride(0) == 2 * c && im.stride(0) == re.stride(0) && im.stride(1) == 1 &&
-                      re.storage().is_alias_of(im.storage()) && im.storage_offset() == re.storage_offset() + c &&
-                      bias.scalar_type() == torch::kFloat32 && bias.is_contiguous();
-  if (halves) {
+  if (packedHalves(re, im) && re.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32 &&
+      bias.is_contiguous()) {
     float* z = re.data_ptr<float>();
     const float* b = bias.data_ptr<float>();
     at::parallel_for(0, re.size(0), 256, [&](int64_t begin, int64_t end) { gateRows(z, b, c, begin, end); });
     return {re, im};
   }
   const torch::Tensor magnitude = torch::sqrt(re * re + im * im + 1e-8);
-  return scaleComplex(re, im, torch::gelu(magnitude + bias) / magnitude);
+  const torch::Tensor g = torch::gelu(magnitude + bias) / magnitude;
+  return {re * g, im * g};
 }
 
 // The modulation: mod [F, 2C] holds each channel's phase, then its raw log-scale.
@@ -186,7 +165,8 @@ ComplexPair modulate(const torch::Tensor& re, const torch::Tensor& im, const tor
   const auto chunks = mod.chunk(2, 1);
   // softplus(0) = ln 2: scale so that zero output means scale 1.
   const torch::Tensor scale = torch::softplus(chunks[1] + std::log(std::exp(1.0) - 1.0)) + 1e-8;
-  return rotateComplex(re, im, torch::cos(chunks[0]) * scale, torch::sin(chunks[0]) * scale);
+  const torch::Tensor cs = torch::cos(chunks[0]) * scale, sn = torch::sin(chunks[0]) * scale;
+  return {re * cs - im * sn, re * sn + im * cs};  // (re + i im)(cs + i sn)
 }
 
 }  // namespace

@@ -23,9 +23,11 @@ struct View {
 
 View viewOf(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
 
-// Zeros stored row-major [N, H, D], returned as the [H, N, D] view.
-torch::Tensor zerosHeadsLast(int64_t heads, int64_t rows, int64_t channels) {
-  return torch::zeros({rows, heads, channels}, torch::kFloat32).permute({1, 0, 2});
+// Storage row-major [N, H, D], returned as the [H, N, D] view: zeros for accumulators, or
+// uninitialised for a result written in full.
+torch::Tensor headsLast(int64_t heads, int64_t rows, int64_t channels, bool zeroed) {
+  const std::vector<int64_t> shape = {rows, heads, channels};
+  return (zeroed ? torch::zeros(shape, torch::kFloat32) : torch::empty(shape, torch::kFloat32)).permute({1, 0, 2});
 }
 
 constexpr float kMinusInfinity = -std::numeric_limits<float>::infinity();
@@ -150,7 +152,7 @@ bool readable(const torch::Tensor& t) {
 Forward forward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& bias,
                 float scale, int64_t tile_q, int64_t tile_k) {
   const Shape n = shapeOf(q, k, v, tile_q, tile_k);
-  torch::Tensor out = zerosHeadsLast(n.heads, n.nq, n.dv);
+  torch::Tensor out = headsLast(n.heads, n.nq, n.dv, /*zeroed=*/false);
   torch::Tensor lse = torch::empty({n.heads, n.nq}, torch::kFloat32);
   const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out);
   const float* b = bias.data_ptr<float>();
@@ -193,13 +195,13 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
                    const torch::Tensor& dout) {
   const Shape n = shapeOf(q, k, v, tile_q, tile_k);
   const torch::Tensor dout_r = readable(dout) ? dout : dout.contiguous();
-  torch::Tensor dq = zerosHeadsLast(n.heads, n.nq, n.d);
+  torch::Tensor dq = headsLast(n.heads, n.nq, n.d, /*zeroed=*/true);
   // dK and dV: one accumulator per thread, summed at the end (linear memory, no races).
   const int threads = at::get_num_threads();
   std::vector<torch::Tensor> dk_parts(threads), dv_parts(threads);
   for (int t = 0; t < threads; ++t) {
-    dk_parts[t] = zerosHeadsLast(n.heads, n.nk, n.d);
-    dv_parts[t] = zerosHeadsLast(n.heads, n.nk, n.dv);
+    dk_parts[t] = headsLast(n.heads, n.nk, n.d, /*zeroed=*/true);
+    dv_parts[t] = headsLast(n.heads, n.nk, n.dv, /*zeroed=*/true);
   }
   const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out), dO = viewOf(dout_r), dQ = viewOf(dq);
   const float* b = bias.data_ptr<float>();

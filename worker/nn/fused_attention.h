@@ -20,9 +20,10 @@
 
 namespace meshattn::nn::fused {
 
+// What a forward and a backward return; the reference kernel (attention_kernel.cpp) returns the same.
 struct Forward {
   torch::Tensor out;  // [H, Nq, Dv]
-  torch::Tensor lse;  // [H, Nq] float32: log sum_j exp(s_ij), for the backward
+  torch::Tensor lse;  // [H, Nq]: log sum_j exp(s_ij), for the backward
 };
 
 struct Gradients {
