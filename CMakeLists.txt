@@ -72,6 +72,7 @@ add_library(meshattn_geometry
   worker/geometry/supernodal_solve.cpp
   worker/geometry/tall_skinny_products.cpp
   worker/geometry/scratch_buffer.cpp
+  worker/geometry/kernel_path.cpp
   worker/geometry/eigenbasis.cpp
   worker/geometry/heat_kernel_signature.cpp
   worker/geometry/poisson_solver.cpp
@@ -285,7 +286,7 @@ meshattn_target_warnings(meshattn-worker)
 # --- executables -------------------------------------------------------------------------
 add_executable(meshattn-bench bench/meshattn_bench_main.cpp bench/operators_benchmark.cpp
   bench/attention_benchmark.cpp bench/models_benchmark.cpp bench/peak_memory.cpp bench/mesh_spec.cpp
-  bench/diffusionnet_reference.cpp)
+  bench/diffusionnet_reference.cpp bench/kernels_benchmark.cpp)
 target_link_libraries(meshattn-bench PRIVATE meshattn_worker meshattn_cache meshattn_runtime meshattn_nn
   meshattn_command_line)
 meshattn_target_warnings(meshattn-bench)

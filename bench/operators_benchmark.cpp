@@ -43,15 +43,16 @@ struct OperatorsCase {
   double hks_seconds = 0, factor_seconds = 0, solve_seconds = 1e30, solve_gflops = 0, gemm_gflops = 0;
   int64_t factor_nonzeros = 0;
   double hit_seconds = 0, disk_hit_seconds = 0;
-  double no_eigenpairs_seconds = 1e30;  // the set without eigenpairs (a PoissonNet model on xyz)
+  double no_eigenpairs_seconds = 1e30;  // the set without eigenpairs
+  double intrinsic_seconds = 1e30;      // the intrinsic tier alone (what a PoissonNet model on xyz computes)
 };
 
 // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
 // first computation in a process also pays first-touch page faults. total and the stages are the
 // best of three computations, first_total is the first. The first computation's allocation peak
 // (it also grows the thread's retained Krylov basis) is compared with the estimate the service
-// reserves (geometry::estimateOperatorPeakBytes). The set without eigenpairs, what a PoissonNet
-// model on xyz input needs, is timed alike.
+// reserves (geometry::estimateOperatorPeakBytes). The set without eigenpairs and the intrinsic
+// tier alone (what a PoissonNet model on xyz input computes) are timed alike.
 void measureOperators(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options, OperatorsCase& c) {
   for (int r = 0; r < 3; ++r) {
     const auto t_ops = Clock::now();
@@ -69,10 +70,15 @@ void measureOperators(const geometry::SurfaceMesh& mesh, const geometry::Operato
   c.estimated_mib = geometry::estimateOperatorPeakBytes(mesh.numVertices(), mesh.numFaces(), options) / double(1 << 20);
   geometry::OperatorOptions none = options;
   none.eigen.k = 0;
+  geometry::OperatorOptions intrinsic = none;
+  intrinsic.vertex_operators = false;
   for (int r = 0; r < 3; ++r) {
-    const auto t = Clock::now();
+    auto t = Clock::now();
     (void)geometry::computeOperators(mesh, none);
     c.no_eigenpairs_seconds = std::min(c.no_eigenpairs_seconds, since(t));
+    t = Clock::now();
+    (void)geometry::computeOperators(mesh, intrinsic);
+    c.intrinsic_seconds = std::min(c.intrinsic_seconds, since(t));
   }
 }
 
@@ -126,10 +132,11 @@ std::string caseJson(const std::string& spec, const geometry::SurfaceMesh& mesh,
       << ",\"hks\":" << c.hks_seconds << ",\"solve_128\":" << c.solve_seconds << "},\"total_seconds\":" << c.total
       << ",\"first_total_seconds\":" << c.first_total << ",\"no_eigenpairs_seconds\":" << c.no_eigenpairs_seconds
       << ",\"no_eigenpairs_over_total\":" << c.no_eigenpairs_seconds / c.total
-      << ",\"cache_hit_seconds\":" << c.hit_seconds << ",\"cache_disk_hit_seconds\":" << c.disk_hit_seconds
-      << ",\"cache_hit_fraction\":" << c.hit_seconds / c.total << ",\"factor_nonzeros\":" << c.factor_nonzeros
-      << ",\"solve_gflops\":" << c.solve_gflops << ",\"gemm_gflops\":" << c.gemm_gflops
-      << ",\"solve_vs_gemm\":" << c.solve_gflops / c.gemm_gflops
+      << ",\"intrinsic_seconds\":" << c.intrinsic_seconds
+      << ",\"intrinsic_over_total\":" << c.intrinsic_seconds / c.total << ",\"cache_hit_seconds\":" << c.hit_seconds
+      << ",\"cache_disk_hit_seconds\":" << c.disk_hit_seconds << ",\"cache_hit_fraction\":" << c.hit_seconds / c.total
+      << ",\"factor_nonzeros\":" << c.factor_nonzeros << ",\"solve_gflops\":" << c.solve_gflops
+      << ",\"gemm_gflops\":" << c.gemm_gflops << ",\"solve_vs_gemm\":" << c.solve_gflops / c.gemm_gflops
       << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
       << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << c.peak_mib
       << ",\"estimated_peak_mib\":" << c.estimated_mib

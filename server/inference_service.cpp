@@ -16,6 +16,7 @@
 #include "worker/cluster/shared_job_queue.h"
 #include "worker/cluster/shared_mesh_index.h"
 #include "worker/cluster/shared_operator_index.h"
+#include "worker/geometry/scratch_buffer.h"
 #include "worker/runtime/status_details.h"
 #include "worker/tasks/model_registry.h"
 #include "worker/tasks/task_codec.h"
@@ -105,18 +106,20 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   po.workers = s->options_.workers;
   po.thread_budget = s->options_.thread_budget;
   po.memory_budget_bytes = s->runner_->memoryBudgetBytes();
+  po.held_bytes = geometry::scratchBytesRetained;
   s->pool_ = std::make_unique<pool::WorkerPool>(*source, *s->runner_, po);
   s->pool_->on_start = [raw](const pool::Job&) {
     if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
   };
   s->pool_->on_result = [raw](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
     if (raw->cluster_runner_) {
-      raw->cluster_runner_->complete(job, result);  // the job's mirrors end from the shared row
+      // Counted before the result is published: a client that sees the job end sees it counted.
       if (raw->metrics_ && result.ok()) {
         for (const auto& [stage, seconds] : result->operator_stages.seconds) {
           raw->metrics_->observeOperatorStage(stage, seconds);
         }
       }
+      raw->cluster_runner_->complete(job, result);  // the job's mirrors end from the shared row
       return;
     }
     raw->recordOutcome(job, result);

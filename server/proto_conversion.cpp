@@ -290,6 +290,8 @@ v1::TaskSummary toProto(const tasks::TaskResult& r, double queue_seconds) {
   for (double e : r.eigenvalues) s.add_eigenvalues(e);
   for (const auto& [k, v] : r.scalars) (*s.mutable_scalars())[k] = v;
   for (const auto& a : r.arrays) s.add_arrays(a.name);
+  for (const std::string& t : r.operator_tiers) s.add_operators(t);
+  for (const std::string& t : r.operator_tiers_computed) s.add_operators_computed(t);
   return s;
 }
 
@@ -327,7 +329,8 @@ v1::ModelInfo toProto(const tasks::ServedModel& m, bool is_default) {
   p.set_input(c.input == nn::InputFeatures::kXyz ? "xyz" : c.input == nn::InputFeatures::kHks ? "hks" : "custom");
   p.set_output_channels(int32_t(c.head == nn::HeadType::kNjf ? 3 : c.out_channels));
   p.set_pose_length(int32_t(m.poseLength()));
-  p.set_eigenpairs(c.backbone == nn::Backbone::kDiffusionNet || c.input == nn::InputFeatures::kHks ? 128 : 0);
+  p.set_eigenpairs(m.needsEigenpairs() ? tasks::OperatorRequest{}.eigenpairs : 0);
+  for (geometry::OperatorTier t : m.operatorTiers()) p.add_operators(geometry::tierName(t));
   p.set_parameters(m.parameters);
   p.set_is_default(is_default);
   p.set_description(m.card.description);

@@ -1,5 +1,7 @@
 #include "server/service_metrics.h"
 
+#include "worker/geometry/scratch_buffer.h"
+
 namespace meshattn::server {
 
 namespace {
@@ -109,7 +111,11 @@ std::vector<prometheus::MetricFamily> OperatorCacheCollector::Collect() const {
     f.metric.push_back(counter(v));
     out.push_back(f);
   };
-  simple("meshattn_operator_cache_misses_total", "Operator sets computed", double(s.misses.load()));
+  simple("meshattn_operator_cache_misses_total", "Operator sets that computed at least one tier",
+         double(s.misses.load()));
+  simple("meshattn_operator_cache_tiers_computed_total", "Operator tiers computed", double(s.tiers_computed.load()));
+  simple("meshattn_operator_cache_tiers_reused_total", "Operator tiers a computing request took from the cache instead",
+         double(s.tiers_reused.load()));
   simple("meshattn_operator_cache_shared_waits_total", "Requests served by another request's computation",
          double(s.shared_waits.load()));
   simple("meshattn_operator_cache_evictions_total", "Entries evicted from the memory LRU", double(s.evictions.load()));
@@ -130,6 +136,11 @@ std::vector<prometheus::MetricFamily> OperatorCacheCollector::Collect() const {
   };
   gauge("meshattn_operator_cache_memory_bytes", "Bytes held by the memory LRU", double(s.memory_bytes.load()));
   gauge("meshattn_operator_cache_disk_bytes", "Bytes in the on-disk store", double(s.disk_bytes.load()));
+  // The threads' scratch buffers (geometry/scratch_buffer.h): kept between calls (counted against
+  // the worker pool's memory budget) and in use by running work.
+  gauge("meshattn_scratch_retained_bytes", "Scratch bytes worker threads keep between calls",
+        double(geometry::scratchBytesRetained()));
+  gauge("meshattn_scratch_in_use_bytes", "Scratch bytes in use by running work", double(geometry::scratchBytesInUse()));
   return out;
 }
 

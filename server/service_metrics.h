@@ -66,7 +66,8 @@ class ServiceMetrics {
   prometheus::Gauge& uploads_open_;
 };
 
-// Exposes OperatorCacheStats at scrape time (the cache keeps plain atomics, no Prometheus types).
+// Exposes OperatorCacheStats and the scratch buffers' byte counts at scrape time (both are plain
+// atomics, no Prometheus types).
 class OperatorCacheCollector : public prometheus::Collectable {
  public:
   explicit OperatorCacheCollector(const cache::OperatorCache& cache) : cache_(cache) {}

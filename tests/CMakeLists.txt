@@ -35,6 +35,7 @@ meshattn_add_test(mollification_test worker/geometry/mollification_test.cpp geom
 meshattn_add_test(sparse_cholesky_test worker/geometry/sparse_cholesky_test.cpp geometry)
 meshattn_add_test(tall_skinny_products_test worker/geometry/tall_skinny_products_test.cpp geometry)
 meshattn_add_test(scratch_buffer_test worker/geometry/scratch_buffer_test.cpp geometry)
+meshattn_add_test(kernel_path_test worker/geometry/kernel_path_test.cpp geometry)
 meshattn_add_test(eigenbasis_test worker/geometry/eigenbasis_test.cpp geometry)
 meshattn_add_test(heat_kernel_signature_test worker/geometry/heat_kernel_signature_test.cpp geometry)
 meshattn_add_test(poisson_solver_test worker/geometry/poisson_solver_test.cpp geometry)

@@ -17,6 +17,7 @@
 // (its faces are read locally with the server's own parser, so vertex order matches).
 #include <google/protobuf/util/json_util.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <fstream>
@@ -187,6 +188,15 @@ class Cli {
           out->job_id.c_str(), (long long)s.num_vertices(), (long long)s.num_faces(),
           s.operators_cached() ? "cached" : "computed", s.operator_seconds(),
           s.model().empty() ? "-" : s.model().c_str(), s.model_seconds(), s.compute_seconds(), s.queue_seconds());
+      if (s.operators_size() > 0) {
+        std::printf("  operators:");
+        for (const std::string& t : s.operators()) {
+          const bool computed = std::find(s.operators_computed().begin(), s.operators_computed().end(), t) !=
+                                s.operators_computed().end();
+          std::printf(" %s (%s)", t.c_str(), computed ? "computed" : "cached");
+        }
+        std::printf("\n");
+      }
       for (const auto& [name, a] : out->arrays)
         std::printf("  %s: %lld x %d\n", name.c_str(), (long long)a.rows, a.columns);
       const std::map<std::string, double, NaturalLess> scalars(s.scalars().begin(), s.scalars().end());

@@ -226,9 +226,14 @@ TEST_F(GrpcService, ComputeOperatorsStreamsProgressAndEigenvalues) {
   EXPECT_NEAR(out->summary.scalars().at("total_area"), c().getMesh(*torus_)->report().total_area(), 1e-9);
   // The second time the operators come from the cache.
   absl::StatusOr<client::TaskOutput> again = c().computeOperators(r);
+  ASSERT_TRUE(out->summary.operators_computed_size() > 0);
+  EXPECT_EQ(std::vector<std::string>(out->summary.operators().begin(), out->summary.operators().end()),
+            (std::vector<std::string>{"intrinsic", "vertex", "eigenpairs"}));
   ASSERT_TRUE(again.ok());
   EXPECT_TRUE(again->summary.operators_cached());
   EXPECT_EQ(again->summary.eigenvalues(5), out->summary.eigenvalues(5));
+  EXPECT_EQ(again->summary.operators_size(), 3);
+  EXPECT_EQ(again->summary.operators_computed_size(), 0);
 }
 
 // Result arrays travel as repeated fields or as packed little-endian bytes; both decode to the same
@@ -432,6 +437,10 @@ TEST_F(GrpcService, ModelsAreListedWithTheirCards) {
   EXPECT_TRUE(deform->is_default());
   EXPECT_EQ(deform->metrics().at("test_metric"), 1.5);
   EXPECT_GT(deform->parameters(), 0);
+  // A PoissonNet on xyz reads the intrinsic operators only.
+  EXPECT_EQ(deform->eigenpairs(), 0);
+  ASSERT_EQ(deform->operators_size(), 1);
+  EXPECT_EQ(deform->operators(0), "intrinsic");
   // The full architecture the short label leaves out, as the fixture built it.
   absl::StatusOr<nn::ModelConfig> config = nn::parseModelConfig(deform->config());
   ASSERT_TRUE(config.ok()) << config.status();
@@ -687,8 +696,9 @@ TEST_F(GrpcService, MetricsScrapePassesPromtool) {
        {"meshattn_requests_total{code=\"OK\",method=\"Describe\"}", "meshattn_request_duration_seconds_bucket",
         "meshattn_queue_depth", "meshattn_queue_wait_seconds_bucket", "meshattn_running_jobs",
         "meshattn_operator_cache_hits_total", "meshattn_operator_cache_misses_total",
-        "meshattn_operator_compute_seconds_bucket{stage=\"eigenpairs\"", "meshattn_uploaded_bytes_total",
-        "meshattn_jobs_total{kind=\"describe\",state=\"succeeded\"}"}) {
+        "meshattn_operator_cache_tiers_computed_total", "meshattn_scratch_retained_bytes",
+        "meshattn_scratch_in_use_bytes", "meshattn_operator_compute_seconds_bucket{stage=\"eigenpairs\"",
+        "meshattn_uploaded_bytes_total", "meshattn_jobs_total{kind=\"describe\",state=\"succeeded\"}"}) {
     EXPECT_NE(body.find(name), std::string::npos) << name;
   }
   const std::string file = testing::scratchDirectory("metrics") + "/metrics.txt";

@@ -17,31 +17,69 @@
 namespace meshattn::cache {
 namespace fs = std::filesystem;
 
-Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o) {
-  Sha256 h;
-  h.update("meshattn-operators");
-  h.updateValue(kOperatorFormatVersion);
+namespace {
+
+void hashMesh(Sha256& h, const geometry::SurfaceMesh& mesh) {
   h.updateValue<int64_t>(mesh.V.rows());
   h.update(mesh.V.data(), sizeof(double) * static_cast<size_t>(mesh.V.size()));
   h.updateValue<int64_t>(mesh.F.rows());
   h.update(mesh.F.data(), sizeof(int32_t) * static_cast<size_t>(mesh.F.size()));
-  h.updateValue(static_cast<int32_t>(o.mode));
-  h.updateValue(o.mollification.factor);
-  h.updateValue(static_cast<int32_t>(o.mass));
-  h.updateValue(static_cast<int32_t>(o.normals));
+}
+
+// The options `tier` itself depends on (the vertex and eigenpair tiers also depend on the
+// intrinsic tier's).
+void hashTierOptions(Sha256& h, const geometry::OperatorOptions& o, geometry::OperatorTier tier) {
+  switch (tier) {
+    case geometry::OperatorTier::kIntrinsic:
+      h.updateValue(static_cast<int32_t>(o.mode));
+      h.updateValue(o.mollification.factor);
+      h.updateValue(static_cast<int32_t>(o.mass));
+      return;
+    case geometry::OperatorTier::kVertex:
+      h.updateValue(static_cast<int32_t>(o.normals));
+      h.updateValue(o.vertex_gradient.regularization);
+      return;
+    case geometry::OperatorTier::kEigenpairs:
+      h.updateValue(o.eigen.k);
+      h.updateValue(o.eigen.block_size);
+      h.updateValue(o.eigen.tolerance);
+      h.updateValue(o.eigen.max_basis);
+      h.updateValue(o.eigen.dense_below);
+      h.updateValue(o.eigen.seed);
+      return;
+  }
+}
+
+}  // namespace
+
+Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o) {
+  Sha256 h;
+  h.update("meshattn-operators");
+  h.updateValue(kOperatorFormatVersion);
+  hashMesh(h, mesh);
   h.updateValue(static_cast<int32_t>(o.vertex_operators));
-  h.updateValue(o.vertex_gradient.regularization);
-  h.updateValue(o.eigen.k);
-  h.updateValue(o.eigen.block_size);
-  h.updateValue(o.eigen.tolerance);
-  h.updateValue(o.eigen.max_basis);
-  h.updateValue(o.eigen.dense_below);
-  h.updateValue(o.eigen.seed);
+  for (geometry::OperatorTier tier :
+       {geometry::OperatorTier::kIntrinsic, geometry::OperatorTier::kVertex, geometry::OperatorTier::kEigenpairs}) {
+    hashTierOptions(h, o, tier);
+  }
+  return h.finish();
+}
+
+Digest operatorTierKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o,
+                       geometry::OperatorTier tier) {
+  Sha256 h;
+  h.update("meshattn-operator-tier");
+  h.updateValue(kOperatorFormatVersion);
+  h.updateValue(static_cast<int32_t>(tier));
+  hashMesh(h, mesh);
+  hashTierOptions(h, o, geometry::OperatorTier::kIntrinsic);
+  if (tier != geometry::OperatorTier::kIntrinsic) hashTierOptions(h, o, tier);
   return h.finish();
 }
 
 Digest meshDigest(const geometry::SurfaceMesh& mesh) {
   Sha256 h;
+  // Counts first, then bytes: every stored mesh's id is this digest, so the order is fixed.
   h.updateValue<int64_t>(mesh.V.rows()).updateValue<int64_t>(mesh.F.rows());
   h.update(mesh.V.data(), sizeof(double) * static_cast<size_t>(mesh.V.size()));
   h.update(mesh.F.data(), sizeof(int32_t) * static_cast<size_t>(mesh.F.size()));
@@ -67,6 +105,17 @@ void OperatorCache::indexDisk() {
     if (e.mesh.size() != 64) {  // an older layout (folders by key prefix): never looked up again
       fs::remove(it->path(), ec);
       continue;
+    }
+    {
+      // An entry of another format version is never looked up again (the keys changed with it).
+      char prefix[kOperatorEntryPrefixBytes] = {};
+      std::ifstream in(it->path(), std::ios::binary);
+      in.read(prefix, sizeof prefix);
+      if (operatorEntryVersion(std::string_view(prefix, static_cast<size_t>(in.gcount()))) != kOperatorFormatVersion) {
+        in.close();
+        fs::remove(it->path(), ec);
+        continue;
+      }
     }
     e.bytes = static_cast<int64_t>(it->file_size(ec));
     e.last_use = it->last_write_time(ec);
@@ -157,8 +206,9 @@ std::string OperatorCache::entryPath(const std::string& mesh, const std::string&
   return (fs::path(options_.directory) / mesh / (hex + ".ops")).string();
 }
 
-std::string OperatorCache::pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options) const {
-  return entryPath(toHex(meshDigest(mesh)), toHex(operatorKey(mesh, options)));
+std::string OperatorCache::pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
+                                   geometry::OperatorTier tier) const {
+  return entryPath(toHex(meshDigest(mesh)), toHex(operatorTierKey(mesh, options, tier)));
 }
 
 OperatorSetPtr OperatorCache::memoryLookupLocked(const std::string& hex) {
@@ -168,11 +218,24 @@ OperatorSetPtr OperatorCache::memoryLookupLocked(const std::string& hex) {
   return it->second.ops;
 }
 
-void OperatorCache::insertLocked(const std::string& hex, const std::string& mesh, OperatorSetPtr ops) {
+OperatorSetPtr OperatorCache::memoryTier(const std::string& tier_hex) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  for (auto& [hex, entry] : entries_) {
+    for (const std::string& t : entry.tiers) {
+      if (t != tier_hex) continue;
+      lru_.splice(lru_.begin(), lru_, entry.position);
+      return entry.ops;
+    }
+  }
+  return nullptr;
+}
+
+void OperatorCache::insertLocked(const std::string& hex, const std::string& mesh, std::vector<std::string> tiers,
+                                 OperatorSetPtr ops) {
   const int64_t bytes = ops->bytes();
   if (bytes > options_.memory_budget_bytes || entries_.count(hex)) return;
   lru_.push_front(hex);
-  entries_[hex] = Entry{std::move(ops), mesh, bytes, lru_.begin()};
+  entries_[hex] = Entry{std::move(ops), mesh, std::move(tiers), bytes, lru_.begin()};
   stats_.memory_bytes += bytes;
   while (stats_.memory_bytes > options_.memory_budget_bytes && !lru_.empty()) {
     auto victim = entries_.find(lru_.back());
@@ -183,7 +246,7 @@ void OperatorCache::insertLocked(const std::string& hex, const std::string& mesh
   }
 }
 
-absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key, const std::string& mesh) {
+absl::StatusOr<geometry::OperatorSet> OperatorCache::readDisk(const Digest& key, const std::string& mesh) {
   if (options_.directory.empty()) return absl::NotFoundError("no disk store");
   const std::string hex = toHex(key);
   const std::string path = entryPath(mesh, hex);
@@ -205,7 +268,7 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::readDisk(const Digest& key, const 
     touchDiskLocked(hex);
   }
   if (options_.shared_index) (void)options_.shared_index->used(hex);
-  return std::make_shared<const geometry::OperatorSet>(std::move(*ops));
+  return ops;
 }
 
 void OperatorCache::writeDisk(const Digest& key, const std::string& mesh, const geometry::OperatorSet& ops) {
@@ -234,10 +297,63 @@ void OperatorCache::writeDisk(const Digest& key, const std::string& mesh, const 
   }
 }
 
+absl::StatusOr<OperatorSetPtr> OperatorCache::assemble(const geometry::SurfaceMesh& mesh,
+                                                       const geometry::OperatorOptions& options,
+                                                       const std::string& mesh_hex, const geometry::Progress& progress,
+                                                       bool compute, std::vector<std::string>* tiers,
+                                                       std::vector<geometry::OperatorTier>* computed) {
+  const auto cancelled = [&progress] { return progress.is_cancelled && progress.is_cancelled(); };
+  geometry::OperatorSet set;
+  std::vector<geometry::OperatorTier> made;
+  bool read_disk = false;
+  try {
+    const std::vector<geometry::OperatorTier> wanted = geometry::operatorTiers(options);
+    for (geometry::OperatorTier tier : wanted) {
+      const Digest key = operatorTierKey(mesh, options, tier);
+      const std::string hex = toHex(key);
+      tiers->push_back(hex);
+      if (OperatorSetPtr held = memoryTier(hex)) {
+        geometry::moveOperatorTier(tier, geometry::operatorTierOf(tier, *held), set);
+        continue;
+      }
+      absl::StatusOr<geometry::OperatorSet> part = readDisk(key, mesh_hex);
+      std::shared_ptr<void> held;  // the cross-process lock of the tier, while it is computed
+      if (!part.ok() && compute && options_.cross_process_lock) {
+        held = options_.cross_process_lock(hex, cancelled);
+        if (!held && cancelled()) return absl::CancelledError("cancelled");
+        if (held && (part = readDisk(key, mesh_hex)).ok()) ++stats_.remote_hits;
+      }
+      if (part.ok()) {
+        read_disk = true;
+        geometry::moveOperatorTier(tier, *std::move(part), set);
+        continue;
+      }
+      if (!compute) return part.status();
+      geometry::OperatorSet fresh = geometry::computeOperatorTier(tier, mesh, options, &set, progress);
+      writeDisk(key, mesh_hex, fresh);
+      ++stats_.tiers_computed;
+      made.push_back(tier);
+      geometry::moveOperatorTier(tier, std::move(fresh), set);
+    }
+    if (!made.empty()) {
+      progress.check("done", 1.0);
+      ++stats_.misses;
+      stats_.tiers_reused += static_cast<int64_t>(wanted.size() - made.size());
+    } else if (read_disk) {
+      ++stats_.disk_hits;
+    } else {
+      ++stats_.memory_hits;  // every tier held by other sets in memory
+    }
+  } catch (const std::exception& e) {
+    return geometry::toStatus(e);
+  }
+  if (computed) *computed = std::move(made);
+  return std::make_shared<const geometry::OperatorSet>(std::move(set));
+}
+
 absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const geometry::SurfaceMesh& mesh,
                                                      const geometry::OperatorOptions& options) {
-  const Digest key = operatorKey(mesh, options);
-  const std::string hex = toHex(key), mesh_hex = toHex(meshDigest(mesh));
+  const std::string hex = toHex(operatorKey(mesh, options)), mesh_hex = toHex(meshDigest(mesh));
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (OperatorSetPtr ops = memoryLookupLocked(hex)) {
@@ -245,21 +361,21 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::lookup(const geometry::SurfaceMesh
       return ops;
     }
   }
-  absl::StatusOr<OperatorSetPtr> disk = readDisk(key, mesh_hex);
-  if (disk.ok()) {
-    ++stats_.disk_hits;
+  std::vector<std::string> tiers;
+  absl::StatusOr<OperatorSetPtr> found = assemble(mesh, options, mesh_hex, {}, /*compute=*/false, &tiers, nullptr);
+  if (found.ok()) {
     std::lock_guard<std::mutex> lock(mutex_);
-    insertLocked(hex, mesh_hex, *disk);
+    insertLocked(hex, mesh_hex, std::move(tiers), *found);
   }
-  return disk;
+  return found;
 }
 
 absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& mesh,
                                                   const geometry::OperatorOptions& options,
-                                                  const geometry::Progress& progress, bool* computed) {
-  if (computed) *computed = false;
-  const Digest key = operatorKey(mesh, options);
-  const std::string hex = toHex(key), mesh_hex = toHex(meshDigest(mesh));
+                                                  const geometry::Progress& progress,
+                                                  std::vector<geometry::OperatorTier>* computed) {
+  if (computed) computed->clear();
+  const std::string hex = toHex(operatorKey(mesh, options)), mesh_hex = toHex(meshDigest(mesh));
   for (;;) {
     std::shared_ptr<Flight> flight;
     {
@@ -281,7 +397,8 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
         return shared;
       }
     }
-    // Leader: disk, then compute, recording each report for the waiters before passing it on.
+    // Leader: the tiers from memory, disk or computed, recording each report for the waiters
+    // before passing it on.
     geometry::Progress leader = progress;
     leader.report = [this, &progress, flight](std::string_view stage, double fraction) {
       {
@@ -293,31 +410,12 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::get(const geometry::SurfaceMesh& m
       flight_done_.notify_all();
       if (progress.report) progress.report(stage, fraction);
     };
-    absl::StatusOr<OperatorSetPtr> result = readDisk(key, mesh_hex);
-    std::shared_ptr<void> held;  // the cross-process lock of the key, while computing
-    if (!result.ok() && options_.cross_process_lock) {
-      held = options_.cross_process_lock(hex, [&progress] { return progress.is_cancelled && progress.is_cancelled(); });
-      if (!held && progress.is_cancelled && progress.is_cancelled()) result = absl::CancelledError("cancelled");
-      if (held && (result = readDisk(key, mesh_hex)).ok()) ++stats_.remote_hits;
-    }
-    if (result.ok()) {
-      ++stats_.disk_hits;
-    } else if (absl::IsCancelled(result.status())) {
-      // cancelled while waiting for another process
-    } else {
-      try {
-        auto ops = std::make_shared<const geometry::OperatorSet>(geometry::computeOperators(mesh, options, leader));
-        ++stats_.misses;
-        if (computed) *computed = true;
-        writeDisk(key, mesh_hex, *ops);
-        result = OperatorSetPtr(ops);
-      } catch (const std::exception& e) {
-        result = geometry::toStatus(e);
-      }
-    }
+    std::vector<std::string> tiers;
+    absl::StatusOr<OperatorSetPtr> result =
+        assemble(mesh, options, mesh_hex, leader, /*compute=*/true, &tiers, computed);
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (result.ok()) insertLocked(hex, mesh_hex, *result);
+      if (result.ok()) insertLocked(hex, mesh_hex, std::move(tiers), *result);
       flight->result = result;
       flight->done = true;
       flights_.erase(hex);

@@ -1,16 +1,21 @@
 // OperatorCache: per-mesh operators computed once, kept in memory and on disk.
 //
-// Key: SHA-256 of (format version, vertex bytes, face bytes, operator options). An in-memory LRU
-// with a byte budget sits in front of an on-disk store with one file per entry, in a folder per mesh
-// (named by the mesh's content digest, which is also its id in the mesh store, so a deleted mesh's
-// operators are found on disk by any process), written atomically
-// (worker/storage/atomic_file.h), carrying a checksum: a corrupt or truncated entry is detected,
-// deleted and recomputed, never returned. The disk store has a byte budget too, evicting the
-// least recently used entries (last use is the file's modification time, set on every read, so it
-// survives restarts; with a shared index, last use and the budget are the deployment's);
-// temporaries a killed process left are swept when the cache opens. Concurrent requests for one key
-// compute once (single flight); the others wait for that result, see the leader's progress reports and stop waiting
-// when their own request is cancelled. Thread safe.
+// An operator set is assembled from its tiers (geometry::OperatorTier: intrinsic; vertex;
+// eigenpairs of k), each cached on its own: a PoissonNet request computes the intrinsic tier only,
+// and a later DiffusionNet request on the same mesh adds the vertex and eigenpair tiers to it
+// instead of computing everything again; requests for k = 64 and k = 128 share their first two.
+// Keys: SHA-256 of (format version, vertex bytes, face bytes, the options the tier depends on) for
+// a tier, of every option for an assembled set. An in-memory LRU of assembled sets with a byte
+// budget (a tier held by one of them is reused by the next assembly) sits in front of an on-disk
+// store with one file per tier, in a folder per mesh (named by the mesh's content digest, which is
+// also its id in the mesh store, so a deleted mesh's operators are found on disk by any process),
+// written atomically (worker/storage/atomic_file.h), carrying a checksum: a corrupt or truncated
+// entry is detected, deleted and recomputed, never returned. The disk store has a byte budget too,
+// evicting the least recently used tiers (last use is the file's modification time, set on every
+// read, so it survives restarts; with a shared index, last use and the budget are the
+// deployment's); temporaries a killed process left are swept when the cache opens. Concurrent
+// requests for one set compute once (single flight); the others wait for that result, see the
+// leader's progress reports and stop waiting when their own request is cancelled. Thread safe.
 #pragma once
 
 #include <atomic>
@@ -24,6 +29,7 @@
 #include <mutex>
 #include <string>
 #include <unordered_map>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "worker/cache/content_hash.h"
@@ -52,7 +58,9 @@ struct OperatorCacheOptions {
 struct OperatorCacheStats {
   std::atomic<int64_t> memory_hits{0};
   std::atomic<int64_t> disk_hits{0};
-  std::atomic<int64_t> misses{0};           // computed
+  std::atomic<int64_t> misses{0};           // assemblies that computed at least one tier
+  std::atomic<int64_t> tiers_computed{0};   // tiers computed (a miss computes one to three)
+  std::atomic<int64_t> tiers_reused{0};     // tiers a miss took from memory or disk instead
   std::atomic<int64_t> shared_waits{0};     // served by another request's computation (single flight)
   std::atomic<int64_t> remote_hits{0};      // written by another process while this one waited for its lock
   std::atomic<int64_t> corrupt_entries{0};  // disk entries that failed verification
@@ -66,8 +74,13 @@ struct OperatorCacheStats {
 
 using OperatorSetPtr = std::shared_ptr<const geometry::OperatorSet>;
 
-// The cache key of a mesh under options.
+// The cache key of a mesh's assembled set under options.
 Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options);
+// The cache key of one tier: the mesh and only the options the tier depends on (the intrinsic
+// tier's are the mode, the mollification and the mass; the vertex tier adds the normals and the
+// gradient's regularisation; the eigenpair tier adds the eigensolver's options).
+Digest operatorTierKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
+                       geometry::OperatorTier tier);
 // The content digest of a mesh (its vertex and face counts and bytes): the mesh store's id of it
 // and, in hex, the folder of its operators on disk.
 Digest meshDigest(const geometry::SurfaceMesh& mesh);
@@ -80,12 +93,13 @@ class OperatorCache {
   // that waits for another's computation gets that computation's reports through `progress.report`
   // and returns CANCELLED as soon as `progress.is_cancelled` says so (the computation goes on for the
   // others). Errors: the geometry error as a Status (INVALID_ARGUMENT for a bad mesh, CANCELLED, ...).
-  // `computed`, when given, says whether this call computed them (not memory, disk, another
-  // request's computation or another process's).
+  // `computed`, when given, receives the tiers this call computed (empty: all came from memory,
+  // disk, another request's computation or another process's).
   absl::StatusOr<OperatorSetPtr> get(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
-                                     const geometry::Progress& progress = {}, bool* computed = nullptr);
+                                     const geometry::Progress& progress = {},
+                                     std::vector<geometry::OperatorTier>* computed = nullptr);
 
-  // Memory or disk lookup only; NOT_FOUND when absent.
+  // Memory or disk lookup only (every tier cached); NOT_FOUND when a tier is absent.
   absl::StatusOr<OperatorSetPtr> lookup(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options);
 
   // Drops the in-memory copies (the disk store stays); used by tests and on memory pressure.
@@ -95,8 +109,9 @@ class OperatorCache {
   void forgetMesh(const std::string& mesh_hex);
 
   const OperatorCacheStats& stats() const { return stats_; }
-  // Where the entry of (mesh, options) is stored on disk.
-  std::string pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options) const;
+  // Where the entry of (mesh, options)'s `tier` is stored on disk.
+  std::string pathFor(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
+                      geometry::OperatorTier tier) const;
 
  private:
   struct Flight {
@@ -109,15 +124,26 @@ class OperatorCache {
   };
   struct Entry {
     OperatorSetPtr ops;
-    std::string mesh;  // hex content digest of the mesh
+    std::string mesh;                // hex content digest of the mesh
+    std::vector<std::string> tiers;  // hex keys of the tiers it holds
     int64_t bytes = 0;
     std::list<std::string>::iterator position;
   };
 
   OperatorSetPtr memoryLookupLocked(const std::string& hex);
-  void insertLocked(const std::string& hex, const std::string& mesh, OperatorSetPtr ops);
+  // A set in memory holding the tier `tier_hex`, or null.
+  OperatorSetPtr memoryTier(const std::string& tier_hex);
+  void insertLocked(const std::string& hex, const std::string& mesh, std::vector<std::string> tiers,
+                    OperatorSetPtr ops);
+  // Assembles the set of (mesh, options) from its tiers, each from memory, disk or (when
+  // `compute`) computed and written; NOT_FOUND without `compute` when a tier is absent. `tiers`
+  // receives the tiers' hex keys, `computed` the tiers computed.
+  absl::StatusOr<OperatorSetPtr> assemble(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& options,
+                                          const std::string& mesh_hex, const geometry::Progress& progress, bool compute,
+                                          std::vector<std::string>* tiers,
+                                          std::vector<geometry::OperatorTier>* computed);
   std::string entryPath(const std::string& mesh, const std::string& hex) const;
-  absl::StatusOr<OperatorSetPtr> readDisk(const Digest& key, const std::string& mesh);
+  absl::StatusOr<geometry::OperatorSet> readDisk(const Digest& key, const std::string& mesh);
   // Waits (lock held on entry and exit) until `flight` is done or `progress` is cancelled.
   absl::StatusOr<OperatorSetPtr> waitFor(const std::shared_ptr<Flight>& flight, std::unique_lock<std::mutex>& lock,
                                          const geometry::Progress& progress);

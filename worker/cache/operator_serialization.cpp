@@ -84,6 +84,16 @@ class Reader {
 
 }  // namespace
 
+std::optional<uint32_t> operatorEntryVersion(std::string_view prefix) {
+  if (prefix.size() < kOperatorEntryPrefixBytes ||
+      prefix.substr(0, sizeof kMagic) != std::string_view(kMagic, sizeof kMagic)) {
+    return std::nullopt;
+  }
+  uint32_t version = 0;
+  std::memcpy(&version, prefix.data() + sizeof kMagic, sizeof version);
+  return version;
+}
+
 std::string encodeOperatorSet(const geometry::OperatorSet& ops, const Digest& key) {
   Writer payload;
   payload.value<int64_t>(ops.num_vertices);

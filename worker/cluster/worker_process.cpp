@@ -23,6 +23,7 @@
 #include "worker/cluster/shared_job_queue.h"
 #include "worker/cluster/shared_mesh_index.h"
 #include "worker/cluster/shared_operator_index.h"
+#include "worker/geometry/scratch_buffer.h"
 #include "worker/pool/worker_pool.h"
 #include "worker/runtime/process_setup.h"
 #include "worker/tasks/model_registry.h"
@@ -157,12 +158,14 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
   po.workers = c.workers;
   po.thread_budget = threads;
   po.memory_budget_bytes = runner.memoryBudgetBytes();
+  po.held_bytes = geometry::scratchBytesRetained;
   TestHooks hooks(runner, c.test_hold_seconds, c.test_crash_mesh);
   pool::WorkerPool workers(source, hooks, po);
   workers.on_result = [&](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
-    source.complete(job, result);
+    // Counted before the result is published: a client that sees the job end sees it counted.
     metrics.recordOutcome(job, result);
     metrics.setRunningJobs(workers.running());
+    source.complete(job, result);
   };
   log("serving", source.runnerId() + ", " + std::to_string(ro.models.size()) + " models, " + std::to_string(c.workers) +
                      " workers" + (endpoint ? ", metrics port " + std::to_string(endpoint->port()) : ""));

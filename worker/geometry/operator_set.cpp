@@ -1,6 +1,7 @@
 #include "worker/geometry/operator_set.h"
 
 #include <chrono>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,7 @@ using Clock = std::chrono::steady_clock;
 double secondsSince(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
 
 int64_t sparseBytes(const SparseMatrix& A) {
+  if (A.outerSize() == 0) return 0;  // a tier's absent operator
   return static_cast<int64_t>(A.nonZeros()) * (sizeof(double) + sizeof(int)) +
          static_cast<int64_t>(A.outerSize() + 1) * sizeof(int);
 }
@@ -72,7 +74,28 @@ int64_t estimateOperatorPeakBytes(int64_t vertices, int64_t faces, const Operato
   return bytes + eigenbasisPeakBytes(vertices, options.eigen);
 }
 
-OperatorSet computeOperators(const SurfaceMesh& mesh, const OperatorOptions& options, const Progress& progress) {
+const char* tierName(OperatorTier tier) {
+  switch (tier) {
+    case OperatorTier::kIntrinsic:
+      return "intrinsic";
+    case OperatorTier::kVertex:
+      return "vertex";
+    case OperatorTier::kEigenpairs:
+      return "eigenpairs";
+  }
+  return "unknown";
+}
+
+std::vector<OperatorTier> operatorTiers(const OperatorOptions& options) {
+  std::vector<OperatorTier> tiers = {OperatorTier::kIntrinsic};
+  if (options.vertex_operators) tiers.push_back(OperatorTier::kVertex);
+  if (options.eigen.k > 0) tiers.push_back(OperatorTier::kEigenpairs);
+  return tiers;
+}
+
+namespace {
+
+OperatorSet intrinsicOperators(const SurfaceMesh& mesh, const OperatorOptions& options, const Progress& progress) {
   OperatorSet ops;
   ops.num_vertices = mesh.numVertices();
   progress.check("laplacian", 0.0);
@@ -101,21 +124,95 @@ OperatorSet computeOperators(const SurfaceMesh& mesh, const OperatorOptions& opt
   start = Clock::now();
   ops.G = faceGradient(ops.faces, ops.edge_lengths, ops.face_areas, ops.num_vertices);
   ops.timings.face_gradient = secondsSince(start);
+  return ops;
+}
 
-  if (options.vertex_operators) {
+}  // namespace
+
+OperatorSet computeOperatorTier(OperatorTier tier, const SurfaceMesh& mesh, const OperatorOptions& options,
+                                const OperatorSet* intrinsic, const Progress& progress) {
+  if (tier == OperatorTier::kIntrinsic) return intrinsicOperators(mesh, options, progress);
+  if (!intrinsic || intrinsic->num_vertices != mesh.numVertices() || intrinsic->L.rows() != mesh.numVertices()) {
+    throw std::invalid_argument(std::string("the ") + tierName(tier) + " operators need the mesh's intrinsic tier");
+  }
+  OperatorSet ops;
+  ops.num_vertices = mesh.numVertices();
+  const auto start = Clock::now();
+  if (tier == OperatorTier::kVertex) {
     progress.check("frames_gradients", 0.0);
-    start = Clock::now();
-    ops.frames = tangentFrames(vertexNormals(mesh.V, ops.faces, options.normals));
-    ops.vertex_gradient = vertexGradient(mesh.V, ops.faces, ops.frames, options.vertex_gradient);
+    ops.frames = tangentFrames(vertexNormals(mesh.V, intrinsic->faces, options.normals));
+    ops.vertex_gradient = vertexGradient(mesh.V, intrinsic->faces, ops.frames, options.vertex_gradient);
     requireFinite(ops.frames.basis_x, "tangent frames");
     requireFinite(ops.frames.basis_y, "tangent frames");
     ops.timings.frames_gradients = secondsSince(start);
-  }
-
-  if (options.eigen.k > 0) {
-    start = Clock::now();
-    ops.eigenbasis = computeEigenbasis(ops.L, ops.M, options.eigen, progress);
+  } else {
+    ops.eigenbasis = computeEigenbasis(intrinsic->L, intrinsic->M, options.eigen, progress);
     ops.timings.eigenpairs = secondsSince(start);
+  }
+  return ops;
+}
+
+OperatorSet operatorTierOf(OperatorTier tier, const OperatorSet& ops) {
+  OperatorSet part;
+  part.num_vertices = ops.num_vertices;
+  switch (tier) {
+    case OperatorTier::kIntrinsic:
+      part.faces = ops.faces;
+      part.edge_lengths = ops.edge_lengths;
+      part.mollification_epsilon = ops.mollification_epsilon;
+      part.face_areas = ops.face_areas;
+      part.L = ops.L;
+      part.M = ops.M;
+      part.G = ops.G;
+      part.timings.laplacian = ops.timings.laplacian;
+      part.timings.mass = ops.timings.mass;
+      part.timings.face_gradient = ops.timings.face_gradient;
+      break;
+    case OperatorTier::kVertex:
+      part.frames = ops.frames;
+      part.vertex_gradient = ops.vertex_gradient;
+      part.timings.frames_gradients = ops.timings.frames_gradients;
+      break;
+    case OperatorTier::kEigenpairs:
+      part.eigenbasis = ops.eigenbasis;
+      part.timings.eigenpairs = ops.timings.eigenpairs;
+      break;
+  }
+  return part;
+}
+
+void moveOperatorTier(OperatorTier tier, OperatorSet&& from, OperatorSet& into) {
+  into.num_vertices = from.num_vertices;
+  switch (tier) {
+    case OperatorTier::kIntrinsic:
+      into.faces = std::move(from.faces);
+      into.edge_lengths = std::move(from.edge_lengths);
+      into.mollification_epsilon = from.mollification_epsilon;
+      into.face_areas = std::move(from.face_areas);
+      into.L = std::move(from.L);
+      into.M = std::move(from.M);
+      into.G = std::move(from.G);
+      into.timings.laplacian = from.timings.laplacian;
+      into.timings.mass = from.timings.mass;
+      into.timings.face_gradient = from.timings.face_gradient;
+      break;
+    case OperatorTier::kVertex:
+      into.frames = std::move(from.frames);
+      into.vertex_gradient = std::move(from.vertex_gradient);
+      into.timings.frames_gradients = from.timings.frames_gradients;
+      break;
+    case OperatorTier::kEigenpairs:
+      into.eigenbasis = std::move(from.eigenbasis);
+      into.timings.eigenpairs = from.timings.eigenpairs;
+      break;
+  }
+}
+
+OperatorSet computeOperators(const SurfaceMesh& mesh, const OperatorOptions& options, const Progress& progress) {
+  OperatorSet ops = intrinsicOperators(mesh, options, progress);
+  for (OperatorTier tier : operatorTiers(options)) {
+    if (tier != OperatorTier::kIntrinsic)
+      moveOperatorTier(tier, computeOperatorTier(tier, mesh, options, &ops, progress), ops);
   }
   progress.check("done", 1.0);
   return ops;

@@ -1,4 +1,4 @@
-// OperatorSet: every per-mesh operator meshattn's networks use, computed in one pass.
+// OperatorSet: every per-mesh operator meshattn's networks use, in three tiers.
 //
 // The DiffusionNet set (L, M, frames, vertex gradients, eigenpairs) plus PoissonNet's intrinsic
 // face gradient and areas. All are built from intrinsic edge lengths (mollified in robust mode), in
@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <vector>
 
 #include "worker/geometry/edge_lengths.h"
 #include "worker/geometry/eigenbasis.h"
@@ -71,5 +72,23 @@ struct OperatorSet {
 // options.mode (non-finite coordinates, indices out of range, zero-area faces in strict mode).
 OperatorSet computeOperators(const SurfaceMesh& mesh, const OperatorOptions& options = {},
                              const Progress& progress = {});
+
+// The set in tiers, each computed (and cached) only for the tasks that need it:
+//   kIntrinsic   faces, edge lengths, face areas, L, M, G: every task (PoissonNet needs no more)
+//   kVertex      normals, tangent frames, vertex gradients: DiffusionNet (options.vertex_operators)
+//   kEigenpairs  options.eigen.k eigenpairs of (L, M): DiffusionNet, HKS (options.eigen.k > 0)
+// computeOperators is the three merged.
+enum class OperatorTier { kIntrinsic, kVertex, kEigenpairs };
+const char* tierName(OperatorTier tier);  // "intrinsic", "vertex", "eigenpairs"
+// The tiers `options` asks for, kIntrinsic first.
+std::vector<OperatorTier> operatorTiers(const OperatorOptions& options);
+// A set holding only `tier`'s fields (and its timings). kVertex and kEigenpairs are built on the
+// intrinsic tier `intrinsic` of the same mesh and options (required for them, unused for kIntrinsic).
+OperatorSet computeOperatorTier(OperatorTier tier, const SurfaceMesh& mesh, const OperatorOptions& options,
+                                const OperatorSet* intrinsic, const Progress& progress = {});
+// A copy of `tier`'s fields of `ops`, the others empty.
+OperatorSet operatorTierOf(OperatorTier tier, const OperatorSet& ops);
+// Moves `tier`'s fields and timings from `from` into `into`.
+void moveOperatorTier(OperatorTier tier, OperatorSet&& from, OperatorSet& into);
 
 }  // namespace meshattn::geometry

@@ -12,15 +12,26 @@ class ScopedOmpThreads {
  public:
   // threads <= 0 leaves the count unchanged.
   explicit ScopedOmpThreads(int threads) : previous_(omp_get_max_threads()), active_(threads > 0) {
-    if (active_) omp_set_num_threads(threads);
+    if (!active_) return;
+    omp_set_num_threads(threads);
+    ++depth();
   }
   ~ScopedOmpThreads() {
-    if (active_) omp_set_num_threads(previous_);
+    if (!active_) return;
+    omp_set_num_threads(previous_);
+    --depth();
   }
+  // Whether a scope on the calling thread holds the count now (the worker pool's thread share
+  // then waits for it to end: pool::applyThreadShare).
+  static bool active() { return depth() > 0; }
   ScopedOmpThreads(const ScopedOmpThreads&) = delete;
   ScopedOmpThreads& operator=(const ScopedOmpThreads&) = delete;
 
  private:
+  static int& depth() {
+    thread_local int scopes = 0;
+    return scopes;
+  }
   int previous_;
   bool active_;
 };

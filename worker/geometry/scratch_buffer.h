@@ -7,13 +7,26 @@
 // A ScratchBuffer takes the thread's retained buffer for its slot when that is large enough,
 // returns it on destruction (kept up to `retain_bytes`), and asks for 2 MiB pages for large
 // buffers. Worker threads are long-lived, so steady-state calls touch no new pages.
+//
+// What the threads keep between calls is counted process-wide (scratchBytesRetained, exported as
+// a metric, and subtracted from the worker pool's memory budget) and capped in total
+// (setScratchRetainLimit): a buffer returned over the cap is freed instead of kept.
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 
 namespace meshattn::geometry {
 
 enum class ScratchSlot { kSupernodalSolve, kSupernodalSolveSecond, kKrylovBasis };
+
+// Bytes kept by threads for later calls (not in use now), and bytes in use by live buffers.
+int64_t scratchBytesRetained();
+int64_t scratchBytesInUse();
+// The most all threads together keep between calls; default 1 GiB. Lowering it frees nothing
+// already kept; it applies as buffers are returned.
+void setScratchRetainLimit(int64_t bytes);
+int64_t scratchRetainLimit();
 
 class ScratchBuffer {
  public:

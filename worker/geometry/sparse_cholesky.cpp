@@ -6,10 +6,12 @@
 #include <algorithm>
 #include <cstring>
 #include <exception>
+#include <mutex>
 #include <string>
 #include <vector>
 
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/kernel_path.h"
 #include "worker/geometry/parallel_exceptions.h"
 #include "worker/geometry/scoped_omp_threads.h"
 #include "worker/geometry/supernodal_solve.h"
@@ -25,11 +27,12 @@ constexpr int64_t kSplitMinimumNonzeros = 100000;
 
 struct SparseCholesky::Impl {
   cholmod_common common;
+  std::mutex common_mutex;  // the reference solve's workspace lives in `common`
   cholmod_factor* factor = nullptr;
   SparseMatrix lower;     // the lower triangle, kept alive for CHOLMOD's view during factorization
   SupernodalFactor view;  // the factor's arrays, for the solves
   std::vector<int> inverse_permutation;
-  SupernodalSplit split;  // the elimination tree cut for two-thread solves of narrow blocks
+  std::vector<SupernodalSplit> splits;  // the elimination tree cuts for shared-tree solves of narrow blocks
 };
 
 SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOptions& options)
@@ -102,8 +105,14 @@ SparseCholesky::SparseCholesky(const SparseMatrix& A, const SparseCholeskyOption
   for (int64_t k = 0; k < n_; ++k)
     impl_->inverse_permutation[static_cast<size_t>(permutation[k])] = static_cast<int>(k);
   v.inverse_permutation = impl_->inverse_permutation.data();
-  impl_->split = splitForTwoThreads(v);
-  if (factor_nonzeros_ >= kSplitMinimumNonzeros && impl_->split.parallel_fraction >= 0.6) v.split = &impl_->split;
+  if (factor_nonzeros_ >= kSplitMinimumNonzeros) {
+    impl_->splits = splitsForThreads(v, kSupernodalMaxTreeThreads);
+    // A cut that leaves most of the work in the top is not worth its parallel regions.
+    for (SupernodalSplit& split : impl_->splits) {
+      if (split.parallel_fraction < 0.6) split = SupernodalSplit{};
+    }
+    v.splits = &impl_->splits;
+  }
   impl_->lower = SparseMatrix();  // CHOLMOD keeps its own copy of the factor
 }
 
@@ -116,6 +125,28 @@ SparseCholesky::~SparseCholesky() {
 
 const SupernodalFactor& SparseCholesky::supernodal() const { return impl_->view; }
 
+Eigen::MatrixXd SparseCholesky::referenceSolve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
+  const Eigen::MatrixXd dense = B;  // CHOLMOD takes a column-major block with leading dimension n
+  cholmod_dense b;
+  std::memset(&b, 0, sizeof b);
+  b.nrow = static_cast<size_t>(n_);
+  b.ncol = static_cast<size_t>(dense.cols());
+  b.nzmax = b.nrow * b.ncol;
+  b.d = b.nrow;
+  b.x = const_cast<double*>(dense.data());
+  b.xtype = CHOLMOD_REAL;
+  b.dtype = CHOLMOD_DOUBLE;
+  std::lock_guard<std::mutex> lock(impl_->common_mutex);
+  cholmod_dense* x = cholmod_solve(CHOLMOD_A, impl_->factor, &b, &impl_->common);
+  if (x == nullptr) {
+    throw GeometryError(GeometryErrorKind::kNumerical,
+                        "CHOLMOD's solve failed (status " + std::to_string(impl_->common.status) + ")");
+  }
+  Eigen::MatrixXd X = Eigen::Map<const Eigen::MatrixXd>(static_cast<const double*>(x->x), n_, dense.cols());
+  cholmod_free_dense(&x, &impl_->common);
+  return X;
+}
+
 Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const {
   if (B.rows() != n_) {
     throw GeometryError(GeometryErrorKind::kInvalidArgument,
@@ -124,6 +155,7 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   const int64_t m = B.cols();
   Eigen::MatrixXd X(n_, m);
   if (m == 0) return X;
+  if (kernelPath() == KernelPath::kReference) return referenceSolve(B);
   // Columns are split evenly over the threads in chunks of at most solve_chunk, at least 8 columns
   // (the kernel's lanes) each.
   const int max_threads = std::max(1, options_.solve_threads > 0 ? options_.solve_threads : omp_get_max_threads());
@@ -133,7 +165,7 @@ Eigen::MatrixXd SparseCholesky::solve(const Eigen::Ref<const Eigen::MatrixXd>& B
   const int64_t chunks = (m + chunk - 1) / chunk;
   const int threads = static_cast<int>(std::min<int64_t>(chunks, max_threads));
   // A single chunk shares the elimination tree between the threads instead.
-  const int tree_threads = chunks == 1 ? std::min(max_threads, 2) : 1;
+  const int tree_threads = chunks == 1 ? max_threads : 1;
   const auto solveChunk = [&](int64_t c) {
     const int64_t first = c * chunk, width = std::min(chunk, m - first);
     supernodalSolve(impl_->view, B.middleCols(first, width), X.middleCols(first, width), tree_threads);

@@ -2,7 +2,8 @@
 //
 // The factor is computed once (fill-reducing ordering chosen by CHOLMOD: AMD or METIS); solves
 // take any number of right-hand sides at once and run through supernodal_solve.h's kernel, split
-// by columns over the threads, or along the elimination tree when the block is one chunk.
+// by columns over the threads, or along the elimination tree when the block is one chunk; the
+// reference path (kernel_path.h) is CHOLMOD's own solve.
 // Concurrent solves on one object are safe (the factor is read-only).
 #pragma once
 
@@ -38,7 +39,7 @@ class SparseCholesky {
   Eigen::MatrixXd solve(const Eigen::Ref<const Eigen::MatrixXd>& B) const;
 
   int64_t size() const { return n_; }
-  // The factor's supernodal arrays and its two-thread split (valid while this object lives).
+  // The factor's supernodal arrays and its tree splits (valid while this object lives).
   const SupernodalFactor& supernodal() const;
   // Stored entries of the factor L (supernodal blocks counted in full).
   int64_t factorNonzeros() const { return factor_nonzeros_; }
@@ -46,6 +47,7 @@ class SparseCholesky {
   double solveFlops(int64_t m) const { return 4.0 * static_cast<double>(factor_nonzeros_) * m; }
 
  private:
+  Eigen::MatrixXd referenceSolve(const Eigen::Ref<const Eigen::MatrixXd>& B) const;
   struct Impl;
   std::unique_ptr<Impl> impl_;
   int64_t n_ = 0;

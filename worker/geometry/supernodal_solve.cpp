@@ -135,36 +135,42 @@ inline size_t bytesOf(const SupernodalFactor& f, int64_t s0, int64_t s1, int V) 
   return static_cast<size_t>(f.first_column[s1] - f.first_column[s0]) * V * sizeof(Lanes);
 }
 
-// The two-thread solve (SupernodalSplit): the two groups' forward steps run in parallel, the
-// second on a copy whose top rows start at zero (the forward updates are subtractions, so the
-// copy's top rows then hold the second group's contribution), then the top runs alone; backwards
-// the top runs first and the groups in parallel, in place (they write disjoint rows and only read
-// their own rows and the now final top).
-void solveSplit(int V, const SupernodalFactor& f, Lanes* y, Lanes* second) {
-  const SupernodalSplit& split = *f.split;
-  for (const auto& [s0, s1] : split.groups[1])
-    std::memcpy(columnsOf(f, second, s0, V), columnsOf(f, y, s0, V), bytesOf(f, s0, s1, V));
-  for (const auto& [s0, s1] : split.top) std::memset(columnsOf(f, second, s0, V), 0, bytesOf(f, s0, s1, V));
-#pragma omp parallel num_threads(2)
+// The shared-tree solve (SupernodalSplit) over G groups: the groups' forward steps run in
+// parallel, group 0 in place and group g > 0 on its own copy whose top rows start at zero (the
+// forward updates are subtractions, so the copy's top rows then hold that group's contribution),
+// then the contributions are added and the top runs alone; backwards the top runs first and the
+// groups in parallel, in place (they write disjoint rows and only read their own rows and the now
+// final top). `copies`: G - 1 workspaces of n rows after one another.
+void solveSplit(int V, const SupernodalFactor& f, const SupernodalSplit& split, Lanes* y, Lanes* copies) {
+  const int G = static_cast<int>(split.groups.size());
+  const int64_t stride = f.n * V;  // Lanes per workspace
+  const auto copyOf = [&](int g) { return g == 0 ? y : copies + (g - 1) * stride; };
+  for (int g = 1; g < G; ++g) {
+    for (const auto& [s0, s1] : split.groups[g])
+      std::memcpy(columnsOf(f, copyOf(g), s0, V), columnsOf(f, y, s0, V), bytesOf(f, s0, s1, V));
+    for (const auto& [s0, s1] : split.top) std::memset(columnsOf(f, copyOf(g), s0, V), 0, bytesOf(f, s0, s1, V));
+  }
+#pragma omp parallel num_threads(G)
   {
-    // Inside another parallel region the team may have one thread: it then takes both groups.
-    for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
-      Lanes* target = g == 0 ? y : second;
-      for (const auto& [s0, s1] : split.groups[g]) forwardRange(V, f, target, s0, s1);
+    // Inside another parallel region the team may be smaller: its threads then take several groups.
+    for (int g = omp_get_thread_num(); g < G; g += omp_get_num_threads()) {
+      for (const auto& [s0, s1] : split.groups[g]) forwardRange(V, f, copyOf(g), s0, s1);
     }
   }
-  for (const auto& [s0, s1] : split.groups[1])
-    std::memcpy(columnsOf(f, y, s0, V), columnsOf(f, second, s0, V), bytesOf(f, s0, s1, V));
-  for (const auto& [s0, s1] : split.top) {
-    Lanes* a = columnsOf(f, y, s0, V);
-    const Lanes* b = columnsOf(f, second, s0, V);
-    const int64_t count = (f.first_column[s1] - f.first_column[s0]) * V;
-    for (int64_t i = 0; i < count; ++i) a[i] += b[i];
+  for (int g = 1; g < G; ++g) {
+    for (const auto& [s0, s1] : split.groups[g])
+      std::memcpy(columnsOf(f, y, s0, V), columnsOf(f, copyOf(g), s0, V), bytesOf(f, s0, s1, V));
+    for (const auto& [s0, s1] : split.top) {
+      Lanes* a = columnsOf(f, y, s0, V);
+      const Lanes* b = columnsOf(f, copyOf(g), s0, V);
+      const int64_t count = (f.first_column[s1] - f.first_column[s0]) * V;
+      for (int64_t i = 0; i < count; ++i) a[i] += b[i];
+    }
   }
   for (const auto& [s0, s1] : split.top) forwardRange(V, f, y, s0, s1);
   for (auto it = split.top.rbegin(); it != split.top.rend(); ++it) backwardRange(V, f, y, it->first, it->second);
-#pragma omp parallel num_threads(2)
-  for (int g = omp_get_thread_num(); g < 2; g += omp_get_num_threads()) {
+#pragma omp parallel num_threads(G)
+  for (int g = omp_get_thread_num(); g < G; g += omp_get_num_threads()) {
     const auto& ranges = split.groups[g];
     for (auto it = ranges.rbegin(); it != ranges.rend(); ++it) backwardRange(V, f, y, it->first, it->second);
   }
@@ -219,58 +225,60 @@ std::optional<SupernodeTree> supernodeTree(const SupernodalFactor& f) {
   return t;
 }
 
-// Grows the top from the roots, heaviest subtree first, and keeps the best two-way packing of the
-// subtrees below it: the roots of each group, and the packing's cost (the larger group plus the top).
-double bestPacking(const SupernodeTree& t, std::vector<int64_t> (&best_groups)[2]) {
+// Grows the top from the roots, heaviest subtree first, and keeps for every group count b in
+// [2, max_bins] the best packing of the subtrees below it into b groups (largest first, each to the
+// lightest group): best[b] holds each group's roots, cost[b] the packing's cost (the largest group
+// plus the top). One walk serves every count.
+void bestPackings(const SupernodeTree& t, int max_bins, std::vector<std::vector<std::vector<int64_t>>>& best,
+                  std::vector<double>& cost) {
   const int64_t S = static_cast<int64_t>(t.parent.size());
+  best.assign(static_cast<size_t>(max_bins + 1), {});
+  cost.assign(static_cast<size_t>(max_bins + 1), t.total);
   std::vector<int64_t> frontier;
   for (int64_t s = 0; s < S; ++s)
     if (t.parent[s] < 0) frontier.push_back(s);
-  double top_work = 0.0, best = t.total;
-  for (int step = 0; step < 256 && !frontier.empty() && top_work < 0.5 * t.total; ++step) {
+  double top_work = 0.0;
+  for (int step = 0; step < 1024 && !frontier.empty() && top_work < 0.5 * t.total; ++step) {
     std::sort(frontier.begin(), frontier.end(), [&](int64_t a, int64_t b) { return t.subtree[a] > t.subtree[b]; });
-    std::vector<int64_t> bins[2];
-    double load[2] = {0.0, 0.0};
-    for (const int64_t r : frontier) {
-      const int g = load[0] <= load[1] ? 0 : 1;
-      bins[g].push_back(r);
-      load[g] += t.subtree[r];
-    }
-    const double cost = std::max(load[0], load[1]) + top_work;
-    if (cost < best && !bins[1].empty()) {
-      best = cost;
-      best_groups[0] = bins[0];
-      best_groups[1] = bins[1];
+    for (int bins = 2; bins <= max_bins && frontier.size() >= 2; ++bins) {
+      std::vector<std::vector<int64_t>> groups(static_cast<size_t>(bins));
+      std::vector<double> load(static_cast<size_t>(bins), 0.0);
+      for (const int64_t r : frontier) {
+        const size_t g = static_cast<size_t>(std::min_element(load.begin(), load.end()) - load.begin());
+        groups[g].push_back(r);
+        load[g] += t.subtree[r];
+      }
+      const double c = *std::max_element(load.begin(), load.end()) + top_work;
+      if (c < cost[static_cast<size_t>(bins)]) {
+        cost[static_cast<size_t>(bins)] = c;
+        best[static_cast<size_t>(bins)] = std::move(groups);
+      }
     }
     const int64_t heaviest = frontier.front();
     frontier.erase(frontier.begin());
     top_work += t.work[heaviest];
     frontier.insert(frontier.end(), t.children[heaviest].begin(), t.children[heaviest].end());
   }
-  return best;
 }
 
-}  // namespace
-
-SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
+// The split of one packing (the roots of each group).
+SupernodalSplit splitOf(const SupernodeTree& tree, std::vector<std::vector<int64_t>> roots, double cost) {
   SupernodalSplit split;
-  const int64_t S = f.supernodes;
-  if (S < 2) return split;
-  const std::optional<SupernodeTree> tree = supernodeTree(f);
-  if (!tree) return split;
-  std::vector<int64_t> best_groups[2];
-  const double best = bestPacking(*tree, best_groups);
-  if (best_groups[1].empty() || best > 0.8 * tree->total) return split;
+  if (roots.empty() || cost > 0.8 * tree.total) return split;
+  const int64_t S = static_cast<int64_t>(tree.parent.size());
   std::vector<char> in_group(S, 0);
   double grouped = 0.0;
-  for (int g = 0; g < 2; ++g) {
-    std::sort(best_groups[g].begin(), best_groups[g].end());
-    for (const int64_t r : best_groups[g]) {
-      split.groups[g].emplace_back(tree->first[r], r + 1);
-      std::fill(in_group.begin() + tree->first[r], in_group.begin() + r + 1, 1);
-      grouped += tree->subtree[r];
+  for (std::vector<int64_t>& group : roots) {
+    if (group.empty()) continue;
+    std::sort(group.begin(), group.end());
+    std::vector<std::pair<int64_t, int64_t>>& ranges = split.groups.emplace_back();
+    for (const int64_t r : group) {
+      ranges.emplace_back(tree.first[r], r + 1);
+      std::fill(in_group.begin() + tree.first[r], in_group.begin() + r + 1, 1);
+      grouped += tree.subtree[r];
     }
   }
+  if (split.groups.size() < 2) return SupernodalSplit{};
   for (int64_t s = 0; s < S;) {
     if (in_group[s]) {
       ++s;
@@ -281,8 +289,36 @@ SupernodalSplit splitForTwoThreads(const SupernodalFactor& f) {
     split.top.emplace_back(s, e);
     s = e;
   }
-  split.parallel_fraction = grouped / tree->total;
+  split.parallel_fraction = grouped / tree.total;
+  split.speedup = tree.total / cost;
   return split;
+}
+
+}  // namespace
+
+std::vector<SupernodalSplit> splitsForThreads(const SupernodalFactor& f, int max_threads) {
+  std::vector<SupernodalSplit> splits(static_cast<size_t>(std::max(max_threads, 1) + 1));
+  if (f.supernodes < 2 || max_threads < 2) return splits;
+  const std::optional<SupernodeTree> tree = supernodeTree(f);
+  if (!tree) return splits;
+  std::vector<std::vector<std::vector<int64_t>>> best;
+  std::vector<double> cost;
+  bestPackings(*tree, max_threads, best, cost);
+  for (int t = 2; t <= max_threads; ++t) {
+    const size_t i = static_cast<size_t>(t);
+    if (t > 2 && cost[i] >= cost[i - 1]) {
+      splits[i] = splits[i - 1];  // the greedy packing found no better cut with another group
+      cost[i] = cost[i - 1];
+      continue;
+    }
+    splits[i] = splitOf(*tree, std::move(best[i]), cost[i]);
+  }
+  return splits;
+}
+
+SupernodalSplit splitForThreads(const SupernodalFactor& f, int threads) {
+  if (threads < 2) return {};
+  return std::move(splitsForThreads(f, threads)[static_cast<size_t>(threads)]);
 }
 
 void supernodalSolve(const SupernodalFactor& factor, const Eigen::Ref<const Eigen::MatrixXd>& B,
@@ -320,9 +356,18 @@ void supernodalSolve(const SupernodalFactor& factor, const Eigen::Ref<const Eige
     }
   }
   Lanes* lanes = reinterpret_cast<Lanes*>(y);
-  if (threads >= 2 && factor.split != nullptr && !factor.split->groups[1].empty()) {
-    ScratchBuffer copy(ScratchSlot::kSupernodalSolveSecond, bytes, kRetainedWorkspaceBytes);
-    solveSplit(V, factor, lanes, reinterpret_cast<Lanes*>(copy.data()));
+  const SupernodalSplit* split = nullptr;
+  if (factor.splits != nullptr) {
+    for (int t = std::min<int>({threads, kSupernodalMaxTreeThreads, static_cast<int>(factor.splits->size()) - 1});
+         t >= 2 && split == nullptr; --t) {
+      if ((*factor.splits)[static_cast<size_t>(t)].groups.size() >= 2)
+        split = &(*factor.splits)[static_cast<size_t>(t)];
+    }
+  }
+  if (split != nullptr) {
+    ScratchBuffer copies(ScratchSlot::kSupernodalSolveSecond, bytes * (split->groups.size() - 1),
+                         kRetainedWorkspaceBytes);
+    solveSplit(V, factor, *split, lanes, reinterpret_cast<Lanes*>(copies.data()));
   } else {
     forwardRange(V, factor, lanes, 0, factor.supernodes);
     backwardRange(V, factor, lanes, 0, factor.supernodes);

@@ -6,7 +6,8 @@
 // bound by call overhead. This solve keeps the right-hand sides row-major, one row
 // of up to 64 doubles per unknown, and walks the factor once forwards and once backwards: every
 // stored entry of L is one broadcast and one fused multiply-add per 8 columns. It is built for
-// AVX-512, AVX2 and baseline x86-64 and picks the best at run time.
+// AVX-512, AVX2 and baseline x86-64 and picks the best at run time; SparseCholesky's reference
+// path (kernel_path.h) is CHOLMOD's own solve.
 #pragma once
 
 #include <Eigen/Core>
@@ -32,30 +33,41 @@ struct SupernodalFactor {
   const int* rows = nullptr;                 // row_start[supernodes]
   const double* values = nullptr;            // value_start[supernodes]
   const int* inverse_permutation = nullptr;  // n: row i of A is row inverse_permutation[i] of P A P^T
-  const SupernodalSplit* split = nullptr;    // optional, for two-thread solves
+  // Optional, for solves that share the tree between threads: splits[t] is the cut for t threads
+  // (t >= 2; a cut with fewer than 2 groups, or t past the end, falls back to the largest below).
+  const std::vector<SupernodalSplit>* splits = nullptr;
 };
 
-// The elimination tree cut for two threads: two groups of whole subtrees, each subtree a range
+// The elimination tree cut for t threads: up to t groups of whole subtrees, each subtree a range
 // [first, end) of supernodes (CHOLMOD numbers them in postorder), whose parents all lie in the top;
 // the top is the rest, as ascending ranges. The groups' forward and backward steps run in
 // parallel, the top's alone.
 struct SupernodalSplit {
-  std::vector<std::pair<int64_t, int64_t>> groups[2];
+  std::vector<std::vector<std::pair<int64_t, int64_t>>> groups;  // non-empty groups only
   std::vector<std::pair<int64_t, int64_t>> top;
   double parallel_fraction = 0.0;  // share of the factor's stored entries in the groups
+  double speedup = 1.0;            // entries / (largest group's entries + top entries): the ideal gain
 };
 
-// The cut that minimises max(group entries) + top entries. Empty groups when the supernodes are
-// not in postorder or no cut helps.
-SupernodalSplit splitForTwoThreads(const SupernodalFactor& factor);
+// The cut for `threads` threads that minimises max(group entries) + top entries. No groups when
+// the supernodes are not in postorder or no cut gains at least 1.25x (cost at most 0.8 of the whole).
+SupernodalSplit splitForThreads(const SupernodalFactor& factor, int threads);
+// The cuts for every thread count up to max_threads in one walk of the tree: element t is
+// splitForThreads(factor, t) (elements 0 and 1 hold none).
+std::vector<SupernodalSplit> splitsForThreads(const SupernodalFactor& factor, int max_threads);
+
+// The most threads a solve shares the tree between.
+constexpr int kSupernodalMaxTreeThreads = 8;
 
 // The most columns one call solves (one row of the workspace: 8 vectors of 8 doubles).
 constexpr int64_t kSupernodalSolveMaxColumns = 64;
 
 // X = A^-1 B for B: n x m with m <= kSupernodalSolveMaxColumns. X: n x m, may not alias B. With
-// threads >= 2 and a split in the factor, two threads share the tree; otherwise it runs on the
-// calling thread. The workspace (n x round_up(m, 8) doubles, twice when split) is kept per thread
-// up to 64 MiB.
+// threads >= 2 and splits in the factor, up to `threads` threads share the tree (the cut for
+// min(threads, kSupernodalMaxTreeThreads)); otherwise it runs on the calling thread. The result
+// does not depend on the thread count beyond the order of the top's additions (float rounding).
+// The workspace (n x round_up(m, 8) doubles, once more per extra group) is kept per thread up
+// to 64 MiB.
 void supernodalSolve(const SupernodalFactor& factor, const Eigen::Ref<const Eigen::MatrixXd>& B,
                      Eigen::Ref<Eigen::MatrixXd> X, int threads = 1);
 

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/kernel_path.h"
 
 namespace meshattn::geometry {
 namespace {
@@ -172,6 +173,7 @@ Eigen::MatrixXd transposeTimes(const Eigen::Ref<const Eigen::MatrixXd>& Q, const
     throw GeometryError(GeometryErrorKind::kInvalidArgument, "transposeTimes: Q has " + std::to_string(Q.rows()) +
                                                                  " rows but W has " + std::to_string(W.rows()));
   }
+  if (kernelPath() == KernelPath::kReference) return Q.transpose() * W;  // BLAS dgemm
   const int64_t n = Q.rows(), p = Q.cols(), b = W.cols();
   Eigen::MatrixXd C = Eigen::MatrixXd::Zero(p, b);
   if (p == 0 || b == 0) return C;
@@ -211,6 +213,10 @@ void addProduct(Eigen::Ref<Eigen::MatrixXd> W, const Eigen::Ref<const Eigen::Mat
   }
   const int64_t n = Q.rows(), p = Q.cols(), b = W.cols();
   if (n == 0 || b == 0 || p == 0) return;
+  if (kernelPath() == KernelPath::kReference) {
+    W.noalias() += alpha * (Q * H);
+    return;
+  }
   const int64_t vector_rows = forStripShares(n, static_cast<double>(n) * p * b, [&](int64_t r0, int64_t r1) {
     addProductRows(Q.data(), Q.outerStride(), p, H.data(), H.outerStride(), b, W.data(), W.outerStride(), alpha, r0,
                    r1);
@@ -227,6 +233,10 @@ void multiplyInPlace(Eigen::Ref<Eigen::MatrixXd> W, const Eigen::Ref<const Eigen
                                                                  " x " + std::to_string(T.cols()));
   }
   if (n == 0 || b == 0) return;
+  if (kernelPath() == KernelPath::kReference) {
+    W = (W * T).eval();
+    return;
+  }
   const int64_t vector_rows = forStripShares(n, static_cast<double>(n) * b * b, [&](int64_t r0, int64_t r1) {
     std::vector<double> strip(static_cast<size_t>(3 * kLanes * b));
     multiplyRowsInPlace(W.data(), W.outerStride(), b, T.data(), T.outerStride(), r0, r1, strip.data());

@@ -7,7 +7,8 @@
 // A general BLAS packs Q into panels on every call and splits the short dimensions over its
 // threads; here Q is read once, in place, rows split over the OpenMP threads. The register tiles
 // are 8-double lane groups, built for AVX-512, AVX2 and baseline x86-64 and chosen at run time
-// (the machine's OpenBLAS is pinned to its AVX2 kernels).
+// (the machine's OpenBLAS is pinned to its AVX2 kernels). The reference path (kernel_path.h) is
+// Eigen's products through BLAS.
 #pragma once
 
 #include <Eigen/Core>

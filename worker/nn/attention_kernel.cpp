@@ -7,6 +7,7 @@
 #include <limits>
 #include <vector>
 
+#include "worker/geometry/kernel_path.h"
 #include "worker/nn/fused_attention.h"
 
 namespace meshattn::nn {
@@ -168,8 +169,8 @@ torch::Tensor chunkedAttention(const torch::Tensor& q, const torch::Tensor& k, c
   TORCH_CHECK(options.query_tile >= 0 && options.key_tile >= 0,
               "attention: tile sizes must be positive (or 0 for the kernel's defaults), got ", options.query_tile,
               " x ", options.key_tile);
-  const bool fused =
-      options.kernel == AttentionKernel::kFused && q.scalar_type() == torch::kFloat32 && q.device().is_cpu();
+  const bool fused = options.kernel == AttentionKernel::kFused && q.scalar_type() == torch::kFloat32 &&
+                     q.device().is_cpu() && geometry::kernelPath() == geometry::KernelPath::kFast;
   const Tiles tiles = tilesOf(options, fused);
   return ChunkedAttentionFunction::apply(q, k, v, bias.detach(), scale, fused, tiles.query, tiles.key);
 }

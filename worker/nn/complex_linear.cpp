@@ -5,6 +5,7 @@
 
 #include <cmath>
 
+#include "worker/geometry/kernel_path.h"
 #include "worker/nn/gemm.h"
 #include "worker/nn/lanes.h"
 
@@ -136,7 +137,7 @@ __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"))) vo
 ComplexPair gate(const torch::Tensor& re, const torch::Tensor& im, const torch::Tensor& bias) {
   const int64_t c = re.size(1);
   if (packedHalves(re, im) && re.scalar_type() == torch::kFloat32 && bias.scalar_type() == torch::kFloat32 &&
-      bias.is_contiguous()) {
+      bias.is_contiguous() && geometry::kernelPath() == geometry::KernelPath::kFast) {
     float* z = re.data_ptr<float>();
     const float* b = bias.data_ptr<float>();
     at::parallel_for(0, re.size(0), 256, [&](int64_t begin, int64_t end) { gateRows(z, b, c, begin, end); });
@@ -152,7 +153,8 @@ ComplexPair modulate(const torch::Tensor& re, const torch::Tensor& im, const tor
   const int64_t c = re.size(1);
   const bool fused = !torch::GradMode::is_enabled() && re.scalar_type() == torch::kFloat32 &&
                      im.scalar_type() == torch::kFloat32 && mod.scalar_type() == torch::kFloat32 && re.stride(1) == 1 &&
-                     im.stride(1) == 1 && im.stride(0) == re.stride(0) && mod.is_contiguous();
+                     im.stride(1) == 1 && im.stride(0) == re.stride(0) && mod.is_contiguous() &&
+                     geometry::kernelPath() == geometry::KernelPath::kFast;
   if (fused) {
     const torch::Tensor z = torch::empty({re.size(0), 2 * c}, re.options());
     const float *r = re.data_ptr<float>(), *m = im.data_ptr<float>(), *p = mod.data_ptr<float>();

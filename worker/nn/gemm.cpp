@@ -4,6 +4,8 @@
 #include <torch/autograd.h>
 #include <torch/torch.h>
 
+#include "worker/geometry/kernel_path.h"
+
 namespace meshattn::nn {
 namespace {
 
@@ -77,6 +79,23 @@ class GemmFunction : public torch::autograd::Function<GemmFunction> {
 
 void sgemm(char transa, char transb, int64_t m, int64_t n, int64_t k, float alpha, const float* a, int64_t lda,
            const float* b, int64_t ldb, float beta, float* c, int64_t ldc) {
+  if (geometry::kernelPath() == geometry::KernelPath::kReference) {
+    // LibTorch's mm on views of the buffers: op(x) stored row-major with row stride ld.
+    const auto view = [](const float* x, char trans, int64_t rows, int64_t cols, int64_t ld) {
+      const bool t = trans == 'T' || trans == 't';
+      const torch::Tensor stored =
+          torch::from_blob(const_cast<float*>(x), {t ? cols : rows, t ? rows : cols}, {ld, 1}, torch::kFloat32);
+      return t ? stored.t() : stored;
+    };
+    torch::Tensor out = torch::from_blob(c, {m, n}, {ldc, 1}, torch::kFloat32);
+    if (beta == 0.0f) {
+      out.zero_();  // c may hold anything, NaN included
+    } else if (beta != 1.0f) {
+      out.mul_(beta);
+    }
+    out.addmm_(view(a, transa, m, k, lda), view(b, transb, k, n, ldb), 1.0, alpha);
+    return;
+  }
   const dnnl_status_t status = dnnl_sgemm(transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
   TORCH_CHECK(status == dnnl_success, "gemm: oneDNN sgemm failed with status ", static_cast<int>(status));
 }
@@ -91,7 +110,8 @@ torch::Tensor gemm(const torch::Tensor& a, const torch::Tensor& b, const torch::
                 "] or [", b.size(1), "], got ", c.sizes());
   }
   const bool fast = a.scalar_type() == torch::kFloat32 && b.scalar_type() == torch::kFloat32 &&
-                    (!c.defined() || c.scalar_type() == torch::kFloat32) && a.device().is_cpu() && b.device().is_cpu();
+                    (!c.defined() || c.scalar_type() == torch::kFloat32) && a.device().is_cpu() &&
+                    b.device().is_cpu() && geometry::kernelPath() == geometry::KernelPath::kFast;
   if (!fast) return c.defined() ? torch::addmm(c, a, b) : torch::mm(a, b);
   return GemmFunction::apply(a, b, c.defined() ? c : torch::empty({0}, a.options()), c.defined());
 }

@@ -8,7 +8,8 @@
 // older core type (OPENBLAS_CORETYPE), so at the shapes of the networks ([V, 128] x [128, 384] and
 // the like) oneDNN's sgemm is the faster of the two.
 // a and b may be transposed or row-strided views (no copy); anything else is made contiguous first.
-// Differentiable in a, b and c; other dtypes and devices fall back to torch::mm / torch::addmm.
+// Differentiable in a, b and c; other dtypes and devices, and the reference path (kernel_path.h),
+// take torch::mm / torch::addmm.
 // Threads: OpenMP, the process's one thread budget (one thread when called inside a parallel region).
 #pragma once
 

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "worker/geometry/kernel_path.h"
 #include "worker/nn/lanes.h"
 #include "worker/nn/mesh_autograd.h"
 
@@ -134,6 +135,15 @@ torch::Tensor gradientFeatures(const MeshTensors& mesh, const torch::Tensor& q) 
   TORCH_CHECK(q.dim() == 2 && q.size(0) == mesh.num_vertices && q.size(1) % 3 == 0 && q.size(1) > 0,
               "gradientFeatures: q must be [", mesh.num_vertices, ", 3C], got ", q.sizes());
   TORCH_CHECK(q.scalar_type() == torch::kFloat32, "gradientFeatures: q must be float32, got ", q.scalar_type());
+  if (geometry::kernelPath() == geometry::KernelPath::kReference) {
+    // The unfused formula: z = grad u, w = A z on the complex gradients, f = tanh(Re(conj(z) w)).
+    const int64_t c = q.size(1) / 3;
+    const torch::Tensor gx = sparseApply(mesh.grad_x, mesh.grad_x_t, q),
+                        gy = sparseApply(mesh.grad_y, mesh.grad_y_t, q);
+    const torch::Tensor wx = gx.narrow(1, c, c) - gy.narrow(1, 2 * c, c);
+    const torch::Tensor wy = gx.narrow(1, 2 * c, c) + gy.narrow(1, c, c);
+    return torch::tanh(gx.narrow(1, 0, c) * wx + gy.narrow(1, 0, c) * wy);
+  }
   return GradientFeaturesFunction::apply(q, c10::make_intrusive<GradientOperators>(mesh));
 }
 

@@ -2,6 +2,8 @@
 
 #include <vector>
 
+#include "worker/pool/worker_pool.h"
+
 namespace meshattn::pool {
 
 const char* toString(JobState state) {
@@ -111,6 +113,7 @@ geometry::Progress Job::progress() {
   p.report = [this](std::string_view stage, double fraction) { setProgress(stage, fraction); };
   p.is_cancelled = [this] {
     beat();
+    applyThreadShare();  // a check point on the worker thread takes the job's current thread share
     return cancel_requested_.load() || deadlinePassed();
   };
   return p;

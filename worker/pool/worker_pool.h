@@ -1,8 +1,11 @@
 // WorkerPool: N worker threads that take jobs from a JobSource and run them with an executor.
 //
-// One thread budget covers the machine: each worker gets threads_per_worker = max(1, budget / N)
-// OpenMP threads (LibTorch, OpenBLAS and CHOLMOD all draw on them), so N workers never
-// oversubscribe the cores. Workers stop when the source returns nullptr (closed and empty).
+// One thread budget covers the machine, shared by the running jobs: a lone job gets all of it as
+// OpenMP threads (LibTorch, OpenBLAS, oneDNN and CHOLMOD all draw on them), k running jobs
+// max(1, budget / k) each. A job takes its share when it starts and again at each of its check
+// points (applyThreadShare, called by Job::progress), so a long job gives threads back when others
+// start and takes them again when they end, and N workers never oversubscribe the cores for longer
+// than one check point. Workers stop when the source returns nullptr (closed and empty).
 #pragma once
 
 #include <atomic>
@@ -22,7 +25,7 @@ namespace meshattn::pool {
 class JobExecutor {
  public:
   virtual ~JobExecutor() = default;
-  // Called once on each worker thread before its first job.
+  // Called on the worker thread before each job, with the job's thread share.
   virtual void prepareThread(int threads) = 0;
   virtual absl::StatusOr<tasks::TaskResult> execute(Job& job) = 0;
   // The memory the job is estimated to need while it runs (0: none counted).
@@ -36,7 +39,16 @@ struct WorkerPoolOptions {
   // not fit beside the running ones waits for them (it runs alone when it exceeds the budget, which
   // admission should have refused). 0: no limit.
   int64_t memory_budget_bytes = 0;
+  // Memory held outside the jobs' reservations that the budget must leave room for (the threads'
+  // retained scratch buffers, geometry::scratchBytesRetained). Empty: none.
+  std::function<int64_t()> held_bytes;
+  // false: each worker keeps budget / workers threads whatever runs beside it.
+  bool share_threads = true;
 };
+
+// On a worker thread outside any parallel region and any ScopedOmpThreads: sets the thread's
+// OpenMP count to its job's current share if it changed. Elsewhere it does nothing.
+void applyThreadShare();
 
 class WorkerPool {
  public:
@@ -46,6 +58,8 @@ class WorkerPool {
   void join();
   int workers() const { return int(threads_.size()); }
   int threadsPerWorker() const { return threads_per_worker_; }
+  // The thread share of each running job now (of a job starting now when none runs).
+  int threadShare() const { return share_.load(); }
   int64_t running() const { return running_.load(); }
   int64_t reservedBytes() const;
   // How long the running job that least recently passed a check point has gone without one
@@ -64,7 +78,12 @@ class WorkerPool {
   JobSource& source_;
   JobExecutor& executor_;
   int threads_per_worker_ = 1;
+  int thread_budget_ = 1;
+  bool share_threads_ = true;
   std::atomic<int64_t> running_{0};
+  std::atomic<int> share_{1};
+  void updateShare();
+  std::function<int64_t()> held_bytes_;
   // Blocks until `bytes` fit the memory budget beside the running jobs' reservations.
   void reserve(int64_t bytes);
   void release(int64_t bytes);

@@ -115,6 +115,17 @@ std::string ServedModel::architecture() const {
 
 int64_t ServedModel::poseLength() const { return model->takesPose() ? model->config.pose_joints * 3 : 0; }
 
+bool ServedModel::needsEigenpairs() const {
+  return model->config.backbone == nn::Backbone::kDiffusionNet || model->config.input == nn::InputFeatures::kHks;
+}
+
+std::vector<geometry::OperatorTier> ServedModel::operatorTiers() const {
+  std::vector<geometry::OperatorTier> tiers = {geometry::OperatorTier::kIntrinsic};
+  if (model->config.backbone == nn::Backbone::kDiffusionNet) tiers.push_back(geometry::OperatorTier::kVertex);
+  if (needsEigenpairs()) tiers.push_back(geometry::OperatorTier::kEigenpairs);
+  return tiers;
+}
+
 absl::StatusOr<std::unique_ptr<ModelRegistry>> ModelRegistry::load(const std::string& folder) {
   std::error_code ec;
   if (!fs::is_directory(folder, ec))

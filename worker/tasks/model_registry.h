@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "worker/geometry/operator_set.h"
 #include "worker/nn/model.h"
 
 namespace meshattn::tasks {
@@ -52,6 +53,10 @@ struct ServedModel {
   std::string architecture() const;
   // Pose values a deform model expects (joints x 3); 0 when the model takes none.
   int64_t poseLength() const;
+  // The operator tiers the model reads: the intrinsic tier always, the vertex tier for a
+  // DiffusionNet backbone, the eigenpairs for a DiffusionNet backbone or HKS input.
+  std::vector<geometry::OperatorTier> operatorTiers() const;
+  bool needsEigenpairs() const;
   std::string qualifiedName() const { return card.name + "@" + card.version; }
 };
 

@@ -98,6 +98,10 @@ struct TaskResult {
   std::string mesh_id;
   std::string model;  // "name@version", empty when none
   bool operators_cached = true;
+  // The operator tiers the task read (geometry::tierName: "intrinsic", "vertex", "eigenpairs"),
+  // and those of them it computed (the rest came from the cache).
+  std::vector<std::string> operator_tiers;
+  std::vector<std::string> operator_tiers_computed;
   OperatorStageSeconds operator_stages;  // computed stages (cache misses only)
   double operator_seconds = 0;           // getting the operators (cache or compute)
   double model_seconds = 0;              // network forward passes

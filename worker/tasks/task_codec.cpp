@@ -155,6 +155,8 @@ std::string encodeTaskResult(const TaskResult& r) {
                        {"mesh_id", r.mesh_id},
                        {"model", r.model},
                        {"operators_cached", r.operators_cached},
+                       {"operator_tiers", r.operator_tiers},
+                       {"operator_tiers_computed", r.operator_tiers_computed},
                        {"operator_stages", r.operator_stages.seconds},
                        {"operator_seconds", r.operator_seconds},
                        {"model_seconds", r.model_seconds},
@@ -203,6 +205,9 @@ absl::StatusOr<TaskResult> decodeTaskResult(std::string_view bytes) {
     r.mesh_id = h.at("mesh_id").get<std::string>();
     r.model = h.at("model").get<std::string>();
     r.operators_cached = h.at("operators_cached").get<bool>();
+    // Results stored before the tiers were recorded have none.
+    r.operator_tiers = h.value("operator_tiers", std::vector<std::string>{});
+    r.operator_tiers_computed = h.value("operator_tiers_computed", std::vector<std::string>{});
     r.operator_stages.seconds = h.at("operator_stages").get<std::map<std::string, double>>();
     r.operator_seconds = h.at("operator_seconds").get<double>();
     r.model_seconds = h.at("model_seconds").get<double>();

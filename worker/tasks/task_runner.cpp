@@ -3,6 +3,7 @@
 #include <omp.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
@@ -70,6 +71,11 @@ std::pair<torch::Tensor, torch::Tensor> hksFeatures(const geometry::OperatorSet&
   return {(s - mean) / std, (t - mean) / std};
 }
 
+// Appends `name` unless present (a Correspond reads the same tiers of two meshes).
+void addName(std::vector<std::string>& names, const std::string& name) {
+  if (std::find(names.begin(), names.end(), name) == names.end()) names.push_back(name);
+}
+
 }  // namespace
 
 geometry::OperatorOptions operatorOptions(const OperatorRequest& request) {
@@ -88,7 +94,7 @@ TaskRunner::TaskRunner(cache::OperatorCache& cache, const ModelRegistry& models,
 
 int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
   const OperatorRequest request = neededOperators(spec);
-  const geometry::OperatorOptions o = operatorOptions(request);
+  const geometry::OperatorOptions o = operatorOptionsFor(spec);
   // Whether a network runs (every task but operators, exact HKS and HKS correspondence).
   bool model = true;
   if (std::holds_alternative<ComputeOperatorsTask>(spec)) model = false;
@@ -150,10 +156,18 @@ OperatorRequest TaskRunner::neededOperators(const TaskSpec& spec) const {
   // The task's model, when it runs one: eigenpairs are the model's need then, the task's own
   // otherwise (operators, exact HKS and HKS correspondence use them).
   const std::shared_ptr<const ServedModel> m = modelOf(spec);
-  if (!m) return r;
-  const nn::ModelConfig& c = m->model->config;
-  if (c.backbone != nn::Backbone::kDiffusionNet && c.input != nn::InputFeatures::kHks) r.eigenpairs = 0;
+  if (m && !m->needsEigenpairs()) r.eigenpairs = 0;
   return r;
+}
+
+geometry::OperatorOptions TaskRunner::operatorOptionsFor(const TaskSpec& spec) const {
+  geometry::OperatorOptions o = operatorOptions(neededOperators(spec));
+  if (std::holds_alternative<ComputeOperatorsTask>(spec)) return o;
+  const std::shared_ptr<const ServedModel> m = modelOf(spec);
+  const std::vector<geometry::OperatorTier> tiers =
+      m ? m->operatorTiers() : std::vector<geometry::OperatorTier>{geometry::OperatorTier::kIntrinsic};
+  o.vertex_operators = std::count(tiers.begin(), tiers.end(), geometry::OperatorTier::kVertex) > 0;
+  return o;
 }
 
 void TaskRunner::forgetMesh(const std::string& mesh_id) { cache_.forgetMesh(mesh_id); }
@@ -278,31 +292,44 @@ absl::StatusOr<TaskResult> TaskRunner::run(const TaskSpec& spec, const geometry:
   }
 }
 
-absl::StatusOr<TaskRunner::Prepared> TaskRunner::operators(const MeshRef& mesh, const OperatorRequest& request,
+absl::StatusOr<TaskRunner::Prepared> TaskRunner::operators(const MeshRef& mesh,
+                                                           const geometry::OperatorOptions& options,
                                                            const geometry::Progress& progress, TaskResult* result) {
   const auto start = std::chrono::steady_clock::now();
-  const geometry::OperatorOptions options = operatorOptions(request);
   Prepared p;
   p.key = cache::toHex(cache::operatorKey(*mesh.mesh, options));
   absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(*mesh.mesh, options);
   if (hit.ok()) {
     p.ops = *hit;
   } else {
-    bool computed = false;
+    std::vector<geometry::OperatorTier> computed;
     absl::StatusOr<cache::OperatorSetPtr> got = cache_.get(*mesh.mesh, options, progress, &computed);
     if (!got.ok()) return got.status();
     p.ops = *got;
-    // Cached unless this request computed them (another request's or process's work is a hit).
-    if (computed) {
+    // Cached unless this request computed a tier (another request's or process's work is a hit);
+    // the stages reported are those of the tiers computed.
+    const geometry::OperatorTimings& t = p.ops->timings;
+    auto& s = result->operator_stages.seconds;
+    for (geometry::OperatorTier tier : computed) {
       result->operators_cached = false;
-      const geometry::OperatorTimings& t = p.ops->timings;
-      auto& s = result->operator_stages.seconds;
-      s["laplacian"] += t.laplacian;
-      s["mass"] += t.mass;
-      s["face_gradient"] += t.face_gradient;
-      s["frames_gradients"] += t.frames_gradients;
-      s["eigenpairs"] += t.eigenpairs;
+      addName(result->operator_tiers_computed, geometry::tierName(tier));
+      switch (tier) {
+        case geometry::OperatorTier::kIntrinsic:
+          s["laplacian"] += t.laplacian;
+          s["mass"] += t.mass;
+          s["face_gradient"] += t.face_gradient;
+          break;
+        case geometry::OperatorTier::kVertex:
+          s["frames_gradients"] += t.frames_gradients;
+          break;
+        case geometry::OperatorTier::kEigenpairs:
+          s["eigenpairs"] += t.eigenpairs;
+          break;
+      }
     }
+  }
+  for (geometry::OperatorTier tier : geometry::operatorTiers(options)) {
+    addName(result->operator_tiers, geometry::tierName(tier));
   }
   result->operator_seconds += secondsSince(start);
   return p;
@@ -348,7 +375,7 @@ torch::Tensor TaskRunner::predict(const ServedModel& model, const MeshRef& mesh,
 absl::StatusOr<TaskResult> TaskRunner::computeOperators(const ComputeOperatorsTask& task,
                                                         const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, operatorOptionsFor(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -367,7 +394,7 @@ absl::StatusOr<TaskResult> TaskRunner::computeOperators(const ComputeOperatorsTa
 
 absl::StatusOr<TaskResult> TaskRunner::describe(const DescribeTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, operatorOptionsFor(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -404,7 +431,7 @@ absl::StatusOr<TaskResult> TaskRunner::describe(const DescribeTask& task, const 
 
 absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  absl::StatusOr<Prepared> prepared = operators(task.mesh, neededOperators(task), progress, &r);
+  absl::StatusOr<Prepared> prepared = operators(task.mesh, operatorOptionsFor(task), progress, &r);
   if (!prepared.ok()) return prepared.status();
   const Prepared& p = *prepared;
   setMesh(&r, task.mesh.id, *p.ops);
@@ -425,7 +452,7 @@ absl::StatusOr<TaskResult> TaskRunner::deform(const DeformTask& task, const geom
 
 absl::StatusOr<TaskResult> TaskRunner::correspond(const CorrespondTask& task, const geometry::Progress& progress) {
   TaskResult r;
-  const OperatorRequest needed = neededOperators(task);
+  const geometry::OperatorOptions needed = operatorOptionsFor(task);
   absl::StatusOr<Prepared> source = operators(task.source, needed, progress, &r);
   if (!source.ok()) return source.status();
   absl::StatusOr<Prepared> target = operators(task.target, needed, progress, &r);

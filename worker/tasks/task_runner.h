@@ -39,6 +39,10 @@ class TaskRunner : public pool::JobExecutor {
   // The operators a task computes: its request, except that one which left the eigenpairs unset
   // (OperatorRequest::eigenpairs_as_needed) computes none when the task's model needs none.
   OperatorRequest neededOperators(const TaskSpec& spec) const;
+  // The operator options (and so the tiers) a task computes: neededOperators' eigenpairs, and the
+  // vertex tier only for ComputeOperators and DiffusionNet models (PoissonNet, HKS and the
+  // correspondence search read the intrinsic tier and the eigenpairs).
+  geometry::OperatorOptions operatorOptionsFor(const TaskSpec& spec) const;
   // The model a task runs (its name, or its task's default when it names none); nullptr for a
   // task that runs none (operators, exact HKS, HKS correspondence) or names an unknown one.
   std::shared_ptr<const ServedModel> modelOf(const TaskSpec& spec) const;
@@ -66,7 +70,7 @@ class TaskRunner : public pool::JobExecutor {
     cache::OperatorSetPtr ops;
   };
   // The task code returns statuses; what geometry and LibTorch throw is mapped once, in run().
-  absl::StatusOr<Prepared> operators(const MeshRef& mesh, const OperatorRequest& request,
+  absl::StatusOr<Prepared> operators(const MeshRef& mesh, const geometry::OperatorOptions& options,
                                      const geometry::Progress& progress, TaskResult* result);
   std::shared_ptr<const nn::MeshTensors> tensorsFor(const MeshRef& mesh, const Prepared& prepared);
   torch::Tensor predict(const ServedModel& model, const MeshRef& mesh, const Prepared& prepared,
@@ -85,7 +89,7 @@ class TaskRunner : public pool::JobExecutor {
   std::list<std::pair<std::string, std::shared_ptr<const nn::MeshTensors>>> tensors_;  // most recent first
 };
 
-// The operator options a request maps to (the cache key uses them).
+// The operator options a request maps to, every tier included (the cache key uses them).
 geometry::OperatorOptions operatorOptions(const OperatorRequest& request);
 
 }  // namespace meshattn::tasks

@@ -31,13 +31,28 @@ class OperatorCacheTest : public ::testing::Test {
     fs::remove_all(dir_);
     mesh_ = geometry::icosphere(3);
     options_.eigen.k = 16;
+    intrinsic_.vertex_operators = false;
+    intrinsic_.eigen.k = 0;
   }
   void TearDown() override { fs::remove_all(dir_); }
 
   std::string dir_;
   geometry::SurfaceMesh mesh_;
-  geometry::OperatorOptions options_;
+  geometry::OperatorOptions options_;    // every tier
+  geometry::OperatorOptions intrinsic_;  // the intrinsic tier only: one file per mesh
 };
+
+using geometry::OperatorTier;
+
+// Bytes of the tiers of (mesh, options) on disk.
+int64_t diskBytes(const OperatorCache& cache, const geometry::SurfaceMesh& mesh,
+                  const geometry::OperatorOptions& options) {
+  int64_t bytes = 0;
+  for (OperatorTier tier : geometry::operatorTiers(options)) {
+    bytes += static_cast<int64_t>(fs::file_size(cache.pathFor(mesh, options, tier)));
+  }
+  return bytes;
+}
 
 void expectIdentical(const geometry::OperatorSet& a, const geometry::OperatorSet& b) {
   EXPECT_EQ(a.num_vertices, b.num_vertices);
@@ -71,6 +86,80 @@ TEST_F(OperatorCacheTest, HitReturnsIdenticalOperatorsFromMemoryAndDisk) {
   expectIdentical(**first, **disk);
 }
 
+// A PoissonNet request computes the intrinsic tier; a DiffusionNet request on the same mesh adds
+// the vertex and eigenpair tiers to it; another k adds its eigenpairs only. The assembled sets are
+// the sets computed at once, and a restart finds every tier on disk, for any combination of them.
+TEST_F(OperatorCacheTest, TiersAreComputedOnceAndShared) {
+  OperatorCache cache({dir_, int64_t{1} << 30});
+  std::vector<OperatorTier> computed;
+  absl::StatusOr<OperatorSetPtr> poisson = cache.get(mesh_, intrinsic_, {}, &computed);
+  ASSERT_TRUE(poisson.ok()) << poisson.status();
+  EXPECT_EQ(computed, std::vector<OperatorTier>{OperatorTier::kIntrinsic});
+  EXPECT_EQ((*poisson)->eigenbasis.vectors.size(), 0);
+  EXPECT_EQ((*poisson)->vertex_gradient.grad_x.size(), 0);
+
+  absl::StatusOr<OperatorSetPtr> diffusion = cache.get(mesh_, options_, {}, &computed);
+  ASSERT_TRUE(diffusion.ok());
+  EXPECT_EQ(computed, (std::vector<OperatorTier>{OperatorTier::kVertex, OperatorTier::kEigenpairs}));
+  expectIdentical(**diffusion, geometry::computeOperators(mesh_, options_));
+  EXPECT_GT((*diffusion)->timings.eigenpairs, 0.0);
+  EXPECT_EQ((*diffusion)->timings.laplacian, (*poisson)->timings.laplacian);  // the intrinsic tier's
+
+  geometry::OperatorOptions more = options_;
+  more.eigen.k = 24;
+  absl::StatusOr<OperatorSetPtr> wider = cache.get(mesh_, more, {}, &computed);
+  ASSERT_TRUE(wider.ok());
+  EXPECT_EQ(computed, std::vector<OperatorTier>{OperatorTier::kEigenpairs});
+  EXPECT_EQ((*wider)->eigenbasis.vectors.cols(), 24);
+  expectIdentical(**wider, geometry::computeOperators(mesh_, more));
+  EXPECT_EQ(cache.stats().misses, 3);
+  EXPECT_EQ(cache.stats().tiers_computed, 4);
+  EXPECT_EQ(cache.stats().tiers_reused, 3);
+
+  // A set of tiers all held in memory by other sets is a hit, computing nothing.
+  geometry::OperatorOptions hks = more;
+  hks.vertex_operators = false;
+  absl::StatusOr<OperatorSetPtr> from_memory = cache.get(mesh_, hks, {}, &computed);
+  ASSERT_TRUE(from_memory.ok());
+  EXPECT_TRUE(computed.empty());
+  EXPECT_EQ((*from_memory)->eigenbasis.vectors, (*wider)->eigenbasis.vectors);
+  EXPECT_EQ(cache.stats().misses, 3);
+
+  OperatorCache restarted({dir_, int64_t{1} << 30});
+  for (const geometry::OperatorOptions& o : {intrinsic_, options_, more, hks}) {
+    absl::StatusOr<OperatorSetPtr> disk = restarted.lookup(mesh_, o);
+    ASSERT_TRUE(disk.ok()) << disk.status();
+  }
+  EXPECT_EQ(restarted.stats().misses, 0);
+  geometry::OperatorOptions absent = options_;
+  absent.eigen.k = 20;  // its eigenpairs were never computed
+  EXPECT_EQ(restarted.lookup(mesh_, absent).status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST_F(OperatorCacheTest, TierKeysDependOnlyOnTheirOptions) {
+  geometry::OperatorOptions other = options_;
+  other.eigen.k = 17;
+  EXPECT_EQ(operatorTierKey(mesh_, options_, OperatorTier::kIntrinsic),
+            operatorTierKey(mesh_, other, OperatorTier::kIntrinsic));
+  EXPECT_EQ(operatorTierKey(mesh_, options_, OperatorTier::kVertex),
+            operatorTierKey(mesh_, other, OperatorTier::kVertex));
+  EXPECT_NE(operatorTierKey(mesh_, options_, OperatorTier::kEigenpairs),
+            operatorTierKey(mesh_, other, OperatorTier::kEigenpairs));
+  other = options_;
+  other.vertex_gradient.regularization *= 2;
+  EXPECT_EQ(operatorTierKey(mesh_, options_, OperatorTier::kEigenpairs),
+            operatorTierKey(mesh_, other, OperatorTier::kEigenpairs));
+  EXPECT_NE(operatorTierKey(mesh_, options_, OperatorTier::kVertex),
+            operatorTierKey(mesh_, other, OperatorTier::kVertex));
+  other = options_;
+  other.mode = geometry::OperatorMode::kRobust;
+  for (OperatorTier tier : {OperatorTier::kIntrinsic, OperatorTier::kVertex, OperatorTier::kEigenpairs}) {
+    EXPECT_NE(operatorTierKey(mesh_, options_, tier), operatorTierKey(mesh_, other, tier));
+  }
+  EXPECT_NE(operatorTierKey(mesh_, options_, OperatorTier::kIntrinsic),
+            operatorTierKey(mesh_, options_, OperatorTier::kVertex));
+}
+
 TEST_F(OperatorCacheTest, KeyDependsOnContentAndOptions) {
   const Digest a = operatorKey(mesh_, options_);
   geometry::OperatorOptions other = options_;
@@ -87,7 +176,8 @@ TEST_F(OperatorCacheTest, CorruptAndTruncatedEntriesAreRecomputed) {
     OperatorCache cache({dir_, int64_t{1} << 30});
     ASSERT_TRUE(cache.get(mesh_, options_).ok());
   }
-  const std::string path = OperatorCache({dir_, 0}).pathFor(mesh_, options_);
+  // The eigenpair tier's file: the other tiers stay good and are reused.
+  const std::string path = OperatorCache({dir_, 0}).pathFor(mesh_, options_, OperatorTier::kEigenpairs);
   ASSERT_TRUE(fs::exists(path));
   const auto size = fs::file_size(path);
   {  // flip one payload byte
@@ -104,6 +194,8 @@ TEST_F(OperatorCacheTest, CorruptAndTruncatedEntriesAreRecomputed) {
   ASSERT_TRUE(recomputed.ok());
   EXPECT_EQ(corrupt.stats().corrupt_entries, 1);
   EXPECT_EQ(corrupt.stats().misses, 1);
+  EXPECT_EQ(corrupt.stats().tiers_computed, 1);
+  EXPECT_EQ(corrupt.stats().tiers_reused, 2);
   ASSERT_TRUE(fs::exists(path));  // rewritten
   fs::resize_file(path, size - 100);
   OperatorCache truncated({dir_, int64_t{1} << 30});
@@ -132,6 +224,28 @@ TEST_F(OperatorCacheTest, DecoderRejectsEveryKindOfDamage) {
   std::string bad_version = bytes;
   bad_version[8] = 99;
   EXPECT_EQ(decodeOperatorSet(bad_version, key).status().code(), absl::StatusCode::kDataLoss);
+}
+
+// Entries of another format version (a store written before an upgrade) can never be looked up
+// again: opening the cache removes them and keeps the current ones.
+TEST_F(OperatorCacheTest, EntriesOfAnotherFormatVersionAreRemovedWhenTheCacheOpens) {
+  {
+    OperatorCache cache({dir_, int64_t{1} << 30});
+    ASSERT_TRUE(cache.get(mesh_, intrinsic_).ok());
+  }
+  const std::string current = OperatorCache({dir_, 0}).pathFor(mesh_, intrinsic_, OperatorTier::kIntrinsic);
+  const std::string old = (fs::path(current).parent_path() / (std::string(64, 'a') + ".ops")).string();
+  std::string bytes = encodeOperatorSet(geometry::computeOperators(mesh_, intrinsic_), Digest{});
+  ASSERT_EQ(operatorEntryVersion(bytes), kOperatorFormatVersion);
+  bytes[8] = static_cast<char>(kOperatorFormatVersion - 1);
+  EXPECT_EQ(operatorEntryVersion(bytes), kOperatorFormatVersion - 1);
+  EXPECT_EQ(operatorEntryVersion(bytes.substr(0, 11)), std::nullopt);
+  EXPECT_EQ(operatorEntryVersion("not an operator entry"), std::nullopt);
+  std::ofstream(old, std::ios::binary) << bytes;
+  OperatorCache reopened({dir_, int64_t{1} << 30});
+  EXPECT_FALSE(fs::exists(old));
+  EXPECT_TRUE(fs::exists(current));
+  EXPECT_EQ(reopened.stats().disk_bytes.load(), static_cast<int64_t>(fs::file_size(current)));
 }
 
 TEST_F(OperatorCacheTest, SingleFlightComputesOnceUnderConcurrency) {
@@ -271,14 +385,15 @@ TEST_F(OperatorCacheTest, LruRespectsTheByteBudget) {
 }
 
 TEST_F(OperatorCacheTest, TheDiskStoreKeepsItsBudgetByLeastRecentUseAcrossRestarts) {
-  // Three meshes of one size (the sphere scaled), so their entries are the same size.
+  // Three meshes of one size (the sphere scaled), so their entries are the same size; one tier
+  // each, so an entry is one file.
   geometry::SurfaceMesh a = mesh_, b = mesh_, c = mesh_;
   b.V *= 2.0;
   c.V *= 3.0;
   int64_t entry = 0;
   {
     OperatorCache probe(OperatorCacheOptions{dir_ + "_probe", int64_t{1} << 30});
-    ASSERT_TRUE(probe.get(a, options_).ok());
+    ASSERT_TRUE(probe.get(a, intrinsic_).ok());
     entry = probe.stats().disk_bytes.load();
     ASSERT_GT(entry, 0);
   }
@@ -287,27 +402,27 @@ TEST_F(OperatorCacheTest, TheDiskStoreKeepsItsBudgetByLeastRecentUseAcrossRestar
   OperatorCacheOptions o{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
   {
     OperatorCache cache(o);
-    ASSERT_TRUE(cache.get(a, options_).ok());
+    ASSERT_TRUE(cache.get(a, intrinsic_).ok());
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    ASSERT_TRUE(cache.get(b, options_).ok());
+    ASSERT_TRUE(cache.get(b, intrinsic_).ok());
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     cache.clearMemory();
-    ASSERT_TRUE(cache.lookup(a, options_).ok());  // a disk read makes `a` the most recent
+    ASSERT_TRUE(cache.lookup(a, intrinsic_).ok());  // a disk read makes `a` the most recent
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    ASSERT_TRUE(cache.get(c, options_).ok());
+    ASSERT_TRUE(cache.get(c, intrinsic_).ok());
     EXPECT_EQ(cache.stats().disk_evictions.load(), 1);
     EXPECT_LE(cache.stats().disk_bytes.load(), o.disk_budget_bytes);
-    EXPECT_TRUE(fs::exists(cache.pathFor(a, options_)));
-    EXPECT_FALSE(fs::exists(cache.pathFor(b, options_)));
-    EXPECT_TRUE(fs::exists(cache.pathFor(c, options_)));
+    EXPECT_TRUE(fs::exists(cache.pathFor(a, intrinsic_, OperatorTier::kIntrinsic)));
+    EXPECT_FALSE(fs::exists(cache.pathFor(b, intrinsic_, OperatorTier::kIntrinsic)));
+    EXPECT_TRUE(fs::exists(cache.pathFor(c, intrinsic_, OperatorTier::kIntrinsic)));
   }
   // After a restart the index is read back from the folder and the budget applies to it.
   o.disk_budget_bytes = entry + entry / 2;
   OperatorCache reopened(o);
   EXPECT_EQ(reopened.stats().disk_bytes.load(), entry);
-  EXPECT_TRUE(fs::exists(reopened.pathFor(c, options_)));  // the most recent stays
+  EXPECT_TRUE(fs::exists(reopened.pathFor(c, intrinsic_, OperatorTier::kIntrinsic)));  // the most recent stays
   reopened.forgetMesh(toHex(meshDigest(c)));
-  EXPECT_FALSE(fs::exists(reopened.pathFor(c, options_)));
+  EXPECT_FALSE(fs::exists(reopened.pathFor(c, intrinsic_, OperatorTier::kIntrinsic)));
   EXPECT_EQ(reopened.stats().disk_bytes.load(), 0);
 }
 
@@ -386,22 +501,22 @@ TEST_F(OperatorCacheTest, ASharedIndexMakesTheBudgetAndTheOrderTheDeployments) {
   OperatorCacheOptions first{dir_, int64_t{1} << 30, 0};
   first.shared_index = &index;
   OperatorCache one(first);
-  ASSERT_TRUE(one.get(a, options_).ok());
+  ASSERT_TRUE(one.get(a, intrinsic_).ok());
   const int64_t entry = *index.storedBytes();
   ASSERT_GT(entry, 0);
   OperatorCacheOptions second{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
   second.shared_index = &index;
   OperatorCache two(second);  // opens the folder: finds `a` (already indexed)
   EXPECT_EQ(index.size(), 1u);
-  ASSERT_TRUE(two.get(b, options_).ok());
-  ASSERT_TRUE(one.lookup(a, options_).ok());  // memory hit in `one`: not a disk use
+  ASSERT_TRUE(two.get(b, intrinsic_).ok());
+  ASSERT_TRUE(one.lookup(a, intrinsic_).ok());  // memory hit in `one`: not a disk use
   one.clearMemory();
-  ASSERT_TRUE(one.lookup(a, options_).ok());  // a disk read in `one` makes `a` the most recent
-  ASSERT_TRUE(two.get(c, options_).ok());     // over the budget: `b`, the least recent, goes
+  ASSERT_TRUE(one.lookup(a, intrinsic_).ok());  // a disk read in `one` makes `a` the most recent
+  ASSERT_TRUE(two.get(c, intrinsic_).ok());     // over the budget: `b`, the least recent, goes
   EXPECT_EQ(two.stats().disk_evictions.load(), 1);
-  EXPECT_TRUE(fs::exists(two.pathFor(a, options_)));
-  EXPECT_FALSE(fs::exists(two.pathFor(b, options_)));
-  EXPECT_TRUE(fs::exists(two.pathFor(c, options_)));
+  EXPECT_TRUE(fs::exists(two.pathFor(a, intrinsic_, OperatorTier::kIntrinsic)));
+  EXPECT_FALSE(fs::exists(two.pathFor(b, intrinsic_, OperatorTier::kIntrinsic)));
+  EXPECT_TRUE(fs::exists(two.pathFor(c, intrinsic_, OperatorTier::kIntrinsic)));
   EXPECT_EQ(*index.storedBytes(), 2 * entry);
   // A process with the same folder and no entry of its own evicts what others wrote.
   geometry::SurfaceMesh d = mesh_;
@@ -409,9 +524,10 @@ TEST_F(OperatorCacheTest, ASharedIndexMakesTheBudgetAndTheOrderTheDeployments) {
   OperatorCacheOptions third{dir_, int64_t{1} << 30, 2 * entry + entry / 2};
   third.shared_index = &index;
   OperatorCache three(third);
-  ASSERT_TRUE(three.get(d, options_).ok());
-  EXPECT_FALSE(fs::exists(three.pathFor(a, options_)));  // `a` (used before `c`) was the least recent
-  EXPECT_TRUE(fs::exists(three.pathFor(c, options_)));
+  ASSERT_TRUE(three.get(d, intrinsic_).ok());
+  EXPECT_FALSE(fs::exists(
+      three.pathFor(a, intrinsic_, OperatorTier::kIntrinsic)));  // `a` (used before `c`) was the least recent
+  EXPECT_TRUE(fs::exists(three.pathFor(c, intrinsic_, OperatorTier::kIntrinsic)));
   EXPECT_EQ(index.size(), 2u);
   // Forgetting a mesh leaves the index too.
   three.forgetMesh(toHex(meshDigest(d)));
@@ -433,17 +549,19 @@ TEST_F(OperatorCacheTest, ForgetMeshRemovesEveryEntryOfTheMeshOnly) {
   }
   OperatorCache fresh({dir_, int64_t{1} << 30});
   ASSERT_TRUE(fresh.lookup(mesh_, options_).ok());  // one of them in memory too
-  const int64_t other_bytes = static_cast<int64_t>(fs::file_size(fresh.pathFor(other, options_)));
+  const int64_t other_bytes = diskBytes(fresh, other, options_);
   fresh.forgetMesh(toHex(meshDigest(mesh_)));
-  EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, options_)));
-  EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, more)));
-  EXPECT_FALSE(fs::exists(fs::path(fresh.pathFor(mesh_, more)).parent_path()));
-  EXPECT_TRUE(fs::exists(fresh.pathFor(other, options_)));
+  for (OperatorTier tier : geometry::operatorTiers(more)) {
+    EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, options_, tier)));
+    EXPECT_FALSE(fs::exists(fresh.pathFor(mesh_, more, tier)));
+  }
+  EXPECT_FALSE(fs::exists(fs::path(fresh.pathFor(mesh_, more, OperatorTier::kIntrinsic)).parent_path()));
+  EXPECT_TRUE(fs::exists(fresh.pathFor(other, options_, OperatorTier::kEigenpairs)));
   EXPECT_EQ(fresh.stats().disk_bytes.load(), other_bytes);
   EXPECT_EQ(fresh.stats().memory_bytes.load(), 0);
   EXPECT_EQ(fresh.lookup(mesh_, options_).status().code(), absl::StatusCode::kNotFound);
   fresh.forgetMesh("not a digest");  // removes nothing
-  EXPECT_TRUE(fs::exists(fresh.pathFor(other, options_)));
+  EXPECT_EQ(diskBytes(fresh, other, options_), other_bytes);
 }
 
 // The mesh folder is the mesh store's id: the digest is the content, not the object.

@@ -63,6 +63,43 @@ TEST(ScratchBuffer, ThreadsDoNotShareBuffers) {
   EXPECT_EQ(again.data(), mine);  // the other thread did not take this thread's buffer
 }
 
+// Bytes in use and kept are counted process-wide, a thread's kept buffers leave the count when it
+// ends, and the process-wide cap keeps nothing beyond it. A fresh thread starts with empty slots;
+// the test's other threads are idle, so the counts move by this thread's buffers only.
+TEST(ScratchBuffer, RetainedAndInUseBytesAreCountedAndCapped) {
+  const int64_t limit = scratchRetainLimit();
+  const int64_t before = scratchBytesRetained();
+  std::thread t([&] {
+    const int64_t kept0 = scratchBytesRetained(), used0 = scratchBytesInUse();
+    int64_t size = 0;
+    {
+      ScratchBuffer a(ScratchSlot::kKrylovBasis, 3 * kMiB, 64 * kMiB);
+      size = static_cast<int64_t>(a.bytes());
+      EXPECT_EQ(scratchBytesInUse(), used0 + size);
+      EXPECT_EQ(scratchBytesRetained(), kept0);
+    }
+    EXPECT_EQ(scratchBytesInUse(), used0);
+    EXPECT_EQ(scratchBytesRetained(), kept0 + size);  // kept for the next call
+    {
+      ScratchBuffer b(ScratchSlot::kKrylovBasis, kMiB, 64 * kMiB);  // takes the kept one
+      EXPECT_EQ(scratchBytesRetained(), kept0);
+      EXPECT_EQ(scratchBytesInUse(), used0 + size);
+    }
+    EXPECT_EQ(scratchBytesRetained(), kept0 + size);
+    // Over the process-wide cap a returned buffer is freed.
+    setScratchRetainLimit(kept0 + size + int64_t{kMiB});
+    { ScratchBuffer c(ScratchSlot::kSupernodalSolve, 2 * kMiB, 64 * kMiB); }
+    EXPECT_EQ(scratchBytesRetained(), kept0 + size);
+    EXPECT_EQ(scratchBytesInUse(), used0);
+    setScratchRetainLimit(limit);
+    { ScratchBuffer d(ScratchSlot::kSupernodalSolve, 2 * kMiB, 64 * kMiB); }
+    EXPECT_EQ(scratchBytesRetained(), kept0 + size + int64_t{2 * kMiB});
+  });
+  t.join();
+  EXPECT_EQ(scratchBytesRetained(), before);  // the thread's buffers were freed with it
+  EXPECT_EQ(scratchRetainLimit(), limit);
+}
+
 TEST(ScratchBuffer, SwapExchangesBuffers) {
   ScratchBuffer a(ScratchSlot::kKrylovBasis, kMiB, 64 * kMiB);
   ScratchBuffer b(ScratchSlot::kKrylovBasis, 2 * kMiB, 64 * kMiB);

@@ -83,63 +83,82 @@ TEST(SparseCholesky, BadInputsGiveTypedErrors) {
   EXPECT_EQ(factor.solve(Eigen::MatrixXd::Zero(A.rows(), 0)).cols(), 0);
 }
 
-TEST(SupernodalSolve, TheTwoThreadSplitCutsTheTreeIntoIndependentSubtrees) {
+// For 2 to 8 threads: the cut's groups are whole subtrees that only update their own rows or the
+// top's, the top comes after every group, each supernode is listed once, and more threads never
+// promise less.
+TEST(SupernodalSolve, TheSplitsCutTheTreeIntoIndependentSubtreesForEveryThreadCount) {
   const SparseMatrix A = shifted(icosphere(5));  // 10,242 unknowns: above the split threshold
   const SparseCholesky factor(A);
   const SupernodalFactor& f = factor.supernodal();
-  ASSERT_NE(f.split, nullptr);
-  const SupernodalSplit& split = *f.split;
-  EXPECT_GE(split.parallel_fraction, 0.6);
-  EXPECT_LE(split.parallel_fraction, 1.0);
-  // Every supernode is in exactly one group range or top range.
-  std::vector<int> owner(f.supernodes, -1);
-  const auto mark = [&](const std::vector<std::pair<int64_t, int64_t>>& ranges, int who) {
-    for (const auto& [s0, s1] : ranges)
-      for (int64_t s = s0; s < s1; ++s) {
-        EXPECT_EQ(owner[s], -1) << "supernode " << s << " listed twice";
-        owner[s] = who;
-      }
-  };
-  mark(split.groups[0], 0);
-  mark(split.groups[1], 1);
-  mark(split.top, 2);
-  ASSERT_FALSE(split.groups[0].empty());
-  ASSERT_FALSE(split.groups[1].empty());
-  for (int64_t s = 0; s < f.supernodes; ++s) ASSERT_NE(owner[s], -1) << "supernode " << s << " not listed";
-  // A group's supernodes only update rows of their own group or of the top, and the top comes
-  // after both groups in the elimination order.
+  ASSERT_NE(f.splits, nullptr);
+  ASSERT_EQ(f.splits->size(), size_t(kSupernodalMaxTreeThreads + 1));
   std::vector<int64_t> super_of(f.n);
   for (int64_t s = 0; s < f.supernodes; ++s)
     for (int64_t c = f.first_column[s]; c < f.first_column[s + 1]; ++c) super_of[c] = s;
-  for (int64_t s = 0; s < f.supernodes; ++s) {
-    for (int64_t p = f.row_start[s]; p < f.row_start[s + 1]; ++p) {
-      const int64_t t = super_of[f.rows[p]];
-      if (owner[s] == 2) {
-        EXPECT_EQ(owner[t], 2);
-      } else {
-        EXPECT_TRUE(owner[t] == owner[s] || owner[t] == 2) << s << " -> " << t;
+  double previous = 1.0;
+  for (int t = 2; t <= kSupernodalMaxTreeThreads; ++t) {
+    SCOPED_TRACE(t);
+    const SupernodalSplit& split = (*f.splits)[t];
+    ASSERT_GE(split.groups.size(), 2u);
+    EXPECT_LE(split.groups.size(), size_t(t));
+    EXPECT_GE(split.parallel_fraction, 0.6);
+    EXPECT_LE(split.parallel_fraction, 1.0);
+    EXPECT_GE(split.speedup, 1.25);
+    EXPECT_GE(split.speedup, previous * 0.999);
+    previous = split.speedup;
+    const int top = static_cast<int>(split.groups.size());
+    std::vector<int> owner(f.supernodes, -1);
+    const auto mark = [&](const std::vector<std::pair<int64_t, int64_t>>& ranges, int who) {
+      for (const auto& [s0, s1] : ranges)
+        for (int64_t s = s0; s < s1; ++s) {
+          EXPECT_EQ(owner[s], -1) << "supernode " << s << " listed twice";
+          owner[s] = who;
+        }
+    };
+    for (int g = 0; g < top; ++g) {
+      EXPECT_FALSE(split.groups[g].empty());
+      mark(split.groups[g], g);
+    }
+    mark(split.top, top);
+    for (int64_t s = 0; s < f.supernodes; ++s) ASSERT_NE(owner[s], -1) << "supernode " << s << " not listed";
+    for (int64_t s = 0; s < f.supernodes; ++s) {
+      for (int64_t p = f.row_start[s]; p < f.row_start[s + 1]; ++p) {
+        const int64_t u = super_of[f.rows[p]];
+        if (owner[s] == top) {
+          EXPECT_EQ(owner[u], top);
+        } else {
+          EXPECT_TRUE(owner[u] == owner[s] || owner[u] == top) << s << " -> " << u;
+        }
       }
     }
   }
+  // splitForThreads is the same cut.
+  const SupernodalSplit three = splitForThreads(f, 3);
+  EXPECT_EQ(three.groups, (*f.splits)[3].groups);
+  EXPECT_EQ(three.top, (*f.splits)[3].top);
+  EXPECT_TRUE(splitForThreads(f, 1).groups.empty());
 }
 
-TEST(SupernodalSolve, TwoThreadsOnTheTreeMatchOneThread) {
+TEST(SupernodalSolve, TwoToEightThreadsOnTheTreeMatchOneThread) {
   const SparseMatrix A = shifted(icosphere(5));
   const SparseCholesky factor(A);
   for (int m : {1, 8, 24}) {
     SCOPED_TRACE(m);
     const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), m);
-    Eigen::MatrixXd one(A.rows(), m), two(A.rows(), m);
+    Eigen::MatrixXd one(A.rows(), m), many(A.rows(), m);
     supernodalSolve(factor.supernodal(), B, one, 1);
-    supernodalSolve(factor.supernodal(), B, two, 2);
-    EXPECT_LT((one - two).cwiseAbs().maxCoeff(), 1e-13 * one.cwiseAbs().maxCoeff());
-    EXPECT_LT((A * two - B).cwiseAbs().maxCoeff(), 1e-11 * B.cwiseAbs().maxCoeff() * A.diagonal().maxCoeff());
+    EXPECT_LT((A * one - B).cwiseAbs().maxCoeff(), 1e-11 * B.cwiseAbs().maxCoeff() * A.diagonal().maxCoeff());
+    for (int threads : {2, 3, 4, 5, 8, 16}) {
+      SCOPED_TRACE(threads);
+      supernodalSolve(factor.supernodal(), B, many, threads);
+      EXPECT_LT((one - many).cwiseAbs().maxCoeff(), 1e-13 * one.cwiseAbs().maxCoeff());
+    }
   }
 }
 
 TEST(SupernodalSolve, TheSplitSolveIsRightInsideAnotherParallelRegion) {
   // Nested parallelism is off by default: the inner team then has one thread, which must take
-  // both groups.
+  // every group.
   const SparseMatrix A = shifted(icosphere(5));
   const SparseCholesky factor(A);
   const Eigen::MatrixXd B = Eigen::MatrixXd::Random(A.rows(), 8);
@@ -147,7 +166,7 @@ TEST(SupernodalSolve, TheSplitSolveIsRightInsideAnotherParallelRegion) {
   supernodalSolve(factor.supernodal(), B, expected, 1);
   std::vector<Eigen::MatrixXd> results(2, Eigen::MatrixXd(A.rows(), 8));
 #pragma omp parallel for num_threads(2)
-  for (int t = 0; t < 2; ++t) supernodalSolve(factor.supernodal(), B, results[t], 2);
+  for (int t = 0; t < 2; ++t) supernodalSolve(factor.supernodal(), B, results[t], 2 + 2 * t);
   for (const auto& X : results) EXPECT_LT((X - expected).cwiseAbs().maxCoeff(), 1e-13 * expected.cwiseAbs().maxCoeff());
 }
 

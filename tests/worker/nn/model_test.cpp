@@ -2,6 +2,7 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <omp.h>
 #include <torch/torch.h>
 
 #include <cstdio>
@@ -9,6 +10,8 @@
 #include <fstream>
 
 #include "tests/worker/nn/nn_test_meshes.h"
+#include "worker/geometry/icosphere.h"
+#include "worker/geometry/kernel_path.h"
 #include "worker/nn/mass_attention.h"
 #include "worker/nn/model_package.h"
 #include "worker/nn/poisson_block.h"
@@ -106,6 +109,57 @@ TEST(Model, BatchingEqualsOneByOne) {
     EXPECT_LT((batch[0].values - one_a).abs().max().item<float>(), 1e-5);
     EXPECT_LT((batch[1].values - one_b).abs().max().item<float>(), 1e-5);
   }
+}
+
+// The fast kernels (oneDNN sgemm, the fused attention, the vectorised complex-MLP and gradient
+// passes, the supernodal solve) and the reference path (LibTorch's operators, the reference
+// attention kernel, CHOLMOD's solve) give one model the same outputs and gradients to float
+// rounding, at 1, 2, 3 and 4 threads.
+TEST(Model, EveryKernelPathGivesTheSameOutputsAtOneToFourThreads) {
+  const MeshTensors m = testing::meshTensors(geometry::icosphere(3));  // 642 vertices: several attention tiles
+  const int saved_threads = omp_get_max_threads();
+  for (const std::string json :
+       {R"({"blocks": 2, "width": 32, "self_attention_blocks": [0, 1], "attention_heads": 4, "out_channels": 5})",
+        R"({"backbone": "diffusionnet", "blocks": 2, "width": 32, "self_attention_blocks": [1], "out_channels": 5})",
+        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
+    SCOPED_TRACE(json);
+    torch::manual_seed(3);
+    MeshModel model(config(json));
+    const torch::Tensor pose = torch::randn({12});
+    // Outputs under no_grad (the inference kernels) and the parameters' gradients of a loss.
+    auto run = [&](geometry::KernelPath path, int threads) {
+      const geometry::ScopedKernelPath scoped(path);
+      omp_set_num_threads(threads);
+      torch::Tensor out;
+      {
+        torch::NoGradGuard no_grad;
+        out = model->forward({{&m, m.positions, pose}})[0].values.clone();
+      }
+      model->zero_grad();
+      (model->forward({{&m, m.positions, pose}})[0].values.square().mean()).backward();
+      std::vector<torch::Tensor> grads;
+      for (const torch::Tensor& p : model->parameters()) {
+        if (p.grad().defined()) grads.push_back(p.grad().clone());
+      }
+      return std::make_pair(out, grads);
+    };
+    const auto [reference, reference_grads] = run(geometry::KernelPath::kReference, 1);
+    const double scale = reference.abs().max().item<double>();
+    ASSERT_GT(scale, 0.0);
+    for (const geometry::KernelPath path : {geometry::KernelPath::kFast, geometry::KernelPath::kReference}) {
+      for (int threads = 1; threads <= 4; ++threads) {
+        SCOPED_TRACE(std::string(geometry::kernelPathName(path)) + ", " + std::to_string(threads) + " threads");
+        const auto [out, grads] = run(path, threads);
+        EXPECT_LT((out - reference).abs().max().item<double>(), 2e-5 * scale);
+        ASSERT_EQ(grads.size(), reference_grads.size());
+        for (size_t i = 0; i < grads.size(); ++i) {
+          const double g = reference_grads[i].abs().max().item<double>();
+          EXPECT_LE((grads[i] - reference_grads[i]).abs().max().item<double>(), 1e-4 * g + 1e-9) << "parameter " << i;
+        }
+      }
+    }
+  }
+  omp_set_num_threads(saved_threads);
 }
 
 TEST(Model, SaveAndLoadGiveIdenticalOutputs) {

@@ -1,14 +1,25 @@
 #include "worker/pool/job_queue.h"
 
 #include <gtest/gtest.h>
+#include <omp.h>
 
+#include <atomic>
+#include <chrono>
 #include <thread>
 
 #include "worker/geometry/geometry_error.h"
+#include "worker/geometry/scoped_omp_threads.h"
 #include "worker/pool/worker_pool.h"
 
 namespace meshattn::pool {
 namespace {
+
+WorkerPoolOptions poolOptions(int workers, int thread_budget) {
+  WorkerPoolOptions o;
+  o.workers = workers;
+  o.thread_budget = thread_budget;
+  return o;
+}
 
 JobPtr job(const std::string& id, int priority, std::optional<Clock::time_point> deadline = std::nullopt) {
   return std::make_shared<Job>(id, tasks::ComputeOperatorsTask{}, priority, deadline);
@@ -110,7 +121,9 @@ TEST(WorkerPool, RunsEveryJobWithinTheThreadBudget) {
   std::vector<JobPtr> jobs;
   for (int i = 0; i < 20; ++i) jobs.push_back(job(i == 7 ? "fail" : std::to_string(i), 0));
   {
-    WorkerPool pool(q, e, WorkerPoolOptions{2, 4});
+    WorkerPoolOptions o = poolOptions(2, 4);
+    o.share_threads = false;  // fixed: budget / workers
+    WorkerPool pool(q, e, o);
     EXPECT_EQ(pool.threadsPerWorker(), 2);
     for (const JobPtr& j : jobs) ASSERT_TRUE(q.push(j).ok());
     q.close(false);
@@ -123,11 +136,92 @@ TEST(WorkerPool, RunsEveryJobWithinTheThreadBudget) {
   }
 }
 
+// A lone job gets the whole budget; when a second starts each has half, the first from its next
+// check point on; when the second ends the first takes the whole budget back at its next one.
+TEST(WorkerPool, ALoneJobUsesTheWholeThreadBudgetAndSharesItWhenOthersStart) {
+  class Phased : public JobExecutor {
+   public:
+    void prepareThread(int threads) override { omp_set_num_threads(threads); }
+    absl::StatusOr<tasks::TaskResult> execute(Job& job) override {
+      const geometry::Progress p = job.progress();
+      if (job.id() == "second") {
+        second_started_with = omp_get_max_threads();
+        second_running = true;
+        waitFor(release_second);
+        return tasks::TaskResult{};
+      }
+      first_started_with = omp_get_max_threads();
+      first_started = true;
+      waitFor(second_running);
+      p.check("beside the second", 0.5);
+      first_beside_second = omp_get_max_threads();
+      release_second = true;
+      waitFor(second_done);
+      p.check("alone again", 0.9);
+      first_alone_again = omp_get_max_threads();
+      return tasks::TaskResult{};
+    }
+    // Bounded: a failed expectation ends the test instead of hanging it.
+    static void waitFor(const std::atomic<bool>& flag) {
+      for (int i = 0; i < 2000 && !flag; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    std::atomic<int> first_started_with{0}, first_beside_second{0}, first_alone_again{0}, second_started_with{0};
+    std::atomic<bool> first_started{false}, second_running{false}, release_second{false}, second_done{false};
+  } e;
+  JobQueue q;
+  WorkerPool pool(q, e, poolOptions(2, 4));
+  EXPECT_EQ(pool.threadShare(), 4);
+  JobPtr first = job("first", 0), second = job("second", 0);
+  ASSERT_TRUE(q.push(first).ok());
+  Phased::waitFor(e.first_started);
+  ASSERT_TRUE(q.push(second).ok());
+  for (int i = 0; i < 2000 && second->snapshot().state != JobState::kSucceeded; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_EQ(second->snapshot().state, JobState::kSucceeded);
+  for (int i = 0; i < 2000 && pool.threadShare() != 4; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  e.second_done = true;
+  q.close(false);
+  pool.join();
+  EXPECT_EQ(e.first_started_with.load(), 4);
+  EXPECT_EQ(e.second_started_with.load(), 2);
+  EXPECT_EQ(e.first_beside_second.load(), 2);
+  EXPECT_EQ(e.first_alone_again.load(), 4);
+  EXPECT_EQ(first->snapshot().state, JobState::kSucceeded);
+}
+
+// A check point inside a ScopedOmpThreads (a step pinned to fewer threads) leaves the count alone.
+TEST(WorkerPool, ACheckPointKeepsAScopedThreadCount) {
+  class Scoped : public JobExecutor {
+   public:
+    void prepareThread(int threads) override { omp_set_num_threads(threads); }
+    absl::StatusOr<tasks::TaskResult> execute(Job& job) override {
+      const geometry::Progress p = job.progress();
+      {
+        const geometry::ScopedOmpThreads one(1);
+        p.check("pinned", 0.5);
+        inside = omp_get_max_threads();
+      }
+      after = omp_get_max_threads();
+      return tasks::TaskResult{};
+    }
+    std::atomic<int> inside{0}, after{0};
+  } e;
+  JobQueue q;
+  WorkerPool pool(q, e, poolOptions(1, 3));
+  ASSERT_TRUE(q.push(job("a", 0)).ok());
+  q.close(false);
+  pool.join();
+  EXPECT_EQ(e.inside.load(), 1);
+  EXPECT_EQ(e.after.load(), 3);
+}
+
 // Jobs that each reserve 60 of a budget of 100: never two at once, though two workers are free.
 class ReservingExecutor : public JobExecutor {
  public:
+  explicit ReservingExecutor(int64_t bytes = 60) : bytes_(bytes) {}
   void prepareThread(int) override {}
-  int64_t reservationBytes(const Job&) override { return 60; }
+  int64_t reservationBytes(const Job&) override { return bytes_; }
   absl::StatusOr<tasks::TaskResult> execute(Job&) override {
     const int now = ++concurrent;
     int seen = most.load();
@@ -139,12 +233,15 @@ class ReservingExecutor : public JobExecutor {
   }
   std::atomic<int> concurrent{0};
   std::atomic<int> most{0};
+
+ private:
+  int64_t bytes_;
 };
 
 TEST(WorkerPool, JobsWaitForTheMemoryTheRunningOnesReserved) {
   JobQueue q;
   ReservingExecutor e;
-  WorkerPoolOptions o{2, 2};
+  WorkerPoolOptions o = poolOptions(2, 2);
   o.memory_budget_bytes = 100;
   {
     WorkerPool pool(q, e, o);
@@ -166,6 +263,25 @@ TEST(WorkerPool, JobsWaitForTheMemoryTheRunningOnesReserved) {
   EXPECT_EQ(e2.most.load(), 2);
 }
 
+// Memory the threads hold outside the reservations (retained scratch) counts against the budget:
+// two jobs of 40 with 30 held do not fit a budget of 100 together.
+TEST(WorkerPool, HeldBytesCountAgainstTheMemoryBudget) {
+  for (const int64_t held : {int64_t{0}, int64_t{30}}) {
+    ReservingExecutor e(40);
+    JobQueue q;
+    WorkerPoolOptions o = poolOptions(2, 2);
+    o.memory_budget_bytes = 100;
+    o.held_bytes = [held] { return held; };
+    {
+      WorkerPool pool(q, e, o);
+      for (int i = 0; i < 6; ++i) ASSERT_TRUE(q.push(job(std::to_string(i), 0)).ok());
+      q.close(false);
+      pool.join();
+    }
+    EXPECT_EQ(e.most.load(), held == 0 ? 2 : 1) << held;
+  }
+}
+
 TEST(WorkerPool, ALongestStallIsTheTimeSinceARunningJobsLastCheckPoint) {
   JobQueue q;
   class Sleeper : public JobExecutor {
@@ -179,7 +295,7 @@ TEST(WorkerPool, ALongestStallIsTheTimeSinceARunningJobsLastCheckPoint) {
     }
     std::atomic<bool> started{false}, release{false};
   } e;
-  WorkerPool pool(q, e, WorkerPoolOptions{1, 1});
+  WorkerPool pool(q, e, poolOptions(1, 1));
   EXPECT_EQ(pool.longestStallSeconds(), 0.0);
   ASSERT_TRUE(q.push(job("stuck", 0)).ok());
   while (!e.started) std::this_thread::sleep_for(std::chrono::milliseconds(5));

@@ -82,6 +82,8 @@ TaskResult sampleResult() {
   r.mesh_id = "abc";
   r.model = "hks@1";
   r.operators_cached = false;
+  r.operator_tiers = {"intrinsic", "vertex", "eigenpairs"};
+  r.operator_tiers_computed = {"eigenpairs"};
   r.operator_stages.seconds = {{"eigenbasis", 0.25}, {"laplacian", 1.0 / 3.0}};
   r.operator_seconds = 0.3;
   r.model_seconds = 0.1;
@@ -107,6 +109,8 @@ TEST(TaskCodecTest, ResultsRoundTripBitForBit) {
   EXPECT_EQ(back->scalars, r.scalars);
   EXPECT_EQ(back->model, "hks@1");
   EXPECT_FALSE(back->operators_cached);
+  EXPECT_EQ(back->operator_tiers, r.operator_tiers);
+  EXPECT_EQ(back->operator_tiers_computed, r.operator_tiers_computed);
   EXPECT_EQ(encodeTaskResult(*back), bytes);
 }
 

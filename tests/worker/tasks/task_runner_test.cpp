@@ -105,20 +105,45 @@ TEST(TaskRunnerOperators, UnsetEigenpairsAreWhatTheTaskNeeds) {
   named.operators = OperatorRequest{};  // 128, named by the request
   EXPECT_EQ(runner.neededOperators(named).eigenpairs, 128);
 
-  // Run: the signals model's operators hold no eigenpairs, and they are the ones cached.
+  // Run: the PoissonNet signals model reads and computes the intrinsic tier only (no eigenpairs,
+  // no vertex gradients), and that is what is cached.
   absl::StatusOr<TaskResult> r = runner.run(signals, {});
   ASSERT_TRUE(r.ok()) << r.status();
   EXPECT_EQ(r->arrays.at(0).rows, mesh.mesh->numVertices());
+  const std::vector<std::string> intrinsic = {"intrinsic"};
+  EXPECT_EQ(r->operator_tiers, intrinsic);
+  EXPECT_EQ(r->operator_tiers_computed, intrinsic);
+  EXPECT_FALSE(r->operators_cached);
+  EXPECT_EQ(r->operator_stages.seconds.count("laplacian"), 1u);
+  EXPECT_EQ(r->operator_stages.seconds.count("frames_gradients"), 0u);
+  EXPECT_EQ(r->operator_stages.seconds.count("eigenpairs"), 0u);
   geometry::OperatorOptions none;
   none.eigen.k = 0;
+  none.vertex_operators = false;
+  EXPECT_EQ(runner.operatorOptionsFor(signals).vertex_operators, false);
   absl::StatusOr<cache::OperatorSetPtr> cached = cache.lookup(*mesh.mesh, none);
   ASSERT_TRUE(cached.ok());
   EXPECT_EQ((*cached)->eigenbasis.values.size(), 0);
+  EXPECT_EQ((*cached)->vertex_gradient.grad_x.size(), 0);
   geometry::OperatorOptions full;
   full.eigen.k = 128;
   EXPECT_EQ(cache.lookup(*mesh.mesh, full).status().code(), absl::StatusCode::kNotFound);
-  ASSERT_TRUE(runner.run(diffusion, {}).ok());
+  // The DiffusionNet model adds the vertex and eigenpair tiers to the cached intrinsic one.
+  absl::StatusOr<TaskResult> d = runner.run(diffusion, {});
+  ASSERT_TRUE(d.ok()) << d.status();
+  EXPECT_EQ(d->operator_tiers, (std::vector<std::string>{"intrinsic", "vertex", "eigenpairs"}));
+  EXPECT_EQ(d->operator_tiers_computed, (std::vector<std::string>{"vertex", "eigenpairs"}));
+  EXPECT_EQ(d->operator_stages.seconds.count("laplacian"), 0u);
+  EXPECT_EQ(d->operator_stages.seconds.count("frames_gradients"), 1u);
+  EXPECT_EQ(d->operator_stages.seconds.count("eigenpairs"), 1u);
   EXPECT_TRUE(cache.lookup(*mesh.mesh, full).ok());
+  // Exact HKS reads the intrinsic tier and the eigenpairs, both cached now.
+  absl::StatusOr<TaskResult> h = runner.run(hks, {});
+  ASSERT_TRUE(h.ok()) << h.status();
+  EXPECT_EQ(h->operator_tiers, (std::vector<std::string>{"intrinsic", "eigenpairs"}));
+  EXPECT_TRUE(h->operator_tiers_computed.empty());
+  EXPECT_TRUE(h->operators_cached);
+  EXPECT_TRUE(runner.operatorOptionsFor(ComputeOperatorsTask{mesh, unset, false}).vertex_operators);
 }
 
 // A model on a mesh below single_thread_below_vertices runs on one thread (its progress check
