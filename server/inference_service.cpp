@@ -87,6 +87,7 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
     to.mirrors = s->options_.job_retention;
     to.result_memory_bytes = s->options_.result_memory_bytes;
     to.job_retention = s->options_.job_retention;
+    to.result_budget_bytes = s->options_.cluster.result_budget_bytes;
     s->shared_jobs_ = std::make_unique<SharedJobTable>(*s->shared_queue_, *s->blobs_, to);
     if (metrics) {
       s->shared_jobs_->setCallbacks(

@@ -58,6 +58,9 @@ struct ClusterOptions {
   int max_attempts = 3;         // claims of a job before it ends FAILED (its runners kept dying)
   double lease_seconds = 10;    // a runner's claim lives this long without a heartbeat
   double poll_seconds = 0.25;   // changes arrive by LISTEN/NOTIFY; this bounds the delay if one is lost
+  // The finished jobs' results together (database rows and result blobs); past it the oldest
+  // jobs are deleted with their blobs. 0: no budget.
+  int64_t result_budget_bytes = int64_t{4} << 30;
 };
 
 struct InferenceServiceOptions {

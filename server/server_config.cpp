@@ -118,6 +118,9 @@ std::vector<Setting> settings(ServerConfig& c) {
              "distributed mode: a claim lives this long without a heartbeat"),
       number("poll_seconds", &s.cluster.poll_seconds,
              "distributed mode: changes arrive by LISTEN/NOTIFY; the longest delay if a notification is lost"),
+      number("result_budget_bytes", &s.cluster.result_budget_bytes,
+             "distributed mode: bytes the finished jobs' results keep together in the database and the blob "
+             "store; past it the oldest jobs are deleted (0: no budget)"),
       boolean("log_requests", &c.log_requests, "one JSON log line per RPC"),
       boolean("check_config", &c.check_config, "parse the configuration, print a summary and exit"),
   };
@@ -198,6 +201,7 @@ absl::StatusOr<ServerConfig> parseServerConfig(const std::vector<std::string>& a
   if (cluster.max_attempts < 1 || !(cluster.lease_seconds > 0) || !(cluster.poll_seconds > 0)) {
     return absl::InvalidArgumentError("max_attempts must be at least 1, lease_seconds and poll_seconds positive");
   }
+  if (cluster.result_budget_bytes < 0) return absl::InvalidArgumentError("result_budget_bytes must not be negative");
   return c;
 }
 

@@ -133,7 +133,8 @@ void SharedJobTable::enforceResultBudgetLocked() {
 }
 
 void SharedJobTable::prune() {
-  absl::StatusOr<std::vector<std::string>> unused = queue_.pruneFinished(options_.job_retention);
+  absl::StatusOr<std::vector<std::string>> unused =
+      queue_.pruneFinished(options_.job_retention, options_.result_budget_bytes);
   if (!unused.ok()) return;  // the next round tries again
   for (const std::string& key : *unused) {
     if (absl::Status s = blobs_.remove(key); !s.ok()) std::cerr << "meshattn front end: " << s << "\n";

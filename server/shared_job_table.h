@@ -37,6 +37,9 @@ struct SharedJobTableOptions {
   // Finished jobs kept in the database; every `prune_seconds` the older ones are deleted, with
   // the result blobs no other job names (any front end may do it).
   int64_t job_retention = 1000;
+  // Result bytes the finished jobs in the database keep together (blobs and inline); past it the
+  // oldest jobs are deleted with their blobs at the next prune. 0: no budget.
+  int64_t result_budget_bytes = int64_t{4} << 30;
   double prune_seconds = 10;
 };
 

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <functional>
 #include <thread>
 
 #include "tests/postgres_fixture.h"
@@ -48,10 +49,29 @@ class SharedJobTableTest : public testing::PostgresTest {
     ASSERT_TRUE(queue_->heartbeat(id, "runner", "eigenpairs", 0.5).ok());
     const std::string bytes = tasks::encodeTaskResult(r);
     if (as_blob) {
-      ASSERT_TRUE(queue_->finish(id, "runner", absl::OkStatus(), *blobs_->put("result", bytes)).ok());
+      ASSERT_TRUE(queue_
+                      ->finish(id, "runner", absl::OkStatus(), *blobs_->put("result", bytes), "",
+                               static_cast<int64_t>(bytes.size()))
+                      .ok());
     } else {
       ASSERT_TRUE(queue_->finish(id, "runner", absl::OkStatus(), "", bytes).ok());
     }
+  }
+  // Submits j0 .. j{count - 1} through `table` and runs each with result_of(i) as a blob; returns
+  // their blob keys (fewer when one failed, with the failure recorded).
+  std::vector<std::string> submitAndRun(SharedJobTable& table, int count,
+                                        const std::function<tasks::TaskResult(int)>& result_of) {
+    std::vector<std::string> keys;
+    for (int i = 0; i < count; ++i) {
+      const std::string id = "j" + std::to_string(i);
+      EXPECT_TRUE(table.submit(*tasks::decodeTaskSpec(sharedSpec(id).spec), sharedSpec(id)).ok());
+      runJob(id, result_of(i), /*as_blob=*/true);
+      auto r = queue_->get(id);
+      EXPECT_TRUE(r.ok()) << r.status();
+      if (!r.ok()) return keys;
+      keys.push_back(r->result_blob);
+    }
+    return keys;
   }
   static bool waitFor(const pool::JobPtr& job, JobState state, double seconds = 5) {
     const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
@@ -97,15 +117,8 @@ TEST_F(SharedJobTableTest, OldJobsArePrunedWithTheBlobsNoJobNames) {
   o.job_retention = 1;
   o.prune_seconds = 0.05;
   SharedJobTable table(*queue_, *blobs_, o);
-  std::vector<std::string> keys;
-  for (int i = 0; i < 3; ++i) {
-    const std::string id = "j" + std::to_string(i);
-    ASSERT_TRUE(table.submit(*tasks::decodeTaskSpec(sharedSpec(id).spec), sharedSpec(id)).ok());
-    runJob(id, result(20000 + i), /*as_blob=*/true);
-    auto r = queue_->get(id);
-    ASSERT_TRUE(r.ok());
-    keys.push_back(r->result_blob);
-  }
+  const std::vector<std::string> keys = submitAndRun(table, 3, [](int i) { return result(20000 + i); });
+  ASSERT_EQ(keys.size(), 3u);
   // A prune deletes the rows, then the blobs they named: wait for both.
   const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
   while ((queue_->get("j1").ok() || blobs_->get(keys[1]).ok()) && std::chrono::steady_clock::now() < until) {
@@ -116,6 +129,30 @@ TEST_F(SharedJobTableTest, OldJobsArePrunedWithTheBlobsNoJobNames) {
   EXPECT_TRUE(queue_->get("j2").ok());
   EXPECT_TRUE(absl::IsNotFound(blobs_->get(keys[0]).status()));
   EXPECT_TRUE(absl::IsNotFound(blobs_->get(keys[1]).status()));
+  EXPECT_TRUE(blobs_->get(keys[2]).ok());
+}
+
+// The deployment's result budget: three results of about 80 kB against a budget of two and a
+// half: the oldest job goes though the retention would keep it; their one blob (the same bytes)
+// stays while newer jobs name it.
+TEST_F(SharedJobTableTest, FinishedResultsAreHeldToTheirByteBudget) {
+  const int64_t one = static_cast<int64_t>(tasks::encodeTaskResult(result(20000)).size());
+  SharedJobTableOptions o;
+  o.job_retention = 100;
+  o.result_budget_bytes = 2 * one + one / 2;
+  o.prune_seconds = 0.05;
+  SharedJobTable table(*queue_, *blobs_, o);
+  const std::vector<std::string> keys = submitAndRun(table, 3, [](int) { return result(20000); });
+  ASSERT_EQ(keys.size(), 3u);
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (queue_->get("j0").ok() && std::chrono::steady_clock::now() < until) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_TRUE(absl::IsNotFound(queue_->get("j0").status()));
+  EXPECT_TRUE(queue_->get("j1").ok());
+  EXPECT_TRUE(queue_->get("j2").ok());
+  EXPECT_LE(*queue_->finishedResultBytes(), o.result_budget_bytes);
+  // The three results are the same bytes, one blob: it stays while j1 and j2 name it.
   EXPECT_TRUE(blobs_->get(keys[2]).ok());
 }
 

@@ -156,8 +156,10 @@ void ClusterRunner::complete(const pool::Job& job, const absl::StatusOr<tasks::T
     reported = queue_.release(job.id(), options_.runner_id);
   } else {
     std::string key, encoded;
+    int64_t result_bytes = 0;
     if (result.ok()) {
       encoded = tasks::encodeTaskResult(*result);
+      result_bytes = static_cast<int64_t>(encoded.size());
       if (encoded.size() > SharedJobQueue::kInlineResultBytes) {  // small ones go in the job's row
         absl::StatusOr<std::string> stored = blobs_.put("result", encoded);
         encoded.clear();
@@ -169,7 +171,7 @@ void ClusterRunner::complete(const pool::Job& job, const absl::StatusOr<tasks::T
         }
       }
     }
-    reported = queue_.finish(job.id(), options_.runner_id, status, key, encoded);
+    reported = queue_.finish(job.id(), options_.runner_id, status, key, encoded, result_bytes);
   }
   if (!reported.ok()) std::cerr << "meshattn runner: job " << job.id() << ": " << reported << "\n";
   std::lock_guard<std::mutex> lock(mutex_);

@@ -93,13 +93,19 @@ ALTER TABLE meshattn_operators ADD COLUMN last_used timestamptz NOT NULL DEFAULT
 CREATE INDEX meshattn_operators_lru ON meshattn_operators (last_used, key);
 )sql";
 
+// Each finished job's result size (blob or inline): the deployment's result budget prunes by it.
+constexpr const char* kResultSizes = R"sql(
+ALTER TABLE meshattn_jobs ADD COLUMN result_bytes bigint NOT NULL DEFAULT 0;
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& schemaMigrations() {
   static const std::vector<Migration> migrations = {{1, "initial", kInitial},
                                                     {2, "inline_results", kInlineResults},
                                                     {3, "upload_maps", kUploadMaps},
-                                                    {4, "operator_usage", kOperatorUsage}};
+                                                    {4, "operator_usage", kOperatorUsage},
+                                                    {5, "result_sizes", kResultSizes}};
   return migrations;
 }
 

@@ -1,5 +1,6 @@
 #include "worker/cluster/shared_job_queue.h"
 
+#include <algorithm>
 #include <pqxx/pqxx>
 #include <regex>
 
@@ -171,7 +172,8 @@ absl::StatusOr<SharedJobQueue::Heartbeat> SharedJobQueue::heartbeat(const std::s
 }
 
 absl::Status SharedJobQueue::finish(const std::string& id, const std::string& runner, const absl::Status& status,
-                                    const std::string& result_blob, const std::string& result_inline) {
+                                    const std::string& result_blob, const std::string& result_inline,
+                                    int64_t result_bytes) {
   if (result_inline.size() > kInlineResultBytes) {
     return absl::InvalidArgumentError("an inline result must be at most kInlineResultBytes; store it as a blob");
   }
@@ -180,13 +182,14 @@ absl::Status SharedJobQueue::finish(const std::string& id, const std::string& ru
     pqxx::result r = tx.exec_params(
         absl::StrCat("WITH f AS (UPDATE meshattn_jobs SET state = $3, stage = $3, fraction = CASE WHEN $3 = "
                      "'succeeded' THEN 1 ELSE fraction END, finished_at = clock_timestamp(), error_code = $4, "
-                     "error_message = $5, result_blob = $6, result_inline = NULLIF($7, ''::bytea), lease_owner = NULL, "
+                     "error_message = $5, result_blob = $6, result_inline = NULLIF($7, ''::bytea), result_bytes = $8, "
+                     "lease_owner = NULL, "
                      "lease_expires = NULL, version = "
                      "version + 1 WHERE id = $1 AND state = 'running' AND lease_owner = $2 RETURNING id) "
                      "SELECT pg_notify('",
                      kJobChannel, "', f.id) FROM f"),
         id, runner, endStateOf(status), int(status.code()), std::string(status.message()), result_blob,
-        pqxx::binarystring(result_inline));
+        pqxx::binarystring(result_inline), std::max<int64_t>(result_bytes, int64_t(result_inline.size())));
     if (r.empty()) return absl::FailedPreconditionError(absl::StrCat("job ", id, " is no longer held by ", runner));
     return absl::OkStatus();
   });
@@ -340,15 +343,20 @@ absl::StatusOr<int64_t> SharedJobQueue::backlog() {
   return n;
 }
 
-absl::StatusOr<std::vector<std::string>> SharedJobQueue::pruneFinished(int64_t keep) {
+absl::StatusOr<std::vector<std::string>> SharedJobQueue::pruneFinished(int64_t keep, int64_t result_budget_bytes) {
   using Keys = std::vector<std::string>;
   return pool_.fetch<Keys>([&](pqxx::connection& c) -> absl::StatusOr<Keys> {
     pqxx::work tx(c);
     std::vector<std::string> deleted;
-    for (const pqxx::row& row : tx.exec_params("DELETE FROM meshattn_jobs WHERE id IN (SELECT id FROM meshattn_jobs "
-                                               "WHERE finished_at IS NOT NULL ORDER BY seq DESC OFFSET $1) "
-                                               "RETURNING result_blob",
-                                               keep)) {
+    // Newest first: each finished job's rank and the result bytes of it and the newer ones.
+    for (const pqxx::row& row : tx.exec_params(
+             "DELETE FROM meshattn_jobs WHERE id IN (SELECT id FROM (SELECT id, row_number() OVER w AS rank, "
+             "sum(result_bytes) OVER w AS newer_bytes FROM meshattn_jobs WHERE finished_at IS NOT NULL "
+             "WINDOW w AS (ORDER BY seq DESC)) f WHERE rank > $1::bigint OR ($2::bigint > 0 AND rank > 1 AND "
+             "newer_bytes > "
+             "$2::bigint)) "
+             "RETURNING result_blob",
+             keep, result_budget_bytes)) {
       if (!row[0].as<std::string>().empty()) deleted.push_back(row[0].as<std::string>());
     }
     // Of their blobs, those no remaining job names (results are content addressed, so two jobs
@@ -362,6 +370,14 @@ absl::StatusOr<std::vector<std::string>> SharedJobQueue::pruneFinished(int64_t k
     }
     tx.commit();
     return unused;
+  });
+}
+
+absl::StatusOr<int64_t> SharedJobQueue::finishedResultBytes() {
+  return pool_.fetch<int64_t>([&](pqxx::connection& c) -> absl::StatusOr<int64_t> {
+    pqxx::nontransaction tx(c);
+    return tx.exec("SELECT coalesce(sum(result_bytes), 0) FROM meshattn_jobs WHERE finished_at IS NOT NULL")[0][0]
+        .as<int64_t>();
   });
 }
 

@@ -95,8 +95,10 @@ class SharedJobQueue {
   // the encoded result itself in `result_inline`), or the error (CANCELLED -> cancelled,
   // DEADLINE_EXCEEDED -> expired, other -> failed). FAILED_PRECONDITION when the lease was lost
   // (the job is someone else's now; the result is dropped).
+  // `result_bytes`: the encoded result's size wherever it is (the deployment's result budget
+  // counts it).
   absl::Status finish(const std::string& id, const std::string& runner, const absl::Status& status,
-                      const std::string& result_blob, const std::string& result_inline = "");
+                      const std::string& result_blob, const std::string& result_inline = "", int64_t result_bytes = 0);
   static constexpr size_t kInlineResultBytes = 64 << 10;
   // Hands a held job back to the queue without counting the attempt (a runner shutting down).
   absl::Status release(const std::string& id, const std::string& runner);
@@ -118,9 +120,12 @@ class SharedJobQueue {
   absl::StatusOr<std::vector<SharedJobRecord>> changedSince(const std::vector<std::pair<std::string, int64_t>>& seen);
   // Queued jobs in the deployment.
   absl::StatusOr<int64_t> backlog();
-  // Deletes finished jobs beyond the newest `keep`; returns the result blobs no remaining job
-  // names, for the caller to remove.
-  absl::StatusOr<std::vector<std::string>> pruneFinished(int64_t keep);
+  // Deletes finished jobs beyond the newest `keep`, and the older ones while the newest' results
+  // pass `result_budget_bytes` together (0: no budget; the newest finished job always stays);
+  // returns the result blobs no remaining job names, for the caller to remove.
+  absl::StatusOr<std::vector<std::string>> pruneFinished(int64_t keep, int64_t result_budget_bytes = 0);
+  // Bytes of the finished jobs' results together (what the budget is held to).
+  absl::StatusOr<int64_t> finishedResultBytes();
 
   const SharedJobQueueOptions& options() const { return options_; }
   PostgresPool& database() { return pool_; }

@@ -358,6 +358,44 @@ TEST_F(SharedJobQueueTest, PruneKeepsTheNewestFinishedJobsAndReturnsTheBlobsNoJo
   EXPECT_TRUE(absl::IsNotFound(q.get("j0").status()));
 }
 
+// The result budget: the newest finished jobs are kept while their results fit it together (and
+// the newest always, however large); older ones go with the blobs no remaining job names. Inline
+// results count their own size.
+TEST_F(SharedJobQueueTest, PruneHoldsTheFinishedResultsToTheirByteBudget) {
+  SharedJobQueue q = queue();
+  const std::vector<int64_t> sizes = {400, 300, 200, 100};  // j0 oldest
+  for (int i = 0; i < 4; ++i) {
+    const std::string id = "j" + std::to_string(i);
+    ASSERT_TRUE(q.submit(spec(id)).ok());
+    ASSERT_EQ(claimId(q, "r"), id);
+    ASSERT_TRUE(q.finish(id, "r", absl::OkStatus(), "result/" + std::to_string(i), "", sizes[i]).ok());
+  }
+  ASSERT_TRUE(q.submit(spec("inline")).ok());
+  ASSERT_EQ(claimId(q, "r"), "inline");
+  ASSERT_TRUE(q.finish("inline", "r", absl::OkStatus(), "", std::string(50, 'x')).ok());
+  EXPECT_EQ(*q.finishedResultBytes(), 1050);
+  // 650 bytes: inline (50) + j3 (100) + j2 (200) + j1 (300) = 650 fit; j0 does not.
+  auto pruned = q.pruneFinished(100, 650);
+  ASSERT_TRUE(pruned.ok()) << pruned.status();
+  EXPECT_EQ(*pruned, std::vector<std::string>{"result/0"});
+  EXPECT_EQ(*q.finishedResultBytes(), 650);
+  EXPECT_TRUE(q.get("j1").ok());
+  // 100 bytes: only the newest stays, even though the budget is below the next one's size.
+  pruned = q.pruneFinished(100, 100);
+  ASSERT_TRUE(pruned.ok());
+  EXPECT_EQ(std::set<std::string>(pruned->begin(), pruned->end()),
+            (std::set<std::string>{"result/1", "result/2", "result/3"}));
+  EXPECT_TRUE(q.get("inline").ok());
+  EXPECT_TRUE(absl::IsNotFound(q.get("j3").status()));
+  EXPECT_EQ(*q.finishedResultBytes(), 50);
+  // No budget: nothing more goes; a budget below the newest alone keeps it too; budgets past
+  // 32 bits are budgets like any other.
+  EXPECT_TRUE(q.pruneFinished(100, 0)->empty());
+  EXPECT_TRUE(q.pruneFinished(100, int64_t{4} << 30)->empty());
+  EXPECT_TRUE(q.pruneFinished(100, 1)->empty());
+  EXPECT_TRUE(q.get("inline").ok());
+}
+
 TEST_F(SharedJobQueueTest, ADatabaseRestartLosesNoAcknowledgedJob) {
   SharedJobQueue q = queue();
   ASSERT_TRUE(q.submit(spec("before")).ok());  // a pooled connection now exists
