@@ -95,8 +95,8 @@ int blockWidth(int k, const EigenbasisOptions& options) {
   return std::clamp(k / 4, std::min(4, options.block_size), options.block_size);
 }
 
-// The basis starts at the size most problems need (4k + 4b: 440-472 vectors were used at k = 128
-// on spheres), rounded up to whole blocks.
+// The basis starts at the size most problems need, 4k + 4b (a little above the sizes at which
+// k = 128 converges on meshes, docs/performance.md), rounded up to whole blocks.
 int64_t initialBasisColumns(int k, int b) { return (4 * int64_t{k} + 4 * b + b - 1) / b * b; }
 
 // The null space of L: one constant per connected component of L's graph (vertices joined by a
@@ -164,8 +164,8 @@ Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int 
 }
 
 // The Lanczos basis Q (in the thread's retained scratch buffer) and the block tridiagonal
-// projection T. They start at the size most problems need (4k + 4b: 440-472 vectors were used at
-// k = 128 on spheres) and grow by half when a problem needs more.
+// projection T. They start at the size most problems need (initialBasisColumns) and grow by half
+// when a problem needs more.
 class KrylovBasis {
  public:
   KrylovBasis(int64_t n, int b, Eigen::Index max_columns, Eigen::Index initial)
@@ -304,8 +304,9 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
 
     const int64_t size = static_cast<int64_t>(blocks) * b;
     progress.check("eigenpairs", 0.05 + 0.9 * std::min(1.0, static_cast<double>(size) / (3.5 * k)));
-    // Rayleigh-Ritz costs O(m^3): it runs at 3k vectors (k = 128 needed 3.6-4.5k on spheres), then
-    // where the decay of the residual seen so far predicts convergence.
+    // Rayleigh-Ritz costs O(m^3): it first runs at 3k vectors (below where problems converge, so
+    // the first check rarely wastes a solve of T), then where the decay of the residual seen so
+    // far predicts convergence.
     if (size < std::min<int64_t>(max_basis, 3 * k) || (size < schedule.next_check && j + 1 < max_blocks)) continue;
 
     // A check that only steers the schedule computes the kProbePairs slowest pairs (the smallest

@@ -28,8 +28,9 @@ namespace meshattn::geometry {
 
 struct EigenbasisOptions {
   int k = 128;  // eigenpairs wanted (capped at #V)
-  // Largest Lanczos block width; k/4 is used when smaller (at least 4). At k = 128 on the
-  // 10k-vertex icosphere, blocks of 8 needed 456 vectors, blocks of 16 576 and of 32 736.
+  // Largest Lanczos block width; k/4 is used when smaller (at least 4). Narrow blocks need fewer
+  // basis vectors for the same k (a Krylov space of m vectors has polynomial degree m / width;
+  // docs/performance.md has the counts), wide ones fewer solves of more columns.
   int block_size = 8;
   double tolerance = 1e-9;  // relative residual |S x - theta x| / theta of every returned pair
   int max_basis = 0;        // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
