@@ -15,6 +15,7 @@
 #include "bench/peak_memory.h"
 #include "bench/stopwatch.h"
 #include "worker/cache/operator_cache.h"
+#include "worker/geometry/eigenbasis.h"
 #include "worker/geometry/heat_kernel_signature.h"
 #include "worker/geometry/icosphere.h"
 #include "worker/geometry/operator_set.h"
@@ -45,6 +46,11 @@ struct OperatorsCase {
   double hit_seconds = 0, disk_hit_seconds = 0;
   double no_eigenpairs_seconds = 1e30;  // the set without eigenpairs
   double intrinsic_seconds = 1e30;      // the intrinsic tier alone (what a PoissonNet model on xyz computes)
+  // The eigensolve alone with the default semi-orthogonal basis and with full reorthogonalisation
+  // (EigenbasisOptions::semi_orthogonality = 0, the reference), best of three each, interleaved;
+  // the largest relative difference of their eigenvalues and each one's M-orthonormality error.
+  double eigen_seconds = 1e30, eigen_full_seconds = 1e30, eigen_difference = 0;
+  double eigen_orthonormality = 0, eigen_full_orthonormality = 0;
 };
 
 // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
@@ -80,6 +86,31 @@ void measureOperators(const geometry::SurfaceMesh& mesh, const geometry::Operato
     (void)geometry::computeOperators(mesh, intrinsic);
     c.intrinsic_seconds = std::min(c.intrinsic_seconds, since(t));
   }
+}
+
+double orthonormalityError(const geometry::Eigenbasis& e, const Eigen::VectorXd& M) {
+  const Eigen::MatrixXd gram = e.vectors.transpose() * M.asDiagonal() * e.vectors;
+  return (gram - Eigen::MatrixXd::Identity(gram.rows(), gram.cols())).cwiseAbs().maxCoeff();
+}
+
+void measureReorthogonalization(const geometry::OperatorOptions& options, OperatorsCase& c) {
+  if (options.eigen.k <= 0) return;
+  geometry::EigenbasisOptions full = options.eigen;
+  full.semi_orthogonality = 0.0;
+  geometry::Eigenbasis semi, reference;
+  for (int r = 0; r < 3; ++r) {
+    auto t = Clock::now();
+    semi = geometry::computeEigenbasis(c.ops.L, c.ops.M, options.eigen);
+    c.eigen_seconds = std::min(c.eigen_seconds, since(t));
+    t = Clock::now();
+    reference = geometry::computeEigenbasis(c.ops.L, c.ops.M, full);
+    c.eigen_full_seconds = std::min(c.eigen_full_seconds, since(t));
+  }
+  c.eigen_difference = ((semi.values - reference.values).array().abs() /
+                        reference.values.array().abs().max(1e-12 * reference.values.maxCoeff()))
+                           .maxCoeff();
+  c.eigen_orthonormality = orthonormalityError(semi, c.ops.M);
+  c.eigen_full_orthonormality = orthonormalityError(reference, c.ops.M);
 }
 
 // HKS, the Poisson factorization and a 128-column solve beside a dense GEMM of the same output.
@@ -138,6 +169,13 @@ std::string caseJson(const std::string& spec, const geometry::SurfaceMesh& mesh,
       << ",\"factor_nonzeros\":" << c.factor_nonzeros << ",\"solve_gflops\":" << c.solve_gflops
       << ",\"gemm_gflops\":" << c.gemm_gflops << ",\"solve_vs_gemm\":" << c.solve_gflops / c.gemm_gflops
       << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
+      << ",\"eigen_skipped_subtractions\":" << ops.eigenbasis.skipped_subtractions
+      << ",\"eigenpairs_seconds\":" << c.eigen_seconds
+      << ",\"eigenpairs_full_reorthogonalization_seconds\":" << c.eigen_full_seconds
+      << ",\"full_over_semi\":" << c.eigen_full_seconds / c.eigen_seconds
+      << ",\"eigenvalues_max_relative_difference\":" << c.eigen_difference
+      << ",\"orthonormality_error\":" << c.eigen_orthonormality
+      << ",\"full_orthonormality_error\":" << c.eigen_full_orthonormality
       << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << c.peak_mib
       << ",\"estimated_peak_mib\":" << c.estimated_mib
       << ",\"estimate_over_peak\":" << c.estimated_mib / std::max(c.peak_mib, 1e-9) << ",\"eigenvalues\":[";
@@ -171,6 +209,7 @@ int runOperatorsBenchmark(const BenchOptions& options) {
     if (options.block > 0) o.eigen.block_size = options.block;
     OperatorsCase c;
     measureOperators(*mesh, o, c);
+    measureReorthogonalization(o, c);
     measureSolves(*mesh, c);
     measureCache(*mesh, o, c);
     const std::string line = caseJson(spec, *mesh, options.k, c);

@@ -46,6 +46,7 @@ void hashTierOptions(Sha256& h, const geometry::OperatorOptions& o, geometry::Op
       h.updateValue(o.eigen.max_basis);
       h.updateValue(o.eigen.dense_below);
       h.updateValue(o.eigen.seed);
+      h.updateValue(o.eigen.semi_orthogonality);
       return;
   }
 }
@@ -114,6 +115,7 @@ void OperatorCache::indexDisk() {
       if (operatorEntryVersion(std::string_view(prefix, static_cast<size_t>(in.gcount()))) != kOperatorFormatVersion) {
         in.close();
         fs::remove(it->path(), ec);
+        if (options_.shared_index) (void)options_.shared_index->removed(it->path().stem().string());
         continue;
       }
     }

@@ -115,6 +115,7 @@ std::string encodeOperatorSet(const geometry::OperatorSet& ops, const Digest& ke
   payload.value<int32_t>(ops.eigenbasis.solves);
   payload.value<double>(ops.eigenbasis.max_residual);
   payload.value<int64_t>(ops.eigenbasis.factor_nonzeros);
+  payload.value<int32_t>(ops.eigenbasis.skipped_subtractions);
   const geometry::OperatorTimings& t = ops.timings;
   for (double s : {t.laplacian, t.mass, t.face_gradient, t.frames_gradients, t.eigenpairs}) payload.value(s);
 
@@ -146,14 +147,14 @@ absl::StatusOr<geometry::OperatorSet> decodeOperatorSet(std::string_view bytes, 
   geometry::OperatorSet ops;
   Reader r(payload);
   double t[5] = {0, 0, 0, 0, 0};
-  const bool ok = r.value(ops.num_vertices) && r.dense(ops.faces) && r.dense(ops.edge_lengths) &&
-                  r.value(ops.mollification_epsilon) && r.dense(ops.face_areas) && r.sparse(ops.L) && r.dense(ops.M) &&
-                  r.sparse(ops.G) && r.dense(ops.frames.normal) && r.dense(ops.frames.basis_x) &&
-                  r.dense(ops.frames.basis_y) && r.sparse(ops.vertex_gradient.grad_x) &&
-                  r.sparse(ops.vertex_gradient.grad_y) && r.dense(ops.eigenbasis.values) &&
-                  r.dense(ops.eigenbasis.vectors) && r.value(ops.eigenbasis.basis_size) &&
-                  r.value(ops.eigenbasis.solves) && r.value(ops.eigenbasis.max_residual) &&
-                  r.value(ops.eigenbasis.factor_nonzeros) && r.raw(t, sizeof t) && r.atEnd();
+  const bool ok =
+      r.value(ops.num_vertices) && r.dense(ops.faces) && r.dense(ops.edge_lengths) &&
+      r.value(ops.mollification_epsilon) && r.dense(ops.face_areas) && r.sparse(ops.L) && r.dense(ops.M) &&
+      r.sparse(ops.G) && r.dense(ops.frames.normal) && r.dense(ops.frames.basis_x) && r.dense(ops.frames.basis_y) &&
+      r.sparse(ops.vertex_gradient.grad_x) && r.sparse(ops.vertex_gradient.grad_y) && r.dense(ops.eigenbasis.values) &&
+      r.dense(ops.eigenbasis.vectors) && r.value(ops.eigenbasis.basis_size) && r.value(ops.eigenbasis.solves) &&
+      r.value(ops.eigenbasis.max_residual) && r.value(ops.eigenbasis.factor_nonzeros) &&
+      r.value(ops.eigenbasis.skipped_subtractions) && r.raw(t, sizeof t) && r.atEnd();
   if (!ok) return absl::DataLossError("operator cache entry has a malformed payload");
   ops.timings = {t[0], t[1], t[2], t[3], t[4]};
   return ops;

@@ -45,8 +45,10 @@ Eigen::MatrixXd randomBlock(int64_t n, int64_t b, std::mt19937_64& rng) {
 // W_in = Q C + W_out. The newest `local` columns (the previous two Lanczos blocks, which carry almost
 // all of W) go first; then one pass over all of Q; a second full pass runs only when that pass
 // removed most of some column (the DGKS criterion), so most blocks cost one pass instead of two.
-Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W, int64_t local) {
+Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W, int64_t local,
+                              double semi_orthogonality = 0.0, bool* skipped = nullptr) {
   Eigen::MatrixXd C = Eigen::MatrixXd::Zero(Q.cols(), W.cols());
+  if (skipped) *skipped = false;
   if (Q.cols() == 0) return C;
   local = std::min<int64_t>(local, Q.cols());
   const auto recent = Q.rightCols(local);
@@ -56,6 +58,23 @@ Eigen::MatrixXd orthogonalize(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen:
   for (int pass = 0; pass < 2; ++pass) {
     const Eigen::RowVectorXd before = W.colwise().norm();
     H = transposeTimes(Q, W);
+    if (pass == 0 && semi_orthogonality > 0.0 && Q.cols() > local) {
+      // What the older blocks still hold of W, against W's smallest singular value (the most the
+      // normalisation after this can amplify it by): below the bound the new block is kept
+      // semi-orthogonal to them without the subtraction's second pass over the basis.
+      const Eigen::MatrixXd gram = transposeTimes(W, W);
+      const double smallest = std::sqrt(
+          std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd>(gram, Eigen::EigenvaluesOnly).eigenvalues()(0)));
+      const double older = H.topRows(Q.cols() - local).norm();
+      if (smallest > 0.0 && older <= semi_orthogonality * smallest) {
+        // The newest blocks' remainders are subtracted exactly, as always.
+        const Eigen::MatrixXd newest = H.bottomRows(local);
+        addProduct(W, recent, newest, -1.0);
+        C.bottomRows(local) += newest;
+        if (skipped) *skipped = true;
+        break;
+      }
+    }
     addProduct(W, Q, H, -1.0);
     C += H;
     const Eigen::RowVectorXd after = W.colwise().norm();
@@ -203,11 +222,12 @@ class KrylovBasis {
 // On breakdown (an invariant subspace was found) it continues from fresh directions; the coupling
 // to them is what is left of W, i.e. numerically zero.
 Eigen::MatrixXd lanczosBlock(const SparseCholesky& factor, const Eigen::VectorXd& sqrt_m, KrylovBasis& basis, int j,
-                             int b, const NullSpace* deflate, std::mt19937_64& rng, Eigen::MatrixXd& R) {
+                             int b, const NullSpace* deflate, std::mt19937_64& rng, double semi_orthogonality,
+                             bool* skipped, Eigen::MatrixXd& R) {
   Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * basis.Q.middleCols(j * b, b));
   if (deflate) deflate->projectOut(W);  // round-off would bring the null space back
   const auto done = basis.Q.leftCols((j + 1) * b);
-  basis.T.block(0, j * b, (j + 1) * b, b) = orthogonalize(done, W, 2 * b);
+  basis.T.block(0, j * b, (j + 1) * b, b) = orthogonalize(done, W, 2 * b, semi_orthogonality, skipped);
   if (!cholQR(W, R)) {
     Eigen::MatrixXd fresh = randomBlock(W.rows(), b, rng);
     if (deflate) deflate->projectOut(fresh);
@@ -295,8 +315,11 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
   DenseEigenpairs ritz;
   for (int j = 0; j < max_blocks && !converged; ++j) {
     Eigen::MatrixXd R;
-    const Eigen::MatrixXd W = lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, R);
+    bool skipped = false;
+    const Eigen::MatrixXd W =
+        lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, options.semi_orthogonality, &skipped, R);
     out.solves += b;
+    out.skipped_subtractions += skipped ? 1 : 0;
     basis.reserve((j + 2) * b, (j + 1) * b);
     basis.Q.middleCols((j + 1) * b, b) = W;
     basis.T.block((j + 1) * b, j * b, b, b) = R;

@@ -36,6 +36,12 @@ struct EigenbasisOptions {
   int max_basis = 0;        // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
   int dense_below = 600;    // #V at or below which a dense solver is used
   uint64_t seed = 7;        // start block (deterministic)
+  // Each new block is projected off the whole basis and off its two newest blocks again. When
+  // what the older blocks hold of it is below this bound (relative to the block's smallest
+  // singular value) the subtraction over the older blocks is skipped: the basis stays
+  // semi-orthogonal, which keeps the projected problem's Ritz pairs at working accuracy while
+  // saving one of the two passes over the basis. 0: always subtract (full reorthogonalisation).
+  double semi_orthogonality = 1e-9;
 };
 
 struct Eigenbasis {
@@ -46,6 +52,7 @@ struct Eigenbasis {
   int solves = 0;             // right-hand sides solved with the factor
   double max_residual = 0.0;  // largest relative residual of the returned pairs
   int64_t factor_nonzeros = 0;
+  int skipped_subtractions = 0;  // blocks whose subtraction over the older blocks was skipped
 };
 
 // The solver's peak memory for #V = n, beyond L and M: the Krylov basis grown once by half, the

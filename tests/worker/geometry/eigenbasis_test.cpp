@@ -110,6 +110,27 @@ void expectEigenpairs(const OperatorSet& ops, int k) {
   for (int i = 1; i < k; ++i) EXPECT_LE(ops.eigenbasis.values[i - 1], ops.eigenbasis.values[i]);
 }
 
+// The semi-orthogonal basis (the default) skips the subtraction over the older blocks for some
+// blocks and finds the eigenpairs full reorthogonalisation finds, M-orthonormal to well below the
+// tests' 1e-8.
+TEST(Eigenbasis, SemiOrthogonalBasisMatchesFullReorthogonalization) {
+  const OperatorSet base = testing::basicOperators(icosphere(5));
+  EigenbasisOptions semi;
+  semi.k = 128;
+  EigenbasisOptions full = semi;
+  full.semi_orthogonality = 0.0;
+  const Eigenbasis a = computeEigenbasis(base.L, base.M, semi), b = computeEigenbasis(base.L, base.M, full);
+  EXPECT_GT(a.skipped_subtractions, 0);
+  EXPECT_EQ(b.skipped_subtractions, 0);
+  EXPECT_LE(a.max_residual, semi.tolerance);
+  ASSERT_EQ(a.values.size(), b.values.size());
+  for (int i = 1; i < a.values.size(); ++i) EXPECT_NEAR(a.values[i], b.values[i], 1e-9 * b.values[i]) << i;
+  for (const Eigenbasis* e : {&a, &b}) {
+    const Eigen::MatrixXd gram = e->vectors.transpose() * base.M.asDiagonal() * e->vectors;
+    EXPECT_LT((gram - Eigen::MatrixXd::Identity(128, 128)).cwiseAbs().maxCoeff(), 1e-9);
+  }
+}
+
 TEST(Eigenbasis, ManyComponentsAreDeflatedNotSearchedFor) {
   // 12 spheres of different sizes: a zero eigenvalue of multiplicity 12, above the Lanczos block
   // width of 8, then the union of the spheres' spectra (eigenvalues scale with 1 / size^2).
