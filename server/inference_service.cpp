@@ -45,30 +45,7 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
   if (distributed) {
     if (absl::Status c = s->openCluster(); !c.ok()) return c;
   }
-  MeshStoreOptions mo;
-  mo.directory = (std::filesystem::path(s->options_.data_directory) / "meshes").string();
-  mo.memory_budget_bytes = s->options_.mesh_memory_bytes;
-  mo.disk_budget_bytes = s->options_.mesh_store_bytes;
-  mo.shared_index = s->mesh_index_.get();
-  mo.blobs = s->blobs_.get();
-  absl::StatusOr<std::unique_ptr<MeshStore>> store = MeshStore::open(mo);
-  if (!store.ok()) return store.status();
-  s->meshes_ = *std::move(store);
-  cache::OperatorCacheOptions co;
-  // Distributed: on the shared volume, so what one process computed every other reads.
-  co.directory = (std::filesystem::path(distributed ? s->options_.cluster.blob_directory : s->options_.data_directory) /
-                  "operators")
-                     .string();
-  co.memory_budget_bytes = s->options_.cache_memory_bytes;
-  co.disk_budget_bytes = s->options_.cache_disk_bytes;
-  if (distributed) {
-    cluster::PostgresPool* db = s->database_.get();
-    co.cross_process_lock = [db](const std::string& key, const std::function<bool()>& cancelled) {
-      return cluster::acquireAdvisoryLock(*db, "operators/" + key, cancelled);
-    };
-    co.shared_index = s->operator_index_.get();  // cache_disk_bytes is the deployment's budget
-  }
-  s->cache_ = std::make_unique<cache::OperatorCache>(co);
+  if (absl::Status st = s->openStores(); !st.ok()) return st;
   s->runner_ = std::make_unique<tasks::TaskRunner>(*s->cache_, *s->models_, s->options_.runner);
   if (metrics) {
     metrics->setMeshesStored(s->meshes_->size());
@@ -103,32 +80,65 @@ absl::StatusOr<std::unique_ptr<InferenceService>> InferenceService::create(Infer
         *s->shared_queue_, *s->blobs_, [raw](const std::string& id) { return raw->meshes_->mesh(id); }, ro);
     source = s->cluster_runner_.get();
   }
+  s->startPool(*source);
+  return s;
+}
+
+absl::Status InferenceService::openStores() {
+  const bool distributed = !options_.cluster.database.empty();
+  MeshStoreOptions mo;
+  mo.directory = (std::filesystem::path(options_.data_directory) / "meshes").string();
+  mo.memory_budget_bytes = options_.mesh_memory_bytes;
+  mo.disk_budget_bytes = options_.mesh_store_bytes;
+  mo.shared_index = mesh_index_.get();
+  mo.blobs = blobs_.get();
+  absl::StatusOr<std::unique_ptr<MeshStore>> store = MeshStore::open(mo);
+  if (!store.ok()) return store.status();
+  meshes_ = *std::move(store);
+  cache::OperatorCacheOptions co;
+  // Distributed: on the shared volume, so what one process computed every other reads.
+  co.directory =
+      (std::filesystem::path(distributed ? options_.cluster.blob_directory : options_.data_directory) / "operators")
+          .string();
+  co.memory_budget_bytes = options_.cache_memory_bytes;
+  co.disk_budget_bytes = options_.cache_disk_bytes;
+  if (distributed) {
+    cluster::PostgresPool* db = database_.get();
+    co.cross_process_lock = [db](const std::string& key, const std::function<bool()>& cancelled) {
+      return cluster::acquireAdvisoryLock(*db, "operators/" + key, cancelled);
+    };
+    co.shared_index = operator_index_.get();  // cache_disk_bytes is the deployment's budget
+  }
+  cache_ = std::make_unique<cache::OperatorCache>(co);
+  return absl::OkStatus();
+}
+
+void InferenceService::startPool(pool::JobSource& source) {
   pool::WorkerPoolOptions po;
-  po.workers = s->options_.workers;
-  po.thread_budget = s->options_.thread_budget;
-  po.memory_budget_bytes = s->runner_->memoryBudgetBytes();
+  po.workers = options_.workers;
+  po.thread_budget = options_.thread_budget;
+  po.memory_budget_bytes = runner_->memoryBudgetBytes();
   po.held_bytes = geometry::scratchBytesRetained;
-  s->pool_ = std::make_unique<pool::WorkerPool>(*source, *s->runner_, po);
-  s->pool_->on_start = [raw](const pool::Job&) {
-    if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
+  pool_ = std::make_unique<pool::WorkerPool>(source, *runner_, po);
+  pool_->on_start = [this](const pool::Job&) {
+    if (metrics_) metrics_->setRunningJobs(pool_->running());
   };
-  s->pool_->on_result = [raw](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
-    if (raw->cluster_runner_) {
+  pool_->on_result = [this](const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result) {
+    if (cluster_runner_) {
       // Counted before the result is published: a client that sees the job end sees it counted.
-      if (raw->metrics_ && result.ok()) {
+      if (metrics_ && result.ok()) {
         for (const auto& [stage, seconds] : result->operator_stages.seconds) {
-          raw->metrics_->observeOperatorStage(stage, seconds);
+          metrics_->observeOperatorStage(stage, seconds);
         }
       }
-      raw->cluster_runner_->complete(job, result);  // the job's mirrors end from the shared row
+      cluster_runner_->complete(job, result);  // the job's mirrors end from the shared row
       return;
     }
-    raw->recordOutcome(job, result);
+    recordOutcome(job, result);
   };
-  s->pool_->on_end = [raw](const pool::Job&) {
-    if (raw->metrics_) raw->metrics_->setRunningJobs(raw->pool_->running());
+  pool_->on_end = [this](const pool::Job&) {
+    if (metrics_) metrics_->setRunningJobs(pool_->running());
   };
-  return s;
 }
 
 InferenceService::InferenceService(InferenceServiceOptions options, std::unique_ptr<tasks::ModelRegistry> models,

@@ -161,6 +161,10 @@ class InferenceService {
   void recordOutcome(const pool::Job& job, const absl::StatusOr<tasks::TaskResult>& result);
   void enforceResultBudget(int64_t incoming_bytes);
   absl::Status openCluster();
+  // The mesh store and the operator cache (on the shared volume in the distributed mode).
+  absl::Status openStores();
+  // The worker pool over `source` (the local queue, or the shared queue's runner).
+  void startPool(pool::JobSource& source);
   absl::StatusOr<pool::JobPtr> submitShared(Submission sub);
   void drainRunner(std::chrono::milliseconds grace, std::chrono::milliseconds cancel_grace);
 

@@ -104,26 +104,21 @@ std::string outputTensorName(const tasks::ServedModel& model) {
   return "?";
 }
 
-absl::StatusOr<InferCall> parseInferRequest(const inference::ModelInferRequest& r, const tasks::ModelRegistry& models) {
-  InferCall call;
-  absl::StatusOr<std::shared_ptr<const tasks::ServedModel>> model = models.find(r.model_name());
-  if (!model.ok()) return runtime::withField(model.status(), "model_name");
-  call.model = *model;
-  if (!r.model_version().empty() && r.model_version() != call.model->card.version) {
-    return runtime::withField(absl::NotFoundError(absl::StrCat("model '", r.model_name(), "' has no version '",
-                                                               r.model_version().substr(0, 40), "' (it serves ",
-                                                               call.model->card.version, ")")),
-                              "model_version");
-  }
-  const bool deform = call.model->card.task == tasks::ModelTask::kDeform;
-  call.output = outputTensorName(*call.model);
+namespace {
 
+// The request's inputs by name (vertices, faces and, for a deform model, pose), each once, and
+// its outputs checked against the model's one output.
+struct NamedInputs {
+  std::optional<Input> vertices, faces, pose;
+};
+absl::StatusOr<NamedInputs> namedInputs(const inference::ModelInferRequest& r, const InferCall& call, bool deform) {
+  NamedInputs named;
+  std::optional<Input>&vertices = named.vertices, &faces = named.faces, &pose = named.pose;
   const bool raw = r.raw_input_contents_size() > 0;
   if (raw && r.raw_input_contents_size() != r.inputs_size()) {
     return runtime::invalidField("raw_input_contents", absl::StrCat(r.raw_input_contents_size(), " raw contents for ",
                                                                     r.inputs_size(), " inputs; one per input"));
   }
-  std::optional<Input> vertices, faces, pose;
   for (int k = 0; k < r.inputs_size(); ++k) {
     Input in{&r.inputs(k), raw ? &r.raw_input_contents(k) : nullptr, absl::StrCat("inputs[", k, "]")};
     if (raw && in.tensor->has_contents()) {
@@ -155,66 +150,106 @@ absl::StatusOr<InferCall> parseInferRequest(const inference::ModelInferRequest& 
     }
   }
 
-  // Vertices as float64, faces as int32: the bytes of a RAW upload.
-  absl::StatusOr<int64_t> nv = rowsOfTriples(*vertices);
-  if (!nv.ok()) return nv.status();
-  absl::StatusOr<int64_t> nf = rowsOfTriples(*faces);
-  if (!nf.ok()) return nf.status();
-  call.raw_bytes.reserve(size_t(*nv * 24 + *nf * 12));
-  const std::string& vtype = vertices->tensor->datatype();
+  return named;
+}
+
+// Vertices as float64 (the bytes of a RAW upload), from FP32 or FP64.
+absl::Status appendVertexBytes(const Input& vertices, int64_t nv, std::string& out) {
+  const std::string& vtype = vertices.tensor->datatype();
   if (vtype == "FP32") {
     absl::StatusOr<std::vector<float>> v =
-        valuesOf<float>(*vertices, *nv * 3, vertices->tensor->contents().fp32_contents());
+        valuesOf<float>(vertices, nv * 3, vertices.tensor->contents().fp32_contents());
     if (!v.ok()) return v.status();
     for (float x : *v) {
       const double d = x;
-      appendBytes(call.raw_bytes, &d, sizeof d);
+      appendBytes(out, &d, sizeof d);
     }
   } else if (vtype == "FP64") {
     absl::StatusOr<std::vector<double>> v =
-        valuesOf<double>(*vertices, *nv * 3, vertices->tensor->contents().fp64_contents());
+        valuesOf<double>(vertices, nv * 3, vertices.tensor->contents().fp64_contents());
     if (!v.ok()) return v.status();
-    appendBytes(call.raw_bytes, v->data(), v->size() * sizeof(double));
+    appendBytes(out, v->data(), v->size() * sizeof(double));
   } else {
-    return wrongType(*vertices, "FP32 (or FP64)");
+    return wrongType(vertices, "FP32 (or FP64)");
   }
-  // Faces as int32 corners, each checked against the vertex count (the error names the tensor).
+  return absl::OkStatus();
+}
+
+// Faces as int32 corners, from INT32 or INT64, each checked against the vertex count (the error
+// names the tensor).
+absl::Status appendFaceBytes(const Input& faces, int64_t nf, int64_t nv, std::string& out) {
   auto appendFaces = [&](const auto& f) -> absl::Status {
     for (size_t k = 0; k < f.size(); ++k) {
       const int64_t i = f[k];
-      if (i < 0 || i >= *nv) {
-        return runtime::invalidField(faces->field, absl::StrCat("face ", k / 3, " references vertex ", i,
-                                                                " but the mesh has ", *nv, " vertices"));
+      if (i < 0 || i >= nv) {
+        return runtime::invalidField(
+            faces.field, absl::StrCat("face ", k / 3, " references vertex ", i, " but the mesh has ", nv, " vertices"));
       }
       const int32_t narrow = int32_t(i);
-      appendBytes(call.raw_bytes, &narrow, sizeof narrow);
+      appendBytes(out, &narrow, sizeof narrow);
     }
     return absl::OkStatus();
   };
-  const std::string& ftype = faces->tensor->datatype();
+  const std::string& ftype = faces.tensor->datatype();
   if (ftype == "INT32") {
-    absl::StatusOr<std::vector<int32_t>> f =
-        valuesOf<int32_t>(*faces, *nf * 3, faces->tensor->contents().int_contents());
+    absl::StatusOr<std::vector<int32_t>> f = valuesOf<int32_t>(faces, nf * 3, faces.tensor->contents().int_contents());
     if (!f.ok()) return f.status();
     if (absl::Status s = appendFaces(*f); !s.ok()) return s;
   } else if (ftype == "INT64") {
     absl::StatusOr<std::vector<int64_t>> f =
-        valuesOf<int64_t>(*faces, *nf * 3, faces->tensor->contents().int64_contents());
+        valuesOf<int64_t>(faces, nf * 3, faces.tensor->contents().int64_contents());
     if (!f.ok()) return f.status();
     if (absl::Status s = appendFaces(*f); !s.ok()) return s;
   } else {
-    return wrongType(*faces, "INT32 (or INT64)");
+    return wrongType(faces, "INT32 (or INT64)");
   }
-  if (pose) {
-    if (pose->tensor->datatype() != "FP32") return wrongType(*pose, "FP32");
-    absl::StatusOr<int64_t> n = elementCount(*pose);
-    if (!n.ok()) return n.status();
-    if (*n != call.model->poseLength()) {
-      return runtime::invalidField(pose->field,
-                                   absl::StrCat("model '", call.model->card.name, "' takes ", call.model->poseLength(),
-                                                " pose values; 'pose' has ", *n));
-    }
-    absl::StatusOr<std::vector<float>> p = valuesOf<float>(*pose, *n, pose->tensor->contents().fp32_contents());
+  return absl::OkStatus();
+}
+
+// A deform model's pose: FP32, as many values as the model takes.
+absl::StatusOr<std::vector<float>> poseValues(const Input& pose, const tasks::ServedModel& model) {
+  if (pose.tensor->datatype() != "FP32") return wrongType(pose, "FP32");
+  absl::StatusOr<int64_t> n = elementCount(pose);
+  if (!n.ok()) return n.status();
+  if (*n != model.poseLength()) {
+    return runtime::invalidField(pose.field, absl::StrCat("model '", model.card.name, "' takes ", model.poseLength(),
+                                                          " pose values; 'pose' has ", *n));
+  }
+  absl::StatusOr<std::vector<float>> p = valuesOf<float>(pose, *n, pose.tensor->contents().fp32_contents());
+  if (!p.ok()) return p.status();
+  return *std::move(p);
+}
+
+}  // namespace
+
+absl::StatusOr<InferCall> parseInferRequest(const inference::ModelInferRequest& r, const tasks::ModelRegistry& models) {
+  InferCall call;
+  absl::StatusOr<std::shared_ptr<const tasks::ServedModel>> model = models.find(r.model_name());
+  if (!model.ok()) return runtime::withField(model.status(), "model_name");
+  call.model = *model;
+  if (!r.model_version().empty() && r.model_version() != call.model->card.version) {
+    return runtime::withField(absl::NotFoundError(absl::StrCat("model '", r.model_name(), "' has no version '",
+                                                               r.model_version().substr(0, 40), "' (it serves ",
+                                                               call.model->card.version, ")")),
+                              "model_version");
+  }
+  const bool deform = call.model->card.task == tasks::ModelTask::kDeform;
+  call.output = outputTensorName(*call.model);
+
+  absl::StatusOr<NamedInputs> named = namedInputs(r, call, deform);
+  if (!named.ok()) return named.status();
+  const Input &vertices = *named->vertices, &faces = *named->faces;
+
+  // Vertices as float64, faces as int32: the bytes of a RAW upload.
+  absl::StatusOr<int64_t> nv = rowsOfTriples(vertices);
+  if (!nv.ok()) return nv.status();
+  absl::StatusOr<int64_t> nf = rowsOfTriples(faces);
+  if (!nf.ok()) return nf.status();
+  call.raw_bytes.reserve(size_t(*nv * 24 + *nf * 12));
+  if (absl::Status st = appendVertexBytes(vertices, *nv, call.raw_bytes); !st.ok()) return st;
+  if (absl::Status st = appendFaceBytes(faces, *nf, *nv, call.raw_bytes); !st.ok()) return st;
+  if (named->pose) {
+    absl::StatusOr<std::vector<float>> p = poseValues(*named->pose, *call.model);
     if (!p.ok()) return p.status();
     call.pose = *std::move(p);
   }

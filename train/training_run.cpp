@@ -106,6 +106,37 @@ TrainingRecord makeRecord(const TrainingConfig& config, const TrainingRunOptions
   return r;
 }
 
+// The card and the record of a finished run: the best weights `best` evaluated on the
+// validation and test splits, the config as written (`config_text`) with the model as parsed.
+TrainingRunResult evaluateRun(const TrainingConfig& config, const TrainingRunOptions& options, const TrainingSets& sets,
+                              Trainer& trainer, nn::MeshModel& best, int64_t parameters, int threads,
+                              double data_seconds, const std::string& config_text) {
+  TrainingRunResult result;
+  tasks::ModelCard& card = result.card;
+  card.name = config.name;
+  card.version = config.version;
+  card.task = config.task;
+  card.package = config.name + ".meshattn";
+  card.is_default = config.is_default;
+  card.description = config.description;
+  TrainingRecord& r = result.record;
+  r = makeRecord(config, options, sets, trainer, tasks::ServedModel{card, best, parameters}.architecture(), parameters,
+                 threads, data_seconds);
+  r.validation_metrics = meanMetrics(evaluateModel(best, config.task, sets.validation), true);
+  const std::vector<ExampleEvaluation> test_examples = evaluateModel(best, config.task, sets.test);
+  r.test_metrics = meanMetrics(test_examples, true);
+  for (const auto& [k, v] : r.test_metrics) {
+    if (std::isfinite(v) && k.find('/') == std::string::npos) card.metrics["test_" + k] = v;
+  }
+  for (size_t i = 0; i < std::min<size_t>(3, test_examples.size()); ++i) {
+    r.test_examples.push_back({test_examples[i].label, test_examples[i].metrics});
+  }
+  r.config = json::parse(config_text);
+  r.config["model"] = json::parse(nn::modelConfigToJson(config.model));
+  card.training_json = trainingRecordToJson(r);
+  return result;
+}
+
 }  // namespace
 
 absl::StatusOr<TrainingConfig> loadTrainingRunConfig(const TrainingRunOptions& options) {
@@ -189,29 +220,10 @@ absl::StatusOr<TrainingRunResult> runTraining(TrainingConfig config, const Train
 
   // The best validation weights, evaluated on validation and test, become the model.
   nn::MeshModel best = trainer.bestModel();
-  TrainingRunResult result;
-  tasks::ModelCard& card = result.card;
-  card.name = config.name;
-  card.version = config.version;
-  card.task = config.task;
-  card.package = config.name + ".meshattn";
-  card.is_default = config.is_default;
-  card.description = config.description;
-  TrainingRecord& r = result.record;
-  r = makeRecord(config, options, *sets, trainer, tasks::ServedModel{card, best, parameters}.architecture(), parameters,
-                 threads, data_seconds);
-  r.validation_metrics = meanMetrics(evaluateModel(best, config.task, sets->validation), true);
-  const std::vector<ExampleEvaluation> test_examples = evaluateModel(best, config.task, sets->test);
-  r.test_metrics = meanMetrics(test_examples, true);
-  for (const auto& [k, v] : r.test_metrics) {
-    if (std::isfinite(v) && k.find('/') == std::string::npos) card.metrics["test_" + k] = v;
-  }
-  for (size_t i = 0; i < std::min<size_t>(3, test_examples.size()); ++i) {
-    r.test_examples.push_back({test_examples[i].label, test_examples[i].metrics});
-  }
-  r.config = json::parse(*config_text);
-  r.config["model"] = json::parse(nn::modelConfigToJson(config.model));
-  card.training_json = trainingRecordToJson(r);
+  TrainingRunResult result =
+      evaluateRun(config, options, *sets, trainer, best, parameters, threads, data_seconds, *config_text);
+  const tasks::ModelCard& card = result.card;
+  const TrainingRecord& r = result.record;
   if (absl::Status s = tasks::saveModelWithCard(options.out, card, best); !s.ok()) return s;
   std::ofstream(fs::path(options.out) / (config.name + ".md")) << markdownCard(card, r);
   log << json{{"event", "done"},

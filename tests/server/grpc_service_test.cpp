@@ -118,6 +118,22 @@ TEST_F(GrpcService, UploadsMapTheirVerticesToTheStoredRows) {
     for (int k = 0; k < 3; ++k) EXPECT_EQ(stored->positions(int(3 * smap[v] + k)), file[v][k]) << v;
   EXPECT_EQ(c().getMesh(s->mesh().mesh_id())->positions_size(), 0);  // only when asked
 
+  // A polygon: one quad, split into two triangles over the same four vertices.
+  absl::StatusOr<v1::UploadMeshResponse> q =
+      c().uploadBytes("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n", v1::MESH_FORMAT_OBJ, "quad");
+  ASSERT_TRUE(q.ok()) << q.status();
+  EXPECT_EQ(q->mesh().num_faces(), 2);
+  EXPECT_EQ(q->mesh().polygons_triangulated(), 1);
+  EXPECT_EQ(std::vector<int64_t>(q->vertex_map().begin(), q->vertex_map().end()), (std::vector<int64_t>{0, 1, 2, 3}));
+  EXPECT_EQ(std::vector<int64_t>(q->face_map().begin(), q->face_map().end()), (std::vector<int64_t>{0}));
+  EXPECT_EQ(std::vector<int64_t>(q->triangle_faces().begin(), q->triangle_faces().end()), (std::vector<int64_t>{0, 0}));
+  // The welded STL: both facets kept, each its own face.
+  EXPECT_EQ(std::vector<int64_t>(s->face_map().begin(), s->face_map().end()), (std::vector<int64_t>{0, 1}));
+}
+
+// A welded OBJ's vertex map puts a task's rows back in the upload's order, on the client or (when
+// the request names the upload) on the server.
+TEST_F(GrpcService, ResultsComeBackInTheUploadsVertexOrder) {
   // The torus, plus a copy of its vertex 1 (welded) and an unreferenced vertex, in one face that
   // welding collapses: the stored mesh is the torus itself.
   std::string obj = testing::readFile(torusPath());
@@ -169,17 +185,6 @@ TEST_F(GrpcService, UploadsMapTheirVerticesToTheStoredRows) {
   d.set_upload_id("not-an-id");
   EXPECT_EQ(c().describe(d).status().code(), absl::StatusCode::kInvalidArgument);
 
-  // A polygon: one quad, split into two triangles over the same four vertices.
-  absl::StatusOr<v1::UploadMeshResponse> q =
-      c().uploadBytes("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n", v1::MESH_FORMAT_OBJ, "quad");
-  ASSERT_TRUE(q.ok()) << q.status();
-  EXPECT_EQ(q->mesh().num_faces(), 2);
-  EXPECT_EQ(q->mesh().polygons_triangulated(), 1);
-  EXPECT_EQ(std::vector<int64_t>(q->vertex_map().begin(), q->vertex_map().end()), (std::vector<int64_t>{0, 1, 2, 3}));
-  EXPECT_EQ(std::vector<int64_t>(q->face_map().begin(), q->face_map().end()), (std::vector<int64_t>{0}));
-  EXPECT_EQ(std::vector<int64_t>(q->triangle_faces().begin(), q->triangle_faces().end()), (std::vector<int64_t>{0, 0}));
-  // The welded STL: both facets kept, each its own face.
-  EXPECT_EQ(std::vector<int64_t>(s->face_map().begin(), s->face_map().end()), (std::vector<int64_t>{0, 1}));
   // The torus with the collapsed face: the file's face 576 (the last) was dropped.
   ASSERT_EQ(t->face_map_size(), 577);
   EXPECT_EQ(t->face_map(576), -1);

@@ -89,6 +89,63 @@ void log(const std::string& event, const std::string& detail) {
   std::cerr << nlohmann::json{{"component", "meshattn-worker"}, {"event", event}, {"detail", detail}}.dump() << "\n";
 }
 
+// The operator cache on the shared volume: computed once across processes (an advisory lock per
+// key), its disk budget the deployment's (the shared index).
+cache::OperatorCacheOptions sharedCacheOptions(const WorkerProcessConfig& c, PostgresPool& database,
+                                               SharedOperatorIndex& index) {
+  cache::OperatorCacheOptions co;
+  co.directory = (std::filesystem::path(c.blob_directory) / "operators").string();
+  co.memory_budget_bytes = c.cache_memory_bytes;
+  co.disk_budget_bytes = c.cache_disk_bytes;
+  co.cross_process_lock = [&database](const std::string& key, const std::function<bool()>& cancelled) {
+    return acquireAdvisoryLock(database, "operators/" + key, cancelled);
+  };
+  co.shared_index = &index;  // --cache_disk_bytes is the deployment's budget
+  return co;
+}
+
+tasks::TaskRunnerOptions runnerOptions(const WorkerProcessConfig& c) {
+  tasks::TaskRunnerOptions to;
+  to.memory_budget_bytes = c.memory_budget_bytes;
+  to.max_eigenpairs = c.max_eigenpairs;
+  return to;
+}
+
+SharedJobQueueOptions queueOptions(const WorkerProcessConfig& c) {
+  SharedJobQueueOptions qo;
+  qo.capacity = c.queue_capacity;
+  qo.max_attempts = c.max_attempts;
+  qo.lease_seconds = c.lease_seconds;
+  return qo;
+}
+
+// Stops claiming, lets the running jobs finish for `grace_seconds`, then hands back what still
+// runs and waits up to 10 s for it to stop at a check point.
+void drainWorkers(ClusterRunner& source, pool::WorkerPool& workers, double grace_seconds) {
+  source.close();
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(grace_seconds);
+  while (std::chrono::steady_clock::now() < until && workers.running() > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  source.handBack();
+  const auto stop_by = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (std::chrono::steady_clock::now() < stop_by && workers.running() > 0) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+// /metrics (the process's registry and its operator cache), /healthz, and /readyz until it drains.
+absl::StatusOr<std::unique_ptr<server::MetricsEndpoint>> startEndpoint(
+    const std::string& listen, std::shared_ptr<prometheus::Registry> registry,
+    std::shared_ptr<server::OperatorCacheCollector> cache, const std::atomic<bool>& draining) {
+  absl::StatusOr<std::unique_ptr<server::MetricsEndpoint>> e = server::MetricsEndpoint::start(listen);
+  if (!e.ok()) return e.status();
+  (*e)->add(std::move(registry));
+  (*e)->add(std::move(cache));
+  (*e)->setReadiness([&draining] { return !draining.load(); });
+  return e;
+}
+
 int run(WorkerProcessConfig c, sigset_t& signals) {
   runtime::ProcessOptions process;
   process.threads = c.threads;
@@ -105,25 +162,10 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
     log("start_failed", std::string((!blobs.ok() ? blobs.status() : models.status()).message()));
     return 1;
   }
-  cache::OperatorCacheOptions co;
-  co.directory = (std::filesystem::path(c.blob_directory) / "operators").string();
-  co.memory_budget_bytes = c.cache_memory_bytes;
-  co.disk_budget_bytes = c.cache_disk_bytes;
-  co.cross_process_lock = [&database](const std::string& key, const std::function<bool()>& cancelled) {
-    return acquireAdvisoryLock(database, "operators/" + key, cancelled);
-  };
   SharedOperatorIndex operator_index(database);
-  co.shared_index = &operator_index;  // --cache_disk_bytes is the deployment's budget
-  cache::OperatorCache operators(co);
-  tasks::TaskRunnerOptions to;
-  to.memory_budget_bytes = c.memory_budget_bytes;
-  to.max_eigenpairs = c.max_eigenpairs;
-  tasks::TaskRunner runner(operators, **models, to);
-  SharedJobQueueOptions qo;
-  qo.capacity = c.queue_capacity;
-  qo.max_attempts = c.max_attempts;
-  qo.lease_seconds = c.lease_seconds;
-  SharedJobQueue queue(database, qo);
+  cache::OperatorCache operators(sharedCacheOptions(c, database, operator_index));
+  tasks::TaskRunner runner(operators, **models, runnerOptions(c));
+  SharedJobQueue queue(database, queueOptions(c));
   SharedMeshIndex meshes(database);
   ClusterRunnerOptions ro;
   ro.runner_id = c.runner_id;
@@ -144,15 +186,13 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
   std::atomic<bool> draining{false};
   std::unique_ptr<server::MetricsEndpoint> endpoint;
   if (!c.metrics_listen.empty()) {
-    absl::StatusOr<std::unique_ptr<server::MetricsEndpoint>> e = server::MetricsEndpoint::start(c.metrics_listen);
+    absl::StatusOr<std::unique_ptr<server::MetricsEndpoint>> e =
+        startEndpoint(c.metrics_listen, registry, cache_collector, draining);
     if (!e.ok()) {
       log("start_failed", std::string(e.status().message()));
       return 1;
     }
     endpoint = *std::move(e);
-    endpoint->add(registry);
-    endpoint->add(cache_collector);
-    endpoint->setReadiness([&draining] { return !draining.load(); });
   }
   pool::WorkerPoolOptions po;
   po.workers = c.workers;
@@ -173,16 +213,7 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
   sigwait(&signals, &signal);
   draining = true;
   log("draining", signal == SIGTERM ? "SIGTERM" : "SIGINT");
-  source.close();
-  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(c.grace_seconds);
-  while (std::chrono::steady_clock::now() < until && workers.running() > 0) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  source.handBack();
-  const auto stop_by = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-  while (std::chrono::steady_clock::now() < stop_by && workers.running() > 0) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
+  drainWorkers(source, workers, c.grace_seconds);
   if (workers.running() > 0) {
     // Stuck past every check point: its lease expires and another process requeues the job.
     log("abandoned", std::to_string(workers.running()) + " jobs");

@@ -285,6 +285,19 @@ Eigen::MatrixXd startBlock(int64_t n, int b, std::mt19937_64& rng, const NullSpa
   return W;
 }
 
+// The eigenpairs from the converged Ritz pairs of the basis Q (in the mass-symmetrised space).
+void ritzPairs(const Eigen::Ref<const Eigen::MatrixXd>& Q, const DenseEigenpairs& ritz, const Eigen::VectorXd& sqrt_m,
+               double sigma, Eigenbasis& out) {
+  // Ritz vectors, largest theta first = smallest lambda first.
+  const Eigen::MatrixXd Y = ritz.vectors.rowwise().reverse();
+  out.vectors = Eigen::MatrixXd::Zero(Q.rows(), Y.cols());  // one #V x k allocation, scaled in place
+  addProduct(out.vectors, Q, Y, 1.0);
+  out.vectors.array().colwise() /= sqrt_m.array();
+  // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
+  // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
+  out.values = (sigma + ritz.values.reverse().array().inverse()).matrix();
+}
+
 // Block Lanczos for the k smallest pairs; with `deflate`, in the complement of L's null space.
 Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k, const EigenbasisOptions& options,
                              const Progress& progress, const NullSpace* deflate) {
@@ -357,14 +370,7 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
                             std::to_string(out.max_residual) + ")");
   }
   out.basis_size = blocks * b;
-  // Ritz vectors, largest theta first = smallest lambda first.
-  const Eigen::MatrixXd Y = ritz.vectors.rowwise().reverse();
-  out.vectors = Eigen::MatrixXd::Zero(n, k);  // one #V x k allocation, scaled in place
-  addProduct(out.vectors, basis.Q.leftCols(out.basis_size), Y, 1.0);
-  out.vectors.array().colwise() /= sqrt_m.array();
-  // lambda = sigma + 1/theta, ascending because theta was descending. With every residual below
-  // the tolerance this is as accurate as a Rayleigh quotient, without an #V x k sparse product.
-  out.values = (sigma + ritz.values.reverse().array().inverse()).matrix();
+  ritzPairs(basis.Q.leftCols(out.basis_size), ritz, sqrt_m, sigma, out);
   return out;
 }
 
