@@ -37,6 +37,7 @@ WorkerPool::WorkerPool(JobSource& source, JobExecutor& executor, WorkerPoolOptio
 }
 
 void WorkerPool::updateShare() {
+  std::lock_guard<std::mutex> lock(share_mutex_);
   const int64_t running = std::max<int64_t>(1, running_.load());
   share_ = share_threads_ ? int(std::max<int64_t>(1, thread_budget_ / running)) : threads_per_worker_;
 }

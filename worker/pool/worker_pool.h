@@ -82,7 +82,9 @@ class WorkerPool {
   bool share_threads_ = true;
   std::atomic<int64_t> running_{0};
   std::atomic<int> share_{1};
+  // Recomputes share_ from running_; under share_mutex_, so the last update reads the latest count.
   void updateShare();
+  std::mutex share_mutex_;
   std::function<int64_t()> held_bytes_;
   // Blocks until `bytes` fit the memory budget beside the running jobs' reservations.
   void reserve(int64_t bytes);
