@@ -15,6 +15,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/structured_log.h"
+#include "worker/geometry/kernel_path.h"
 #include "worker/runtime/process_setup.h"
 #include "worker/tasks/model_registry.h"
 
@@ -152,7 +153,8 @@ absl::Status MeshattnServer::serve(std::unique_ptr<tasks::ModelRegistry> models)
   if (config_.stall_seconds > 0) watchdog_ = std::thread([this] { watch(); });
   logEvent(LogLevel::kInfo, "serving",
            {{"workers", config_.service.workers},
-            {"threads_per_worker", service_->threadsPerWorker()},
+            {"threads_per_worker", service_->threadsPerWorker()},  // each job's share when all run
+            {"kernels", geometry::kernelPathName(geometry::kernelPath())},
             {"queue_capacity", config_.service.queue_capacity},
             {"meshes_stored", service_->meshStore().size()},
             {"models", service_->models().models().size()}});

@@ -310,6 +310,22 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::assemble(const geometry::SurfaceMe
   bool read_disk = false;
   try {
     const std::vector<geometry::OperatorTier> wanted = geometry::operatorTiers(options);
+    // Processes that want the same set wait for one another's whole assembly (then find every
+    // tier on disk), so one of them computes it; the tiers' own locks below keep sets that share
+    // a tier (another k, with or without the vertex tier) from computing it twice.
+    std::shared_ptr<void> set_lock;
+    if (compute && options_.cross_process_lock && !options_.directory.empty()) {
+      bool missing = false;
+      for (geometry::OperatorTier tier : wanted) {
+        const std::string hex = toHex(operatorTierKey(mesh, options, tier));
+        std::error_code ec;
+        if (!memoryTier(hex) && !fs::exists(entryPath(mesh_hex, hex), ec)) missing = true;
+      }
+      if (missing) {
+        set_lock = options_.cross_process_lock(toHex(operatorKey(mesh, options)), cancelled);
+        if (!set_lock && cancelled()) return absl::CancelledError("cancelled");
+      }
+    }
     for (geometry::OperatorTier tier : wanted) {
       const Digest key = operatorTierKey(mesh, options, tier);
       const std::string hex = toHex(key);

@@ -23,6 +23,7 @@
 #include "worker/cluster/shared_job_queue.h"
 #include "worker/cluster/shared_mesh_index.h"
 #include "worker/cluster/shared_operator_index.h"
+#include "worker/geometry/kernel_path.h"
 #include "worker/geometry/scratch_buffer.h"
 #include "worker/pool/worker_pool.h"
 #include "worker/runtime/process_setup.h"
@@ -208,7 +209,8 @@ int run(WorkerProcessConfig c, sigset_t& signals) {
     source.complete(job, result);
   };
   log("serving", source.runnerId() + ", " + std::to_string(ro.models.size()) + " models, " + std::to_string(c.workers) +
-                     " workers" + (endpoint ? ", metrics port " + std::to_string(endpoint->port()) : ""));
+                     " workers, " + geometry::kernelPathName(geometry::kernelPath()) + " kernels" +
+                     (endpoint ? ", metrics port " + std::to_string(endpoint->port()) : ""));
   int signal = 0;
   sigwait(&signals, &signal);
   draining = true;

@@ -534,6 +534,54 @@ TEST_F(OperatorCacheTest, ASharedIndexMakesTheBudgetAndTheOrderTheDeployments) {
   EXPECT_EQ(index.size(), 1u);
 }
 
+// Locks by key shared by several caches, standing for the deployment's advisory locks
+// (worker/cluster/advisory_lock.h): the guard holds the key's mutex until it is dropped.
+class MemoryLocks {
+ public:
+  std::shared_ptr<void> lock(const std::string& key) {
+    std::shared_ptr<std::mutex> m;
+    {
+      std::lock_guard<std::mutex> guard(mutex_);
+      std::shared_ptr<std::mutex>& slot = locks_[key];
+      if (!slot) slot = std::make_shared<std::mutex>();
+      m = slot;
+    }
+    m->lock();
+    return std::shared_ptr<void>(nullptr, [m](void*) { m->unlock(); });
+  }
+
+ private:
+  std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<std::mutex>> locks_;
+};
+
+// Three processes (caches on one folder, with shared locks) asking for the same set at once:
+// one of them computes every tier, the others read them; no tier is computed twice and no
+// request reports a computation it did not make.
+TEST_F(OperatorCacheTest, ProcessesAskingForTheSameSetComputeItOnce) {
+  MemoryLocks locks;
+  std::vector<std::unique_ptr<OperatorCache>> caches;
+  for (int i = 0; i < 3; ++i) {
+    OperatorCacheOptions o{dir_, int64_t{1} << 30};
+    o.cross_process_lock = [&locks](const std::string& key, const std::function<bool()>&) { return locks.lock(key); };
+    caches.push_back(std::make_unique<OperatorCache>(o));
+  }
+  std::vector<std::vector<OperatorTier>> computed(3);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 3; ++i) {
+    threads.emplace_back([&, i] { ASSERT_TRUE(caches[i]->get(mesh_, options_, {}, &computed[i]).ok()); });
+  }
+  for (std::thread& t : threads) t.join();
+  int computing = 0;
+  int64_t tiers = 0;
+  for (int i = 0; i < 3; ++i) {
+    computing += computed[i].empty() ? 0 : 1;
+    tiers += caches[i]->stats().tiers_computed.load();
+  }
+  EXPECT_EQ(computing, 1);
+  EXPECT_EQ(tiers, 3);
+}
+
 // A deleted mesh's operators are removed under every option set, by a process that never computed
 // them (another replica, or this one after a restart), and other meshes' entries stay.
 TEST_F(OperatorCacheTest, ForgetMeshRemovesEveryEntryOfTheMeshOnly) {
