@@ -66,16 +66,25 @@ Digest operatorKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOp
   return h.finish();
 }
 
-Digest operatorTierKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o,
-                       geometry::OperatorTier tier) {
+namespace {
+
+// A tier's key from the mesh's content digest (hex): the mesh is hashed once for all its tiers.
+Digest tierKeyOf(const std::string& mesh_hex, const geometry::OperatorOptions& o, geometry::OperatorTier tier) {
   Sha256 h;
   h.update("meshattn-operator-tier");
   h.updateValue(kOperatorFormatVersion);
   h.updateValue(static_cast<int32_t>(tier));
-  hashMesh(h, mesh);
+  h.update(mesh_hex);
   hashTierOptions(h, o, geometry::OperatorTier::kIntrinsic);
   if (tier != geometry::OperatorTier::kIntrinsic) hashTierOptions(h, o, tier);
   return h.finish();
+}
+
+}  // namespace
+
+Digest operatorTierKey(const geometry::SurfaceMesh& mesh, const geometry::OperatorOptions& o,
+                       geometry::OperatorTier tier) {
+  return tierKeyOf(toHex(meshDigest(mesh)), o, tier);
 }
 
 Digest meshDigest(const geometry::SurfaceMesh& mesh) {
@@ -309,29 +318,41 @@ absl::StatusOr<OperatorSetPtr> OperatorCache::assemble(const geometry::SurfaceMe
   std::vector<geometry::OperatorTier> made;
   bool read_disk = false;
   try {
-    const std::vector<geometry::OperatorTier> wanted = geometry::operatorTiers(options);
+    // Each tier's key, and the set in memory that holds it (if one does).
+    struct Wanted {
+      geometry::OperatorTier tier;
+      Digest key;
+      std::string hex;
+      OperatorSetPtr held;
+    };
+    std::vector<Wanted> wanted;
+    for (geometry::OperatorTier tier : geometry::operatorTiers(options)) {
+      Wanted& w = wanted.emplace_back(Wanted{tier, tierKeyOf(mesh_hex, options, tier), "", nullptr});
+      w.hex = toHex(w.key);
+      w.held = memoryTier(w.hex);
+    }
     // Processes that want the same set wait for one another's whole assembly (then find every
     // tier on disk), so one of them computes it; the tiers' own locks below keep sets that share
     // a tier (another k, with or without the vertex tier) from computing it twice.
     std::shared_ptr<void> set_lock;
     if (compute && options_.cross_process_lock && !options_.directory.empty()) {
       bool missing = false;
-      for (geometry::OperatorTier tier : wanted) {
-        const std::string hex = toHex(operatorTierKey(mesh, options, tier));
+      for (const Wanted& w : wanted) {
         std::error_code ec;
-        if (!memoryTier(hex) && !fs::exists(entryPath(mesh_hex, hex), ec)) missing = true;
+        if (!w.held && !fs::exists(entryPath(mesh_hex, w.hex), ec)) missing = true;
       }
       if (missing) {
         set_lock = options_.cross_process_lock(toHex(operatorKey(mesh, options)), cancelled);
         if (!set_lock && cancelled()) return absl::CancelledError("cancelled");
       }
     }
-    for (geometry::OperatorTier tier : wanted) {
-      const Digest key = operatorTierKey(mesh, options, tier);
-      const std::string hex = toHex(key);
+    for (const Wanted& w : wanted) {
+      const geometry::OperatorTier tier = w.tier;
+      const Digest& key = w.key;
+      const std::string& hex = w.hex;
       tiers->push_back(hex);
-      if (OperatorSetPtr held = memoryTier(hex)) {
-        geometry::moveOperatorTier(tier, geometry::operatorTierOf(tier, *held), set);
+      if (w.held) {
+        geometry::moveOperatorTier(tier, geometry::operatorTierOf(tier, *w.held), set);
         continue;
       }
       absl::StatusOr<geometry::OperatorSet> part = readDisk(key, mesh_hex);

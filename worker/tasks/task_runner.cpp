@@ -298,10 +298,7 @@ absl::StatusOr<TaskRunner::Prepared> TaskRunner::operators(const MeshRef& mesh,
   const auto start = std::chrono::steady_clock::now();
   Prepared p;
   p.key = cache::toHex(cache::operatorKey(*mesh.mesh, options));
-  absl::StatusOr<cache::OperatorSetPtr> hit = cache_.lookup(*mesh.mesh, options);
-  if (hit.ok()) {
-    p.ops = *hit;
-  } else {
+  {
     std::vector<geometry::OperatorTier> computed;
     absl::StatusOr<cache::OperatorSetPtr> got = cache_.get(*mesh.mesh, options, progress, &computed);
     if (!got.ok()) return got.status();
