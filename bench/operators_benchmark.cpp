@@ -46,11 +46,14 @@ struct OperatorsCase {
   double hit_seconds = 0, disk_hit_seconds = 0;
   double no_eigenpairs_seconds = 1e30;  // the set without eigenpairs
   double intrinsic_seconds = 1e30;      // the intrinsic tier alone (what a PoissonNet model on xyz computes)
-  // The eigensolve alone with the default semi-orthogonal basis and with full reorthogonalisation
-  // (EigenbasisOptions::semi_orthogonality = 0, the reference), best of three each, interleaved;
-  // the largest relative difference of their eigenvalues and each one's M-orthonormality error.
-  double eigen_seconds = 1e30, eigen_full_seconds = 1e30, eigen_difference = 0;
-  double eigen_orthonormality = 0, eigen_full_orthonormality = 0;
+  // The eigensolve alone with the default partial reorthogonalisation, with the semi-orthogonal
+  // basis (every block projected) and with full reorthogonalisation (the reference), best of three
+  // each, interleaved; the largest relative difference of the eigenvalues from the reference's and
+  // each one's M-orthonormality error.
+  double eigen_seconds = 1e30, eigen_semi_seconds = 1e30, eigen_full_seconds = 1e30;
+  double eigen_difference = 0, eigen_semi_difference = 0;
+  double eigen_orthonormality = 0, eigen_semi_orthonormality = 0, eigen_full_orthonormality = 0;
+  int eigen_partial_skips = 0, eigen_semi_skips = 0;
 };
 
 // A serving worker computes one mesh after another, with its heap and scratch buffers warm; the
@@ -93,24 +96,34 @@ double orthonormalityError(const geometry::Eigenbasis& e, const Eigen::VectorXd&
   return (gram - Eigen::MatrixXd::Identity(gram.rows(), gram.cols())).cwiseAbs().maxCoeff();
 }
 
+double largestRelativeDifference(const Eigen::VectorXd& a, const Eigen::VectorXd& reference) {
+  return ((a - reference).array().abs() / reference.array().abs().max(1e-12 * reference.maxCoeff())).maxCoeff();
+}
+
 void measureReorthogonalization(const geometry::OperatorOptions& options, OperatorsCase& c) {
   if (options.eigen.k <= 0) return;
-  geometry::EigenbasisOptions full = options.eigen;
-  full.semi_orthogonality = 0.0;
-  geometry::Eigenbasis semi, reference;
+  geometry::EigenbasisOptions partial = options.eigen, semi = options.eigen, full = options.eigen;
+  partial.reorthogonalization = geometry::Reorthogonalization::kPartial;
+  semi.reorthogonalization = geometry::Reorthogonalization::kSemi;
+  full.reorthogonalization = geometry::Reorthogonalization::kFull;
+  geometry::Eigenbasis a, b, reference;
+  auto time = [&](const geometry::EigenbasisOptions& o, geometry::Eigenbasis& e, double& best) {
+    const auto t = Clock::now();
+    e = geometry::computeEigenbasis(c.ops.L, c.ops.M, o);
+    best = std::min(best, since(t));
+  };
   for (int r = 0; r < 3; ++r) {
-    auto t = Clock::now();
-    semi = geometry::computeEigenbasis(c.ops.L, c.ops.M, options.eigen);
-    c.eigen_seconds = std::min(c.eigen_seconds, since(t));
-    t = Clock::now();
-    reference = geometry::computeEigenbasis(c.ops.L, c.ops.M, full);
-    c.eigen_full_seconds = std::min(c.eigen_full_seconds, since(t));
+    time(partial, a, c.eigen_seconds);
+    time(semi, b, c.eigen_semi_seconds);
+    time(full, reference, c.eigen_full_seconds);
   }
-  c.eigen_difference = ((semi.values - reference.values).array().abs() /
-                        reference.values.array().abs().max(1e-12 * reference.values.maxCoeff()))
-                           .maxCoeff();
-  c.eigen_orthonormality = orthonormalityError(semi, c.ops.M);
+  c.eigen_difference = largestRelativeDifference(a.values, reference.values);
+  c.eigen_semi_difference = largestRelativeDifference(b.values, reference.values);
+  c.eigen_orthonormality = orthonormalityError(a, c.ops.M);
+  c.eigen_semi_orthonormality = orthonormalityError(b, c.ops.M);
   c.eigen_full_orthonormality = orthonormalityError(reference, c.ops.M);
+  c.eigen_partial_skips = a.skipped_subtractions;
+  c.eigen_semi_skips = b.skipped_subtractions;
 }
 
 // HKS, the Poisson factorization and a 128-column solve beside a dense GEMM of the same output.
@@ -170,11 +183,15 @@ std::string caseJson(const std::string& spec, const geometry::SurfaceMesh& mesh,
       << ",\"gemm_gflops\":" << c.gemm_gflops << ",\"solve_vs_gemm\":" << c.solve_gflops / c.gemm_gflops
       << ",\"eigen_basis_size\":" << ops.eigenbasis.basis_size
       << ",\"eigen_skipped_subtractions\":" << ops.eigenbasis.skipped_subtractions
-      << ",\"eigenpairs_seconds\":" << c.eigen_seconds
+      << ",\"eigenpairs_seconds\":" << c.eigen_seconds << ",\"eigenpairs_semi_seconds\":" << c.eigen_semi_seconds
       << ",\"eigenpairs_full_reorthogonalization_seconds\":" << c.eigen_full_seconds
-      << ",\"full_over_semi\":" << c.eigen_full_seconds / c.eigen_seconds
+      << ",\"full_over_partial\":" << c.eigen_full_seconds / c.eigen_seconds
+      << ",\"semi_over_partial\":" << c.eigen_semi_seconds / c.eigen_seconds
+      << ",\"partial_skipped_blocks\":" << c.eigen_partial_skips << ",\"semi_skipped_blocks\":" << c.eigen_semi_skips
       << ",\"eigenvalues_max_relative_difference\":" << c.eigen_difference
+      << ",\"semi_eigenvalues_max_relative_difference\":" << c.eigen_semi_difference
       << ",\"orthonormality_error\":" << c.eigen_orthonormality
+      << ",\"semi_orthonormality_error\":" << c.eigen_semi_orthonormality
       << ",\"full_orthonormality_error\":" << c.eigen_full_orthonormality
       << ",\"eigen_max_residual\":" << ops.eigenbasis.max_residual << ",\"peak_allocated_mib\":" << c.peak_mib
       << ",\"estimated_peak_mib\":" << c.estimated_mib

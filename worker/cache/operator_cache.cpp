@@ -47,6 +47,7 @@ void hashTierOptions(Sha256& h, const geometry::OperatorOptions& o, geometry::Op
       h.updateValue(o.eigen.dense_below);
       h.updateValue(o.eigen.seed);
       h.updateValue(o.eigen.semi_orthogonality);
+      h.updateValue(static_cast<int32_t>(o.eigen.reorthogonalization));
       return;
   }
 }

@@ -172,6 +172,14 @@ struct NullSpace {
   }
 };
 
+// Whether the constants are in L's kernel (every row sums to zero, as for any Laplacian), to
+// rounding: then the null space is known and deflated.
+bool rowSumsVanish(const SparseMatrix& L) {
+  const Eigen::VectorXd sums = L * Eigen::VectorXd::Ones(L.cols());
+  const double scale = L.diagonal().cwiseAbs().maxCoeff();
+  return sums.cwiseAbs().maxCoeff() <= 1e-10 * std::max(scale, 1e-300);
+}
+
 Eigenbasis denseEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, int k) {
   const Eigen::VectorXd inv_sqrt = m.array().rsqrt();
   const Eigen::MatrixXd A = inv_sqrt.asDiagonal() * Eigen::MatrixXd(L) * inv_sqrt.asDiagonal();
@@ -218,24 +226,118 @@ class KrylovBasis {
   Eigen::MatrixXd T;
 };
 
+// Partial reorthogonalisation measures how much of a new block lies in the older blocks (all but
+// the two newest, which every step orthogonalises against) through a random sketch of them,
+//   Z = sum_i Q_i Xi_i   (#V x p, Xi_i b x p Gaussian with variance 1/p),
+// so that |Z^T v| estimates |Q_old^T v| for each new column v: p sketch columns cost two #V x b x p
+// products a step instead of a pass over the whole #V x m basis. The estimate is a measurement,
+// so it includes the solve's own rounding, which grows along the converged Ritz vectors (Simon's
+// omega recurrence, which carries the loss from the tridiagonal coefficients alone, models only
+// the products' rounding, and under shift-invert fell behind the measured loss once most of a
+// small mesh's wanted pairs had converged). With p = 16, |Z^T v| is below a third of |Q_old^T v|
+// with probability about 2e-6, so three times it is compared with the bound.
+class BasisSketch {
+ public:
+  static constexpr int kColumns = 16;
+  static constexpr double kSafety = 3.0;
+
+  BasisSketch(int64_t n, uint64_t seed) : Z_(Eigen::MatrixXd::Zero(n, kColumns)), rng_(seed) {}
+
+  // Adds a block of the basis (#V x b) to the sketch.
+  void add(const Eigen::Ref<const Eigen::MatrixXd>& block) {
+    std::normal_distribution<double> normal(0.0, 1.0 / std::sqrt(static_cast<double>(kColumns)));
+    Eigen::MatrixXd Xi(block.cols(), kColumns);
+    for (Eigen::Index c = 0; c < Xi.cols(); ++c)
+      for (Eigen::Index r = 0; r < Xi.rows(); ++r) Xi(r, c) = normal(rng_);
+    addProduct(Z_, block, Xi, 1.0);
+  }
+
+  // An upper estimate of the largest |Q_old^T v| over the columns v of V.
+  double largestShare(const Eigen::MatrixXd& V) const {
+    return kSafety * transposeTimes(Z_, V).colwise().norm().maxCoeff();
+  }
+
+ private:
+  Eigen::MatrixXd Z_;
+  std::mt19937_64 rng_;
+};
+
+// How the blocks are kept orthogonal: the options' mode and bound, for kPartial the sketch of the
+// blocks older than the two newest, and the count of blocks that did not pass over them.
+struct Orthogonality {
+  Reorthogonalization mode;
+  double bound;
+  BasisSketch sketch;
+  int sketched_blocks = 0;
+  int skipped = 0;
+};
+
+// W orthogonalised against the newest `local` columns of Q only, twice (classical Gram-Schmidt
+// with one re-pass: S Q_j is mostly along Q_j, and one pass would leave rounding of that size).
+// Returns the coefficients over all of Q (zero above the local ones).
+Eigen::MatrixXd orthogonalizeLocally(const Eigen::Ref<const Eigen::MatrixXd>& Q, Eigen::MatrixXd& W, int64_t local) {
+  Eigen::MatrixXd C = Eigen::MatrixXd::Zero(Q.cols(), W.cols());
+  local = std::min<int64_t>(local, Q.cols());
+  const auto recent = Q.rightCols(local);
+  for (int pass = 0; pass < 2; ++pass) {
+    const Eigen::MatrixXd H = transposeTimes(recent, W);
+    addProduct(W, recent, H, -1.0);
+    C.bottomRows(local) += H;
+  }
+  return C;
+}
+
+// On breakdown (an invariant subspace was found) the step continues from fresh directions; the
+// coupling to them is what is left of W, i.e. numerically zero.
+Eigen::MatrixXd freshBlock(const Eigen::Ref<const Eigen::MatrixXd>& done, const Eigen::MatrixXd& W,
+                           const NullSpace* deflate, std::mt19937_64& rng, Eigen::MatrixXd& R) {
+  Eigen::MatrixXd fresh = randomBlock(W.rows(), W.cols(), rng);
+  if (deflate) deflate->projectOut(fresh);
+  orthogonalize(done, fresh, 2 * W.cols());
+  if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
+  R = fresh.transpose() * W;
+  return fresh;
+}
+
+// The kPartial step after the local orthogonalisation and normalisation W = Q_{j+1} R: when the
+// sketch finds more than the bound of Q_{j+1} in the older blocks, Q_{j+1} is orthogonalised
+// against the whole basis too, which adds its coefficients over the basis to T's column j
+// (S Q_j = Q C + Q_{j+1} R and Q_{j+1} = Q H + V R' give S Q_j = Q (C + H R) + V (R' R)).
+void partialReorthogonalization(const Eigen::Ref<const Eigen::MatrixXd>& done, KrylovBasis& basis, int j, int b,
+                                Orthogonality& orth, Eigen::MatrixXd& W, Eigen::MatrixXd& R) {
+  for (; orth.sketched_blocks + 2 <= j; ++orth.sketched_blocks)
+    orth.sketch.add(done.middleCols(int64_t{orth.sketched_blocks} * b, b));
+  if (j < 2) return;  // the two newest blocks are the whole basis
+  if (orth.sketch.largestShare(W) <= orth.bound) {
+    ++orth.skipped;
+    return;
+  }
+  Eigen::MatrixXd V = W, R_again;
+  const Eigen::MatrixXd H = orthogonalize(done, V, 2 * b);
+  if (!cholQR(V, R_again)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
+  basis.T.block(0, int64_t{j} * b, done.cols(), b) += H * R;
+  R = R_again * R;
+  W = std::move(V);
+}
+
 // One block step: W = S Q_j orthogonalised against the basis, its QR factor R (W = Q_{j+1} R).
-// On breakdown (an invariant subspace was found) it continues from fresh directions; the coupling
-// to them is what is left of W, i.e. numerically zero.
 Eigen::MatrixXd lanczosBlock(const SparseCholesky& factor, const Eigen::VectorXd& sqrt_m, KrylovBasis& basis, int j,
-                             int b, const NullSpace* deflate, std::mt19937_64& rng, double semi_orthogonality,
-                             bool* skipped, Eigen::MatrixXd& R) {
+                             int b, const NullSpace* deflate, std::mt19937_64& rng, Orthogonality& orth,
+                             Eigen::MatrixXd& R) {
   Eigen::MatrixXd W = sqrt_m.asDiagonal() * factor.solve(sqrt_m.asDiagonal() * basis.Q.middleCols(j * b, b));
   if (deflate) deflate->projectOut(W);  // round-off would bring the null space back
   const auto done = basis.Q.leftCols((j + 1) * b);
-  basis.T.block(0, j * b, (j + 1) * b, b) = orthogonalize(done, W, 2 * b, semi_orthogonality, skipped);
-  if (!cholQR(W, R)) {
-    Eigen::MatrixXd fresh = randomBlock(W.rows(), b, rng);
-    if (deflate) deflate->projectOut(fresh);
-    orthogonalize(done, fresh, 2 * b);
-    if (!cholQR(fresh, R)) throw GeometryError(GeometryErrorKind::kNumerical, "eigenbasis: breakdown");
-    R = fresh.transpose() * W;
-    W = fresh;
+  auto column = basis.T.block(0, j * b, (j + 1) * b, b);
+  if (orth.mode == Reorthogonalization::kPartial) {
+    column = orthogonalizeLocally(done, W, 2 * b);
+    if (!cholQR(W, R)) return freshBlock(done, W, deflate, rng, R);  // orthogonal to the whole basis
+    partialReorthogonalization(done, basis, j, b, orth, W, R);
+    return W;
   }
+  bool skipped = false;
+  column = orthogonalize(done, W, 2 * b, orth.mode == Reorthogonalization::kSemi ? orth.bound : 0.0, &skipped);
+  orth.skipped += skipped ? 1 : 0;
+  if (!cholQR(W, R)) W = freshBlock(done, W, deflate, rng, R);
   return W;
 }
 
@@ -326,13 +428,14 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
   int blocks = 0;
   CheckSchedule schedule;
   DenseEigenpairs ritz;
+  Orthogonality orth{
+      options.reorthogonalization, options.semi_orthogonality,
+      BasisSketch(options.reorthogonalization == Reorthogonalization::kPartial ? n : 0, options.seed + 1)};
   for (int j = 0; j < max_blocks && !converged; ++j) {
     Eigen::MatrixXd R;
-    bool skipped = false;
-    const Eigen::MatrixXd W =
-        lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, options.semi_orthogonality, &skipped, R);
+    const Eigen::MatrixXd W = lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, orth, R);
     out.solves += b;
-    out.skipped_subtractions += skipped ? 1 : 0;
+    out.skipped_subtractions = orth.skipped;
     basis.reserve((j + 2) * b, (j + 1) * b);
     basis.Q.middleCols((j + 1) * b, b) = W;
     basis.T.block((j + 1) * b, j * b, b, b) = R;
@@ -410,11 +513,13 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
     out = denseEigenbasis(L, m, k);
   } else {
     NullSpace null_space(L, m);
-    if (null_space.count <= 1) {
+    if (null_space.count <= 1 && !rowSumsVanish(L)) {
       out = lanczosEigenbasis(L, m, k, options, progress, nullptr);
     } else {
-      // Several components: their zero modes exactly, the rest by Lanczos in their complement. A
-      // mesh with at least k components gets k zero modes, of its largest components.
+      // The zero modes exactly, one per component, the rest by Lanczos in their complement. A
+      // mesh with at least k components gets k zero modes, of its largest components. On one
+      // component this returns the constant exactly and leaves Lanczos a spectrum whose largest
+      // shifted eigenvalue is 1 / (lambda_2 - sigma) rather than 1 / |sigma|.
       const int zero = std::min<int>(k, null_space.count);
       Eigenbasis rest;
       if (k > zero) rest = lanczosEigenbasis(L, m, k - zero, options, progress, &null_space);
@@ -422,6 +527,7 @@ Eigenbasis computeEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& M, co
       out.solves = rest.solves;
       out.max_residual = rest.max_residual;
       out.factor_nonzeros = rest.factor_nonzeros;
+      out.skipped_subtractions = rest.skipped_subtractions;
       out.vectors.resize(n, k);
       null_space.writeZeroModes(out.vectors, zero, m.array().sqrt().matrix());
       out.values = Eigen::VectorXd::Zero(k);

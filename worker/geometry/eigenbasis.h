@@ -5,17 +5,18 @@
 // Solver: block Lanczos on the shift-inverted, mass-symmetrised operator
 //   S = M^1/2 (L - sigma M)^-1 M^1/2,  sigma < 0,
 // with a CHOLMOD supernodal factor of L - sigma M (blocks of 8 right-hand sides through
-// supernodal_solve.h), full block re-orthogonalisation (classical Gram-Schmidt, a second pass when
-// the DGKS test asks for it, through tall_skinny_products.h on both cores) and Rayleigh-Ritz on the
+// supernodal_solve.h), partial block re-orthogonalisation (Reorthogonalization below; classical
+// Gram-Schmidt through tall_skinny_products.h when a block is orthogonalised against the whole
+// basis, a second pass when the DGKS test asks for it) and Rayleigh-Ritz on the
 // block-banded projection through LAPACK. The basis grows until the k wanted Ritz pairs meet the
 // residual tolerance; no restarts are needed for k up to a few hundred. Small problems go straight
 // to a dense solver.
 //
-// A mesh of C > 1 connected components (an unwelded scan has hundreds) has a known null space, one
-// constant per component, which block Lanczos could not resolve past its block width: its zero
-// modes (constant on one component, M-normalised, largest components first) are returned exactly
-// and projected out of every Krylov block, and Lanczos finds the k - C others. A mesh with at
-// least k components gets k zero modes and no solve.
+// L's null space is known when its rows sum to zero (any Laplacian): one constant per connected
+// component. Block Lanczos could not resolve it past its block width (an unwelded scan has
+// hundreds of components): the C zero modes (constant on one component, M-normalised, largest components
+// first) are returned exactly and projected out of every Krylov block, and Lanczos finds the
+// k - C others. A mesh with at least k components gets k zero modes and no solve.
 #pragma once
 
 #include <Eigen/Core>
@@ -25,6 +26,18 @@
 #include "worker/geometry/sparse_matrix.h"
 
 namespace meshattn::geometry {
+
+enum class Reorthogonalization {
+  // Projected off the whole basis and subtracted (a second pass when the DGKS test asks for it):
+  // the reference.
+  kFull,
+  // Projected off the whole basis; the subtraction is skipped when the projection is below the
+  // bound times the block's smallest singular value.
+  kSemi,
+  // The older blocks' share is estimated through a random sketch of them (16 columns); the whole
+  // basis is read only for a block whose estimate passes the bound.
+  kPartial,
+};
 
 struct EigenbasisOptions {
   int k = 128;  // eigenpairs wanted (capped at #V)
@@ -36,11 +49,11 @@ struct EigenbasisOptions {
   int max_basis = 0;        // largest Krylov basis; 0: min(#V, max(8k, k + 32 * block width))
   int dense_below = 600;    // #V at or below which a dense solver is used
   uint64_t seed = 7;        // start block (deterministic)
-  // Each new block is projected off the whole basis and off its two newest blocks again. When
-  // what the older blocks hold of it is below this bound (relative to the block's smallest
-  // singular value) the subtraction over the older blocks is skipped: the basis stays
-  // semi-orthogonal, which keeps the projected problem's Ritz pairs at working accuracy while
-  // saving one of the two passes over the basis. 0: always subtract (full reorthogonalisation).
+  // How each new block is kept orthogonal to the older blocks (it is always orthogonalised
+  // against its two newest blocks). The older blocks' share of it grows from rounding as Ritz
+  // vectors converge; below `semi_orthogonality` (relative to the block, see the modes) the basis
+  // is semi-orthogonal, which keeps the projected problem's Ritz pairs at working accuracy.
+  Reorthogonalization reorthogonalization = Reorthogonalization::kPartial;
   double semi_orthogonality = 1e-9;
 };
 
@@ -52,7 +65,9 @@ struct Eigenbasis {
   int solves = 0;             // right-hand sides solved with the factor
   double max_residual = 0.0;  // largest relative residual of the returned pairs
   int64_t factor_nonzeros = 0;
-  int skipped_subtractions = 0;  // blocks whose subtraction over the older blocks was skipped
+  // Blocks that did not pass over the older blocks: for kSemi the subtraction skipped, for
+  // kPartial neither projection nor subtraction run.
+  int skipped_subtractions = 0;
 };
 
 // The solver's peak memory for #V = n, beyond L and M: the Krylov basis grown once by half, the

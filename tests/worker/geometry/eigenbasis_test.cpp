@@ -110,25 +110,46 @@ void expectEigenpairs(const OperatorSet& ops, int k) {
   for (int i = 1; i < k; ++i) EXPECT_LE(ops.eigenbasis.values[i - 1], ops.eigenbasis.values[i]);
 }
 
-// The semi-orthogonal basis (the default) skips the subtraction over the older blocks for some
-// blocks and finds the eigenpairs full reorthogonalisation finds, M-orthonormal to well below the
-// tests' 1e-8.
-TEST(Eigenbasis, SemiOrthogonalBasisMatchesFullReorthogonalization) {
-  const OperatorSet base = testing::basicOperators(icosphere(5));
-  EigenbasisOptions semi;
-  semi.k = 128;
-  EigenbasisOptions full = semi;
-  full.semi_orthogonality = 0.0;
-  const Eigenbasis a = computeEigenbasis(base.L, base.M, semi), b = computeEigenbasis(base.L, base.M, full);
-  EXPECT_GT(a.skipped_subtractions, 0);
-  EXPECT_EQ(b.skipped_subtractions, 0);
-  EXPECT_LE(a.max_residual, semi.tolerance);
-  ASSERT_EQ(a.values.size(), b.values.size());
-  for (int i = 1; i < a.values.size(); ++i) EXPECT_NEAR(a.values[i], b.values[i], 1e-9 * b.values[i]) << i;
-  for (const Eigenbasis* e : {&a, &b}) {
-    const Eigen::MatrixXd gram = e->vectors.transpose() * base.M.asDiagonal() * e->vectors;
+// Partial reorthogonalisation (the default) and the semi-orthogonal basis each leave out the pass
+// over the older blocks for some blocks and find the eigenpairs full reorthogonalisation finds,
+// M-orthonormal to well below the tests' 1e-8; on the sphere (clusters of equal eigenvalues) and
+// on a latitude-longitude sphere (slivers at the poles).
+TEST(Eigenbasis, PartialAndSemiOrthogonalBasesMatchFullReorthogonalization) {
+  for (const SurfaceMesh& mesh : {icosphere(5), testing::uvSphere(60, 120)}) {
+    const OperatorSet base = testing::basicOperators(mesh);
+    EigenbasisOptions full;
+    full.k = 128;
+    full.reorthogonalization = Reorthogonalization::kFull;
+    const Eigenbasis reference = computeEigenbasis(base.L, base.M, full);
+    EXPECT_EQ(reference.skipped_subtractions, 0);
+    for (const Reorthogonalization mode : {Reorthogonalization::kPartial, Reorthogonalization::kSemi}) {
+      EigenbasisOptions o = full;
+      o.reorthogonalization = mode;
+      const Eigenbasis e = computeEigenbasis(base.L, base.M, o);
+      SCOPED_TRACE(mode == Reorthogonalization::kPartial ? "partial" : "semi");
+      EXPECT_GT(e.skipped_subtractions, 0);
+      EXPECT_LE(e.max_residual, o.tolerance);
+      ASSERT_EQ(e.values.size(), reference.values.size());
+      for (int i = 1; i < e.values.size(); ++i)
+        EXPECT_NEAR(e.values[i], reference.values[i], 1e-9 * reference.values[i]) << i;
+      const Eigen::MatrixXd gram = e.vectors.transpose() * base.M.asDiagonal() * e.vectors;
+      EXPECT_LT((gram - Eigen::MatrixXd::Identity(128, 128)).cwiseAbs().maxCoeff(), 1e-8);
+    }
+    const Eigen::MatrixXd gram = reference.vectors.transpose() * base.M.asDiagonal() * reference.vectors;
     EXPECT_LT((gram - Eigen::MatrixXd::Identity(128, 128)).cwiseAbs().maxCoeff(), 1e-9);
   }
+}
+
+// A bound of 0 leaves the partial mode no block to skip: every block is orthogonalised against the
+// whole basis, as with kFull.
+TEST(Eigenbasis, PartialReorthogonalizationWithoutABoundSkipsNothing) {
+  const OperatorSet base = testing::basicOperators(icosphere(4));
+  EigenbasisOptions o;
+  o.k = 32;
+  o.semi_orthogonality = 0.0;
+  const Eigenbasis e = computeEigenbasis(base.L, base.M, o);
+  EXPECT_EQ(e.skipped_subtractions, 0);
+  EXPECT_LE(e.max_residual, o.tolerance);
 }
 
 TEST(Eigenbasis, ManyComponentsAreDeflatedNotSearchedFor) {
