@@ -10,9 +10,13 @@ Starts the processes itself (tests/cluster/local_cluster.py) and runs meshattn-l
              RESOURCE_EXHAUSTED with retry delays, the admitted p99, every process's peak RSS
   soak       open loop at half the capacity for --soak-seconds: every process's RSS sampled,
              the database's and the blob volume's sizes before and after
-Prints one JSON object.
+Prints one JSON object. --parts runs some of them (overload and soak need scaling's capacity);
+--scaling-mesh changes the mesh of the CPU-bound mix (the committed hand by default): on a larger
+mesh each request computes longer, so the share of the front end, the database and the load
+generator, which run on the same cores, shrinks.
 
     bench/cluster_load.py --bin build/bin [--models models] [--soak-seconds 600]
+                          [--parts overhead,scaling,overload,soak] [--scaling-mesh FILE]
 """
 import argparse
 import json
@@ -64,20 +68,31 @@ def main():
     ap.add_argument("--models", default=os.path.join(root, "models"))
     ap.add_argument("--soak-seconds", type=float, default=600)
     ap.add_argument("--work")
+    ap.add_argument("--parts", default="overhead,scaling,overload,soak")
+    ap.add_argument("--scaling-mesh", default=os.path.join(root, "tests", "data", "hand_posed.obj"))
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
+    unknown = parts - {"overhead", "scaling", "overload", "soak"}
+    if unknown:
+        sys.exit(f"cluster_load.py: unknown parts {sorted(unknown)} (overhead, scaling, overload, soak)")
+    if parts & {"overload", "soak"} and "scaling" not in parts:
+        sys.exit("cluster_load.py: overload and soak run at rates set by scaling's capacity: add scaling")
     work = args.work or tempfile.mkdtemp(prefix="meshattn-cluster-load-")
     os.makedirs(work, exist_ok=True)
     os.chmod(work, 0o755)
     torus = os.path.join(root, "tests", "data", "torus.obj")
-    hand = os.path.join(root, "tests", "data", "hand_posed.obj")
-    result = {"benchmark": "cluster_load"}
+    hand = args.scaling_mesh
+    result = {"benchmark": "cluster_load", "scaling_mesh": os.path.basename(hand)}
 
     emb = embedded(args.bin, args.models, work)
     try:
-        result["overhead"] = {"embedded": load(args.bin, emb.address, torus,
-                                               ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]}
-        result["scaling"] = {"embedded_1_thread": load(args.bin, emb.address, hand,
-                                                       ["--clients", "8", "--requests", "80", "--mix", "deform"])[0]}
+        if "overhead" in parts:
+            result["overhead"] = {"embedded": load(args.bin, emb.address, torus,
+                                                   ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]}
+        if "scaling" in parts:
+            result["scaling"] = {"embedded_1_thread": load(args.bin, emb.address, hand,
+                                                           ["--clients", "8", "--requests", "80", "--mix",
+                                                            "deform"])[0]}
     finally:
         emb.signal(15)
         emb.wait(30)
@@ -89,23 +104,27 @@ def main():
         c.start_worker("w1")
         proxy = c.start_haproxy()
         time.sleep(1.0)
-        o = result["overhead"]
-        o["distributed"] = load(args.bin, fe.address, torus, ["--clients", "1", "--requests", "400", "--mix",
-                                                              "describe"])[0]
-        o["distributed_through_haproxy"] = load(args.bin, proxy.address, torus,
-                                                ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]
-        # The database's timestamps of those requests: queued -> held by a worker -> finished.
-        rows = subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAF,", "-c",
-                               "SELECT extract(epoch from started_at - submitted_at), extract(epoch from "
-                               "finished_at - started_at) FROM meshattn_jobs WHERE kind = 'describe' AND "
-                               "state = 'succeeded'"], check=True, text=True, stdout=subprocess.PIPE).stdout
-        waits = sorted(float(r.split(",")[0]) for r in rows.split())
-        runs = sorted(float(r.split(",")[1]) for r in rows.split())
-        o["queued_to_claimed_p50_ms"] = 1e3 * waits[len(waits) // 2]
-        o["claimed_to_finished_p50_ms"] = 1e3 * runs[len(runs) // 2]
-        o["p50_added_ms"] = o["distributed"]["latency_p50_ms"] - o["embedded"]["latency_p50_ms"]
-        o["p50_added_through_haproxy_ms"] = (o["distributed_through_haproxy"]["latency_p50_ms"] -
-                                             o["embedded"]["latency_p50_ms"])
+        if "overhead" in parts:
+            o = result["overhead"]
+            o["distributed"] = load(args.bin, fe.address, torus, ["--clients", "1", "--requests", "400", "--mix",
+                                                                  "describe"])[0]
+            o["distributed_through_haproxy"] = load(args.bin, proxy.address, torus,
+                                                    ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]
+            # The database's timestamps of those requests: queued -> held by a worker -> finished.
+            rows = subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAF,", "-c",
+                                   "SELECT extract(epoch from started_at - submitted_at), extract(epoch from "
+                                   "finished_at - started_at) FROM meshattn_jobs WHERE kind = 'describe' AND "
+                                   "state = 'succeeded'"], check=True, text=True, stdout=subprocess.PIPE).stdout
+            waits = sorted(float(r.split(",")[0]) for r in rows.split())
+            runs = sorted(float(r.split(",")[1]) for r in rows.split())
+            o["queued_to_claimed_p50_ms"] = 1e3 * waits[len(waits) // 2]
+            o["claimed_to_finished_p50_ms"] = 1e3 * runs[len(runs) // 2]
+            o["p50_added_ms"] = o["distributed"]["latency_p50_ms"] - o["embedded"]["latency_p50_ms"]
+            o["p50_added_through_haproxy_ms"] = (o["distributed_through_haproxy"]["latency_p50_ms"] -
+                                                 o["embedded"]["latency_p50_ms"])
+        if "scaling" not in parts:
+            print(json.dumps(result, indent=1))
+            return 0
         s = result["scaling"]
         s["one_worker"] = load(args.bin, fe.address, hand, ["--clients", "8", "--requests", "80", "--mix", "deform"])[0]
         c.start_worker("w2")
@@ -116,11 +135,17 @@ def main():
         procs = {"fe1": fe, "w1": c.workers["w1"], "w2": c.workers["w2"], "haproxy": proxy}
 
         peaks = {n: 0 for n in procs}
+        if "overload" not in parts:
+            print(json.dumps(result, indent=1))
+            return 0
         overload = load(args.bin, fe.address, hand, ["--rate", f"{4 * capacity:.2f}", "--seconds", "20",
                                                      "--requests", "100000", "--mix", "deform"])[0]
         for n, p in procs.items():
             peaks[n] = max(peaks[n], rss_bytes(p.popen.pid))
         result["overload"] = {"rate_rps": 4 * capacity, "level": overload, "rss_bytes_after": peaks}
+        if "soak" not in parts:
+            print(json.dumps(result, indent=1))
+            return 0
 
         db = lambda: int(subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAc",
                                          "SELECT pg_database_size('postgres')"], text=True,
