@@ -117,7 +117,7 @@ def main():
 
     reference_id = upload(reference, "obj", name="reference").mesh.mesh_id
 
-    # --- the inputs named in the issue, and the classes around them --------------------------
+    # --- the inputs that crashed or wedged the first round, and the classes around them ---------
     off45 = b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4294967295 0 1 2\n"
     case("OFF face claiming 4294967295 corners (45 bytes)", lambda: expect_refused(off45, "off", words="4294967295"))
     case("headerless OFF with the same face", lambda: expect_refused(off45[4:], "off"))

@@ -1,4 +1,4 @@
-// The skinned characters of the data issue: the WebXR hand (GLB) and mrfixit (IQM) from
+// The skinned characters meshattn trains on: the WebXR hand (GLB) and mrfixit (IQM) from
 // scripts/fetch-data, against their known joint counts and bind poses, and LBS invariants.
 #include <gtest/gtest.h>
 

@@ -166,6 +166,21 @@ class SoupWriter {
         prim.mode != TINYGLTF_MODE_TRIANGLE_FAN && prim.mode != -1) {
       return absl::OkStatus();  // points and lines have no surface
     }
+    const int64_t first = static_cast<int64_t>(soup_.positions.size() / 3);
+    absl::StatusOr<int64_t> nv = addPositions(prim, world, what);
+    if (!nv.ok()) return nv.status();
+    if (keep_skin_) {
+      if (absl::Status s = addSkin(prim, skin, *nv, what); !s.ok()) return s;
+    }
+    absl::StatusOr<std::vector<int64_t>> corners = readCorners(prim, *nv, what);
+    if (!corners.ok()) return corners.status();
+    return addTriangles(prim.mode, *corners, first, world.topLeftCorner<3, 3>().determinant() < 0, what);
+  }
+
+  // The primitive's POSITION accessor, transformed by its node's world matrix, appended to the
+  // soup; returns the primitive's vertex count.
+  absl::StatusOr<int64_t> addPositions(const tinygltf::Primitive& prim, const Eigen::Matrix4d& world,
+                                       const std::string& what) {
     auto pos = prim.attributes.find("POSITION");
     if (pos == prim.attributes.end()) return invalid(absl::StrCat(what, " has no POSITION attribute"));
     AccessorReader positions(model_);
@@ -191,51 +206,57 @@ class SoupWriter {
         if (absl::Status s = check_(); !s.ok()) return s;
       }
     }
-    if (keep_skin_) {
-      if (absl::Status s = addSkin(prim, skin, nv, what); !s.ok()) return s;
-    }
+    return nv;
+  }
 
-    // Corner indices: the index accessor, or 0..nv-1.
+  // Corner indices: the index accessor (each below the primitive's `nv` vertices), or 0..nv-1.
+  absl::StatusOr<std::vector<int64_t>> readCorners(const tinygltf::Primitive& prim, int64_t nv,
+                                                   const std::string& what) {
     std::vector<int64_t> corners;
-    if (prim.indices >= 0) {
-      AccessorReader indices(model_);
-      if (absl::Status s = indices.check(prim.indices, 1, absl::StrCat(what, " indices")); !s.ok()) return s;
-      const tinygltf::Accessor& ia = model_.accessors[prim.indices];
-      if (int64_t(ia.count) > 3 * (limits_.max_faces + 2)) return exceeded();
-      corners.resize(ia.count);
-      for (size_t k = 0; k < ia.count; ++k) {
-        const unsigned char* e = indices.element(k);
-        switch (ia.componentType) {
-          case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE:
-            corners[k] = *e;
-            break;
-          case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
-            uint16_t v;
-            std::memcpy(&v, e, sizeof v);
-            corners[k] = v;
-            break;
-          }
-          case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
-            uint32_t v;
-            std::memcpy(&v, e, sizeof v);
-            corners[k] = v;
-            break;
-          }
-          default:
-            return invalid(absl::StrCat(what, " indices have component type ", ia.componentType,
-                                        " (unsigned byte, short or int expected)"));
-        }
-        if (corners[k] >= nv) {
-          return invalid(
-              absl::StrCat(what, " index ", k, " is ", corners[k], " but the primitive has ", nv, " vertices"));
-        }
-      }
-    } else {
+    if (prim.indices < 0) {
       corners.resize(static_cast<size_t>(nv));
       for (int64_t i = 0; i < nv; ++i) corners[i] = i;
+      return corners;
     }
+    AccessorReader indices(model_);
+    if (absl::Status s = indices.check(prim.indices, 1, absl::StrCat(what, " indices")); !s.ok()) return s;
+    const tinygltf::Accessor& ia = model_.accessors[prim.indices];
+    if (int64_t(ia.count) > 3 * (limits_.max_faces + 2)) return exceeded();
+    corners.resize(ia.count);
+    for (size_t k = 0; k < ia.count; ++k) {
+      const unsigned char* e = indices.element(k);
+      switch (ia.componentType) {
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE:
+          corners[k] = *e;
+          break;
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
+          uint16_t v;
+          std::memcpy(&v, e, sizeof v);
+          corners[k] = v;
+          break;
+        }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
+          uint32_t v;
+          std::memcpy(&v, e, sizeof v);
+          corners[k] = v;
+          break;
+        }
+        default:
+          return invalid(absl::StrCat(what, " indices have component type ", ia.componentType,
+                                      " (unsigned byte, short or int expected)"));
+      }
+      if (corners[k] >= nv) {
+        return invalid(
+            absl::StrCat(what, " index ", k, " is ", corners[k], " but the primitive has ", nv, " vertices"));
+      }
+    }
+    return corners;
+  }
 
-    const bool mirrored = linear.determinant() < 0;
+  // The triangles of a list, strip or fan of corners (vertex indices from `first`), reversed when
+  // the node's matrix mirrors.
+  absl::Status addTriangles(int mode, const std::vector<int64_t>& corners, int64_t first, bool mirrored,
+                            const std::string& what) {
     auto add = [&](int64_t a, int64_t b, int64_t c) -> absl::Status {
       if (static_cast<int64_t>(soup_.triangle_face.size()) >= limits_.max_faces) return exceeded();
       if (mirrored) std::swap(b, c);
@@ -245,12 +266,12 @@ class SoupWriter {
     };
     const size_t n = corners.size();
     absl::Status s;
-    if (prim.mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
+    if (mode == TINYGLTF_MODE_TRIANGLE_STRIP) {
       for (size_t k = 0; k + 2 < n && s.ok(); ++k) {
         s = k % 2 == 0 ? add(corners[k], corners[k + 1], corners[k + 2])
                        : add(corners[k + 1], corners[k], corners[k + 2]);
       }
-    } else if (prim.mode == TINYGLTF_MODE_TRIANGLE_FAN) {
+    } else if (mode == TINYGLTF_MODE_TRIANGLE_FAN) {
       for (size_t k = 1; k + 1 < n && s.ok(); ++k) s = add(corners[0], corners[k], corners[k + 1]);
     } else {
       if (n % 3 != 0) return invalid(absl::StrCat(what, " has ", n, " corner indices, not a multiple of 3"));
