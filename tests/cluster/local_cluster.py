@@ -4,7 +4,9 @@ LocalCluster starts real processes on loopback: a PostgreSQL server (initdb into
 run as the `postgres` user when this runs as root, listening on a Unix socket in that folder
 only), meshattn-server front ends, meshattn-worker processes and, optionally, HAProxy in front of
 the front ends. Every process is killed when the cluster stops (also on an exception). Nothing
-listens beyond 127.0.0.1.
+listens beyond 127.0.0.1. With a Container, the front ends and workers run from the container
+image instead of the host's build (podman, host network, the scratch folder mounted at its own
+path), as the distributed overlay deploys them.
 """
 import json
 import os
@@ -65,16 +67,46 @@ class Process:
             return f.read().decode(errors="replace")
 
 
+class Container:
+    """Runs a LocalCluster's meshattn processes from a container image: each one `podman run` in
+    the foreground (podman passes SIGTERM on to it), named meshattn-NAME, with the image's own
+    binaries and bundled models."""
+    bin = "/usr/local/bin"
+    models = "/opt/meshattn/models"
+
+    def __init__(self, image, podman=("podman", "--runtime", "/usr/sbin/runc")):
+        self.image, self.podman = image, list(podman)
+
+    def command(self, name, args, mounts):
+        # Explicit ulimits: podman's defaults may exceed what a sandboxed host grants.
+        return self.podman + ["run", "--rm", "--name", f"meshattn-{name}", "--network=host", "--ulimit",
+                              "nofile=20000:20000", "--ulimit", "nproc=4096:4096"] + \
+            [f"--volume={m}:{m}" for m in mounts] + ["--entrypoint", args[0], self.image] + args[1:]
+
+    def kill(self, name, sig):
+        """A signal to the container itself: a SIGKILL of the podman client would leave it running."""
+        subprocess.run(self.podman + ["kill", "--signal", str(int(sig)), f"meshattn-{name}"],
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def remove(self, name):
+        subprocess.run(self.podman + ["rm", "-f", f"meshattn-{name}"], stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+
+
 class LocalCluster:
     def __init__(self, bin_dir, models, work=None, lease_seconds=1.0, max_attempts=3, queue_capacity=64,
-                 repo=None):
-        self.bin = bin_dir
-        self.models = models
+                 repo=None, container=None):
+        self.container = container
+        self.bin = container.bin if container else bin_dir
+        self.models = container.models if container else models
         self.work = work or tempfile.mkdtemp(prefix="meshattn-cluster-")
         self.lease_seconds, self.max_attempts, self.queue_capacity = lease_seconds, max_attempts, queue_capacity
         self.repo = repo
         self.volume = os.path.join(self.work, "volume")
         os.makedirs(self.volume, exist_ok=True)
+        if container:  # the image's processes run as their own user
+            os.chmod(self.work, 0o777)
+            os.chmod(self.volume, 0o777)
         self.pg_dir = os.path.join(self.work, "pg")
         self.front_ends, self.workers = {}, {}
         self.haproxy = None
@@ -122,6 +154,12 @@ class LocalCluster:
         starts[name] = starts.get(name, -1) + 1
         return os.path.join(self.work, f"{name}.{starts[name]}.log")
 
+    def _process(self, name, args, log):
+        if self.container:
+            self.container.remove(name)  # a killed one's leftovers
+            args = self.container.command(name, args, [self.work])  # the volume and PostgreSQL's socket are in it
+        return Process(name, args, log)
+
     def start_front_end(self, name, front_end_only=True, extra=()):
         """Starts (or restarts, on the same ports) a front end; returns its Process."""
         ports = getattr(self, "_ports", {})
@@ -137,7 +175,7 @@ class LocalCluster:
                 "--queue_capacity", str(self.queue_capacity), "--grace_seconds", "5"]
         if front_end_only:
             args.append("--front_end_only")
-        p = Process(name, args + list(extra), log)
+        p = self._process(name, args + list(extra), log)
         p.address, p.metrics_port = f"127.0.0.1:{port}", metrics_port
         self.front_ends[name] = p.wait_serving(f"front end {name}")
         return p
@@ -150,7 +188,7 @@ class LocalCluster:
                 "--grace_seconds", "5", "--runner_id", name]
         metrics_port = free_port()
         args += ["--metrics_listen", f"127.0.0.1:{metrics_port}"]
-        self.workers[name] = Process(name, args + list(extra), log).wait_serving(f"worker {name}")
+        self.workers[name] = self._process(name, args + list(extra), log).wait_serving(f"worker {name}")
         self.workers[name].metrics_port = metrics_port
         return self.workers[name]
 
@@ -181,7 +219,10 @@ class LocalCluster:
 
     def kill(self, name, sig=signal.SIGKILL):
         p = self.front_ends.get(name) or self.workers.get(name)
-        p.signal(sig)
+        if self.container:
+            self.container.kill(name, sig)
+        else:
+            p.signal(sig)
         p.wait(30)
 
     def stop(self):
@@ -190,8 +231,13 @@ class LocalCluster:
             p.signal(signal.SIGTERM)
         for p in procs:
             if p.wait(15) is None:
+                if self.container and p is not self.haproxy:
+                    self.container.kill(p.name, signal.SIGKILL)
                 p.signal(signal.SIGKILL)
                 p.wait(5)
+        if self.container:
+            for name in list(self.front_ends) + list(self.workers):
+                self.container.remove(name)
         if self.dsn:
             try:
                 self._pg_ctl("stop", mode="immediate")
