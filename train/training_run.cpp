@@ -166,6 +166,9 @@ absl::StatusOr<TrainingConfig> loadTrainingRunConfig(const TrainingRunOptions& o
 std::string trainingRunCommand(const TrainingRunOptions& o) {
   std::string command = "build/bin/meshattn-train --task " + o.task + " --config " + o.config_path;
   if (o.steps) command += " --steps " + std::to_string(*o.steps);
+  if (o.threads) command += " --threads " + std::to_string(*o.threads);
+  // A resumed run continues exactly, so the command with --resume reproduces it from any start.
+  if (o.resume) command += " --work " + o.work + " --resume";
   return command;
 }
 

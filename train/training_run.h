@@ -40,7 +40,9 @@ using RunProgress = std::function<void(std::string_view stage, double fraction, 
 // file and the problem (unknown field, task mismatch, a bad override), NOT_FOUND a missing file.
 absl::StatusOr<TrainingConfig> loadTrainingRunConfig(const TrainingRunOptions& options);
 
-// The command that reproduces the run, from the repository root (recorded in the card).
+// The command that reproduces the run, from the repository root (recorded in the card): the
+// config, the overrides and, for a run that was continued from its checkpoint, the work folder
+// and --resume.
 std::string trainingRunCommand(const TrainingRunOptions& options);
 
 struct TrainingRunResult {

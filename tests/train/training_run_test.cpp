@@ -144,6 +144,11 @@ TEST_F(TrainingRun, ConfigProblemsAreNamed) {
   ASSERT_TRUE(c.ok());
   EXPECT_EQ(c->training.steps, 9);
   EXPECT_EQ(trainingRunCommand(o), "build/bin/meshattn-train --task signals --config " + o.config_path + " --steps 9");
+  o.threads = 2;
+  o.resume = true;
+  o.work = "runs";
+  EXPECT_EQ(trainingRunCommand(o), "build/bin/meshattn-train --task signals --config " + o.config_path +
+                                       " --steps 9 --threads 2 --work runs --resume");
 }
 
 TEST(TrainingRecord, RefusesNewerVersionsAndNamesMissingFields) {

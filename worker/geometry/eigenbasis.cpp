@@ -234,8 +234,9 @@ class KrylovBasis {
 // so it includes the solve's own rounding, which grows along the converged Ritz vectors (Simon's
 // omega recurrence, which carries the loss from the tridiagonal coefficients alone, models only
 // the products' rounding, and under shift-invert fell behind the measured loss once most of a
-// small mesh's wanted pairs had converged). With p = 16, |Z^T v| is below a third of |Q_old^T v|
-// with probability about 2e-6, so three times it is compared with the bound.
+// small mesh's wanted pairs had converged). With p = 16, |Z^T v|^2 / |Q_old^T v|^2 is chi^2_16 / 16,
+// below 1/9 with probability 4e-6, so three times |Z^T v| is compared with the bound (a miss
+// of that size leaves a share of a few times the bound, still far below where Ritz values suffer).
 class BasisSketch {
  public:
   static constexpr int kColumns = 16;
