@@ -99,77 +99,80 @@ def main():
 
     with LocalCluster(args.bin, args.models, work=os.path.join(work, "cluster"), queue_capacity=8,
                       repo=root) as c:
-        c.start_postgres()
-        fe = c.start_front_end("fe1")
-        c.start_worker("w1")
-        proxy = c.start_haproxy()
-        time.sleep(1.0)
-        if "overhead" in parts:
-            o = result["overhead"]
-            o["distributed"] = load(args.bin, fe.address, torus, ["--clients", "1", "--requests", "400", "--mix",
-                                                                  "describe"])[0]
-            o["distributed_through_haproxy"] = load(args.bin, proxy.address, torus,
-                                                    ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]
-            # The database's timestamps of those requests: queued -> held by a worker -> finished.
-            rows = subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAF,", "-c",
-                                   "SELECT extract(epoch from started_at - submitted_at), extract(epoch from "
-                                   "finished_at - started_at) FROM meshattn_jobs WHERE kind = 'describe' AND "
-                                   "state = 'succeeded'"], check=True, text=True, stdout=subprocess.PIPE).stdout
-            waits = sorted(float(r.split(",")[0]) for r in rows.split())
-            runs = sorted(float(r.split(",")[1]) for r in rows.split())
-            o["queued_to_claimed_p50_ms"] = 1e3 * waits[len(waits) // 2]
-            o["claimed_to_finished_p50_ms"] = 1e3 * runs[len(runs) // 2]
-            o["p50_added_ms"] = o["distributed"]["latency_p50_ms"] - o["embedded"]["latency_p50_ms"]
-            o["p50_added_through_haproxy_ms"] = (o["distributed_through_haproxy"]["latency_p50_ms"] -
-                                                 o["embedded"]["latency_p50_ms"])
-        if "scaling" not in parts:
-            print(json.dumps(result, indent=1))
-            return 0
-        s = result["scaling"]
-        s["one_worker"] = load(args.bin, fe.address, hand, ["--clients", "8", "--requests", "80", "--mix", "deform"])[0]
-        c.start_worker("w2")
-        s["two_workers"] = load(args.bin, fe.address, hand, ["--clients", "8", "--requests", "160", "--mix",
-                                                             "deform"])[0]
-        s["speedup"] = s["two_workers"]["throughput_rps"] / s["one_worker"]["throughput_rps"]
-        capacity = s["two_workers"]["throughput_rps"]
-        procs = {"fe1": fe, "w1": c.workers["w1"], "w2": c.workers["w2"], "haproxy": proxy}
-
-        peaks = {n: 0 for n in procs}
-        if "overload" not in parts:
-            print(json.dumps(result, indent=1))
-            return 0
-        overload = load(args.bin, fe.address, hand, ["--rate", f"{4 * capacity:.2f}", "--seconds", "20",
-                                                     "--requests", "100000", "--mix", "deform"])[0]
-        for n, p in procs.items():
-            peaks[n] = max(peaks[n], rss_bytes(p.popen.pid))
-        result["overload"] = {"rate_rps": 4 * capacity, "level": overload, "rss_bytes_after": peaks}
-        if "soak" not in parts:
-            print(json.dumps(result, indent=1))
-            return 0
-
-        db = lambda: int(subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAc",
-                                         "SELECT pg_database_size('postgres')"], text=True,
-                                        stdout=subprocess.PIPE).stdout.strip())
-        soak = {"rate_rps": 0.5 * capacity, "seconds": args.soak_seconds, "db_bytes_before": db(),
-                "volume_bytes_before": du(c.volume), "rss_samples": {n: [] for n in procs}}
-        runner = subprocess.Popen([f"{args.bin}/meshattn-load", "--server", fe.address, "--mesh", hand, "--rate",
-                                   f"{0.5 * capacity:.2f}", "--seconds", str(args.soak_seconds), "--requests",
-                                   "10000000", "--mix", "deform,describe"], text=True, stdout=subprocess.PIPE,
-                                  stderr=subprocess.DEVNULL)
-        t0 = time.monotonic()
-        while runner.poll() is None and time.monotonic() - t0 < args.soak_seconds + 120:
-            for n, p in procs.items():
-                soak["rss_samples"][n].append(rss_bytes(p.popen.pid))
-            time.sleep(10)
-        soak["level"] = json.loads(runner.communicate()[0])["levels"][0]
-        soak["db_bytes_after"], soak["volume_bytes_after"] = db(), du(c.volume)
-        growth = {}
-        for n, samples in soak["rss_samples"].items():
-            warm = samples[len(samples) // 5:] or samples  # the first fifth is warm-up
-            growth[n] = (max(warm) - warm[0]) / max(1, warm[0])
-        soak["rss_growth_after_warmup"] = growth
-        result["soak"] = soak
+        measure_cluster(c, args, parts, result, torus, hand)
     print(json.dumps(result, indent=1))
+
+
+def measure_cluster(c, args, parts, result, torus, hand):
+    """Starts PostgreSQL, a front end, workers and HAProxy in `c` and measures the distributed side
+    of `parts` into `result` (scaling's capacity sets overload's and soak's rates)."""
+    c.start_postgres()
+    fe = c.start_front_end("fe1")
+    c.start_worker("w1")
+    proxy = c.start_haproxy()
+    time.sleep(1.0)
+    if "overhead" in parts:
+        o = result["overhead"]
+        o["distributed"] = load(args.bin, fe.address, torus, ["--clients", "1", "--requests", "400", "--mix",
+                                                              "describe"])[0]
+        o["distributed_through_haproxy"] = load(args.bin, proxy.address, torus,
+                                                ["--clients", "1", "--requests", "400", "--mix", "describe"])[0]
+        # The database's timestamps of those requests: queued -> held by a worker -> finished.
+        rows = subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAF,", "-c",
+                               "SELECT extract(epoch from started_at - submitted_at), extract(epoch from "
+                               "finished_at - started_at) FROM meshattn_jobs WHERE kind = 'describe' AND "
+                               "state = 'succeeded'"], check=True, text=True, stdout=subprocess.PIPE).stdout
+        waits = sorted(float(r.split(",")[0]) for r in rows.split())
+        runs = sorted(float(r.split(",")[1]) for r in rows.split())
+        o["queued_to_claimed_p50_ms"] = 1e3 * waits[len(waits) // 2]
+        o["claimed_to_finished_p50_ms"] = 1e3 * runs[len(runs) // 2]
+        o["p50_added_ms"] = o["distributed"]["latency_p50_ms"] - o["embedded"]["latency_p50_ms"]
+        o["p50_added_through_haproxy_ms"] = (o["distributed_through_haproxy"]["latency_p50_ms"] -
+                                             o["embedded"]["latency_p50_ms"])
+    if "scaling" not in parts:
+        return
+    s = result["scaling"]
+    s["one_worker"] = load(args.bin, fe.address, hand, ["--clients", "8", "--requests", "80", "--mix", "deform"])[0]
+    c.start_worker("w2")
+    s["two_workers"] = load(args.bin, fe.address, hand, ["--clients", "8", "--requests", "160", "--mix",
+                                                         "deform"])[0]
+    s["speedup"] = s["two_workers"]["throughput_rps"] / s["one_worker"]["throughput_rps"]
+    capacity = s["two_workers"]["throughput_rps"]
+    procs = {"fe1": fe, "w1": c.workers["w1"], "w2": c.workers["w2"], "haproxy": proxy}
+
+    peaks = {n: 0 for n in procs}
+    if "overload" not in parts:
+        return
+    overload = load(args.bin, fe.address, hand, ["--rate", f"{4 * capacity:.2f}", "--seconds", "20",
+                                                 "--requests", "100000", "--mix", "deform"])[0]
+    for n, p in procs.items():
+        peaks[n] = max(peaks[n], rss_bytes(p.popen.pid))
+    result["overload"] = {"rate_rps": 4 * capacity, "level": overload, "rss_bytes_after": peaks}
+    if "soak" not in parts:
+        return
+
+    db = lambda: int(subprocess.run(["psql", "-h", c.pg_dir, "-U", "meshattn", "-d", "postgres", "-tAc",
+                                     "SELECT pg_database_size('postgres')"], text=True,
+                                    stdout=subprocess.PIPE).stdout.strip())
+    soak = {"rate_rps": 0.5 * capacity, "seconds": args.soak_seconds, "db_bytes_before": db(),
+            "volume_bytes_before": du(c.volume), "rss_samples": {n: [] for n in procs}}
+    runner = subprocess.Popen([f"{args.bin}/meshattn-load", "--server", fe.address, "--mesh", hand, "--rate",
+                               f"{0.5 * capacity:.2f}", "--seconds", str(args.soak_seconds), "--requests",
+                               "10000000", "--mix", "deform,describe"], text=True, stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while runner.poll() is None and time.monotonic() - t0 < args.soak_seconds + 120:
+        for n, p in procs.items():
+            soak["rss_samples"][n].append(rss_bytes(p.popen.pid))
+        time.sleep(10)
+    soak["level"] = json.loads(runner.communicate()[0])["levels"][0]
+    soak["db_bytes_after"], soak["volume_bytes_after"] = db(), du(c.volume)
+    growth = {}
+    for n, samples in soak["rss_samples"].items():
+        warm = samples[len(samples) // 5:] or samples  # the first fifth is warm-up
+        growth[n] = (max(warm) - warm[0]) / max(1, warm[0])
+    soak["rss_growth_after_warmup"] = growth
+    result["soak"] = soak
 
 
 if __name__ == "__main__":

@@ -189,14 +189,14 @@ def diffusionnet_operators(verts, faces, k):
     start = time.perf_counter()
     frames = tangent_frames(verts, faces)
     gradient = gradient_matrix(verts, frames, coo.row, coo.col)
-    np.real(gradient), np.imag(gradient)
+    _ = (np.real(gradient), np.imag(gradient))  # DiffusionNet's two real matrices: part of its cost
     seconds["frames_gradients"] = time.perf_counter() - start
     seconds["total"] = sum(seconds.values())
     return seconds, np.sort(values)
 
 
 def meshattn_operators(bench, path, k):
-    """`meshattn-bench operators PATH --k K --json`: its parsed first object."""
+    """`meshattn-bench operators PATH --k K --json`: its JSON line, parsed."""
     run = subprocess.run([bench, "operators", path, "--k", str(k), "--json"], check=True, capture_output=True,
                          text=True)
     return json.loads(run.stdout.strip().splitlines()[-1])
@@ -226,7 +226,7 @@ def main():
             print("%s: meshattn's operator set..." % spec, file=sys.stderr)
             ours = meshattn_operators(args.bench, path, args.k)
             theirs = np.array(ours["eigenvalues"][:args.k])
-            # Both skip nothing: relative to the largest eigenvalue, the near-zero first one has no scale.
+            # Relative to the largest eigenvalue: the first is zero on both sides (up to DiffusionNet's shift).
             difference = float(np.max(np.abs(theirs - values[:len(theirs)])) / np.max(np.abs(values)))
             results.append({
                 "mesh": spec, "vertices": len(verts), "faces": len(faces), "k": args.k,

@@ -436,7 +436,6 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
     Eigen::MatrixXd R;
     const Eigen::MatrixXd W = lanczosBlock(factor, sqrt_m, basis, j, b, deflate, rng, orth, R);
     out.solves += b;
-    out.skipped_subtractions = orth.skipped;
     basis.reserve((j + 2) * b, (j + 1) * b);
     basis.Q.middleCols((j + 1) * b, b) = W;
     basis.T.block((j + 1) * b, j * b, b, b) = R;
@@ -474,6 +473,7 @@ Eigenbasis lanczosEigenbasis(const SparseMatrix& L, const Eigen::VectorXd& m, in
                             std::to_string(out.max_residual) + ")");
   }
   out.basis_size = blocks * b;
+  out.skipped_subtractions = orth.skipped;
   ritzPairs(basis.Q.leftCols(out.basis_size), ritz, sqrt_m, sigma, out);
   return out;
 }

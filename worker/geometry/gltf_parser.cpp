@@ -167,7 +167,7 @@ class SoupWriter {
       return absl::OkStatus();  // points and lines have no surface
     }
     const int64_t first = static_cast<int64_t>(soup_.positions.size() / 3);
-    absl::StatusOr<int64_t> nv = addPositions(prim, world, what);
+    absl::StatusOr<int64_t> nv = addPositions(prim, world, first, what);
     if (!nv.ok()) return nv.status();
     if (keep_skin_) {
       if (absl::Status s = addSkin(prim, skin, *nv, what); !s.ok()) return s;
@@ -178,8 +178,8 @@ class SoupWriter {
   }
 
   // The primitive's POSITION accessor, transformed by its node's world matrix, appended to the
-  // soup; returns the primitive's vertex count.
-  absl::StatusOr<int64_t> addPositions(const tinygltf::Primitive& prim, const Eigen::Matrix4d& world,
+  // soup's `first` vertices; returns the primitive's vertex count.
+  absl::StatusOr<int64_t> addPositions(const tinygltf::Primitive& prim, const Eigen::Matrix4d& world, int64_t first,
                                        const std::string& what) {
     auto pos = prim.attributes.find("POSITION");
     if (pos == prim.attributes.end()) return invalid(absl::StrCat(what, " has no POSITION attribute"));
@@ -189,7 +189,6 @@ class SoupWriter {
     if (pa.componentType != TINYGLTF_COMPONENT_TYPE_FLOAT) {
       return invalid(absl::StrCat(what, " POSITION is not float (component type ", pa.componentType, ")"));
     }
-    const int64_t first = static_cast<int64_t>(soup_.positions.size() / 3);
     const int64_t nv = static_cast<int64_t>(pa.count);
     if (first + nv > limits_.max_vertices) return exceeded();
     const Eigen::Matrix3d linear = world.topLeftCorner<3, 3>();
