@@ -173,6 +173,8 @@ add_library(meshattn_data
   train/gltf_loader.cpp
   train/iqm_loader.cpp
   train/retriangulation.cpp
+  train/isotropic_remesh.cpp
+  train/surface_projection.cpp
   train/shape_variation.cpp
   train/instance_sampling.cpp
   train/signal_targets.cpp
@@ -185,8 +187,9 @@ add_library(meshattn_data
 target_link_libraries(meshattn_data PUBLIC meshattn_geometry meshattn_cache nlohmann_json::nlohmann_json absl::strings
   PRIVATE OpenMeshCore OpenMeshTools)
 # GCC 12 reports a false maybe-uninitialized inside libstdc++ for OpenMesh's property vectors
-# (OpenMesh::VectorT in the decimater); the warning stays on everywhere else.
-set_source_files_properties(train/retriangulation.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+# (OpenMesh::VectorT in the decimater and the re-mesher); the warning stays on everywhere else.
+set_source_files_properties(train/retriangulation.cpp train/isotropic_remesh.cpp
+  PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 meshattn_target_warnings(meshattn_data)
 
 # --- server: the service without gRPC (store, uploads, admission, metrics) and its gRPC layer --

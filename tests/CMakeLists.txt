@@ -156,6 +156,7 @@ meshattn_target_warnings(meshattn_test_characters)
 meshattn_add_test(skinned_character_test train/skinned_character_test.cpp data meshattn_data)
 target_compile_definitions(skinned_character_test PRIVATE MESHATTN_CHARACTERS_DIR="${CMAKE_SOURCE_DIR}/data/characters")
 meshattn_add_test(retriangulation_test train/retriangulation_test.cpp data meshattn_data)
+meshattn_add_test(surface_projection_test train/surface_projection_test.cpp data meshattn_data)
 meshattn_add_test(shape_variation_test train/shape_variation_test.cpp data meshattn_test_characters)
 meshattn_add_test(signals_dataset_test train/signals_dataset_test.cpp data meshattn_test_characters)
 meshattn_add_test(signal_targets_test train/signal_targets_test.cpp data meshattn_test_characters)
@@ -184,6 +185,9 @@ set_tests_properties(train_cli_config_error_test PROPERTIES LABELS data PASS_REG
 add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model no-such-model --models
   ${CMAKE_SOURCE_DIR}/models)
 set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "no-such-model")
+# The results' table scripts (docs/), on synthetic records with known values.
+add_test(NAME robustness_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/robustness_table_test.py)
+set_tests_properties(robustness_table_test PROPERTIES LABELS data)
 
 # The tree's formatting rules (scripts/check-format: clang-format for C++ and protobuf, the CMake
 # style).

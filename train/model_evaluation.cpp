@@ -46,6 +46,7 @@ std::vector<ExampleEvaluation> evaluateModel(nn::MeshModel& model, tasks::ModelT
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     r.label = e.label;
     r.variant = e.variant;
+    r.instance = e.instance;
     r.prediction = y[0].values;
     r.metrics = exampleMetrics(task, e, r.prediction);
     out.push_back(std::move(r));

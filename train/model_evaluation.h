@@ -19,6 +19,7 @@ namespace meshattn::train {
 
 struct ExampleEvaluation {
   std::string label, variant;
+  int instance = -1;  // TrainingExample::instance
   // "mse", "psnr_db", "area_mse", "area_psnr_db" | "vertex_mse", "finger_mse", "chamfer", "hausdorff"
   std::map<std::string, double> metrics;
   double seconds = 0;        // the forward pass

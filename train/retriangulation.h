@@ -8,6 +8,10 @@
 //   vertex is a source vertex;
 // - variableDensity: one half (by the first principal axis) coarsened, the other split;
 // - randomRemesh: random interior edge flips (vertices stay source vertices) plus random splits;
+// - isotropicRemesh: an independent re-meshing (Botsch and Kobbelt's incremental isotropic
+//   remeshing: split, collapse, flip to even valences, tangential smoothing, projection onto the
+//   source), so that interior vertices are not source vertices and no face is a source face;
+//   ground truth by the closest point of the source surface;
 // - removePatches: random geodesic-ball patches removed up to a fraction of the faces, the
 //   largest remaining component kept (partial shapes with whole regions missing);
 // - removeRandomFaces: a uniform random sample of the faces removed, the largest remaining
@@ -58,6 +62,15 @@ Retriangulation subdivided(const geometry::SurfaceMesh& source);
 absl::StatusOr<Retriangulation> variableDensity(const geometry::SurfaceMesh& source);
 Retriangulation randomRemesh(const geometry::SurfaceMesh& source, uint64_t seed, double flip_fraction = 0.3,
                              double split_fraction = 0.2);
+struct IsotropicRemeshOptions {
+  double edge_length_factor = 1.0;  // target edge length over the source's mean edge length
+  int iterations = 5;               // rounds of split, collapse, flip, smooth and project
+};
+// Boundary vertices do not move and are never collapsed (the source's stay source vertices);
+// long boundary edges are split at their midpoints. INVALID_ARGUMENT on a mesh that is not
+// edge-manifold or an options value out of range.
+absl::StatusOr<Retriangulation> isotropicRemesh(const geometry::SurfaceMesh& source,
+                                                const IsotropicRemeshOptions& options = {});
 Retriangulation removePatches(const geometry::SurfaceMesh& source, double remove_fraction, uint64_t seed);
 // Removes round(remove_fraction * #F) faces drawn uniformly without replacement, then keeps the
 // largest component of the rest. Faces that only share a vertex stay connected, so the result

@@ -27,6 +27,11 @@ std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o, 
   for (Remeshing r : o.train_remeshing) h.updateValue(int(r));
   h.updateValue(-1);
   for (Remeshing r : o.test_remeshing) h.updateValue(int(r));
+  if (!o.validation_remeshing.empty() || o.test_every_remeshing) {  // keys of older caches unchanged
+    h.updateValue(-2);
+    for (Remeshing r : o.validation_remeshing) h.updateValue(int(r));
+    h.updateValue(o.test_every_remeshing);
+  }
   return cache::toHex(h.finish());
 }
 
@@ -78,8 +83,16 @@ absl::StatusOr<Retriangulation> remesh(const geometry::SurfaceMesh& posed, Remes
       return variableDensity(posed);
     case Remeshing::kRandomRemesh:
       return randomRemesh(posed, seed);
+    case Remeshing::kIsotropicRemesh:
+      return isotropicRemesh(posed);
   }
   return absl::InvalidArgumentError("unknown re-triangulation kind");
+}
+
+const std::vector<Remeshing>& kindsOf(const SignalsDatasetOptions& o, Split split) {
+  if (split == Split::kTrain) return o.train_remeshing;
+  if (split == Split::kValidation && !o.validation_remeshing.empty()) return o.validation_remeshing;
+  return o.test_remeshing;
 }
 
 }  // namespace
@@ -96,6 +109,8 @@ const char* toString(Remeshing k) {
       return "variable_density";
     case Remeshing::kRandomRemesh:
       return "random_remesh";
+    case Remeshing::kIsotropicRemesh:
+      return "isotropic_remesh";
   }
   return "?";
 }
@@ -138,21 +153,27 @@ absl::StatusOr<SignalsDataset> buildSignalsDataset(const SkinnedCharacter& c, co
   for (int i = 0; i < total; ++i) {
     progress.check("instances", double(i) / double(std::max(1, total)));
     std::mt19937_64 rng = sampling.rng(i, 0x5157u);
-    SignalSample s;
-    s.index = i;
-    s.split = sampling.splitOf(i);
-    const std::vector<Remeshing>& kinds = s.split == Split::kTrain ? o.train_remeshing : o.test_remeshing;
-    s.remeshing = kinds[size_t(i) % kinds.size()];
+    const Split split = sampling.splitOf(i);
+    const std::vector<Remeshing>& kinds = kindsOf(o, split);
     const Instance instance = drawInstance(c, sampling, rng);
-    s.pose = instance.pose;
-    absl::StatusOr<geometry::Vertices> V = poseVertices(instance.shaped, s.pose);
+    absl::StatusOr<geometry::Vertices> V = poseVertices(instance.shaped, instance.pose);
     if (!V.ok()) return V.status();
-    geometry::SurfaceMesh posed{*V, c.rest.F};
-    absl::StatusOr<Retriangulation> r = remesh(posed, s.remeshing, rng());
-    if (!r.ok()) return absl::Status(r.status().code(), absl::StrCat("instance ", i, ": ", r.status().message()));
-    s.mesh = r->mesh;
-    s.signals = transfer(posed, *r, d.template_signals).cast<float>();
-    d.samples.push_back(std::move(s));
+    const geometry::SurfaceMesh posed{*V, c.rest.F};
+    const uint64_t remesh_seed = rng();
+    std::vector<Remeshing> chosen = {kinds[size_t(i) % kinds.size()]};
+    if (split == Split::kTest && o.test_every_remeshing) chosen = kinds;
+    for (Remeshing kind : chosen) {
+      SignalSample s;
+      s.index = i;
+      s.split = split;
+      s.remeshing = kind;
+      s.pose = instance.pose;
+      absl::StatusOr<Retriangulation> r = remesh(posed, kind, remesh_seed);
+      if (!r.ok()) return absl::Status(r.status().code(), absl::StrCat("instance ", i, ": ", r.status().message()));
+      s.mesh = r->mesh;
+      s.signals = transfer(posed, *r, d.template_signals).cast<float>();
+      d.samples.push_back(std::move(s));
+    }
   }
   progress.check("instances", 1.0);
   if (!path.empty() && !cache::writeChecksummedFile(path, std::string_view(kMagic, sizeof kMagic), serialize(d)).ok()) {

@@ -17,17 +17,24 @@
 
 namespace meshattn::train {
 
-enum class Remeshing { kOriginal, kCoarsened, kSubdivided, kVariableDensity, kRandomRemesh };
+// kIsotropicRemesh is the independent re-meshing (retriangulation.h's isotropicRemesh): its
+// vertices are not the template's, and its ground truth comes from the closest surface point.
+enum class Remeshing { kOriginal, kCoarsened, kSubdivided, kVariableDensity, kRandomRemesh, kIsotropicRemesh };
 const char* toString(Remeshing kind);
 
 struct SignalsDatasetOptions {
   int signals = 64;  // eigenfunctions of the template
   InstanceSampling sampling;
-  // Re-triangulations: training instances cycle through `train_remeshing`, test instances through
+  // Re-triangulations: training instances cycle through `train_remeshing`, validation instances
+  // through `validation_remeshing` (empty: the test kinds) and test instances through
   // `test_remeshing` (the robustness table needs every kind on held-out poses).
   std::vector<Remeshing> train_remeshing = {Remeshing::kOriginal, Remeshing::kRandomRemesh};
+  std::vector<Remeshing> validation_remeshing = {};
   std::vector<Remeshing> test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided,
                                            Remeshing::kVariableDensity};
+  // Every test instance in every test kind (one sample each, sharing the instance's index), so
+  // that kinds are compared on the same poses and shapes; false: each in one kind, cycled.
+  bool test_every_remeshing = false;
   // Where the template's targets are kept (signal_targets.h); empty: computed every time, so
   // they depend on the eigensolver.
   std::string targets_folder;
@@ -36,7 +43,7 @@ struct SignalsDatasetOptions {
 };
 
 struct SignalSample {
-  int index = 0;
+  int index = 0;  // the instance (its pose and shape); its re-triangulations share it
   Split split = Split::kTrain;
   Remeshing remeshing = Remeshing::kOriginal;
   geometry::SurfaceMesh mesh;  // V: #V x 3, F: #F x 3

@@ -49,13 +49,23 @@ class Section {
   absl::Status status_;
 };
 
-absl::StatusOr<Remeshing> parseRemeshing(const std::string& s) {
-  for (Remeshing r : {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided, Remeshing::kVariableDensity,
-                      Remeshing::kRandomRemesh}) {
-    if (s == toString(r)) return r;
+// A list of re-triangulation kinds by name; `field` names it in the error.
+absl::Status parseRemeshing(const char* field, const std::vector<std::string>& names, std::vector<Remeshing>* out) {
+  constexpr Remeshing kAll[] = {Remeshing::kOriginal,        Remeshing::kCoarsened,    Remeshing::kSubdivided,
+                                Remeshing::kVariableDensity, Remeshing::kRandomRemesh, Remeshing::kIsotropicRemesh};
+  std::vector<Remeshing> parsed;
+  for (const std::string& name : names) {
+    const Remeshing* found =
+        std::find_if(std::begin(kAll), std::end(kAll), [&](Remeshing r) { return name == toString(r); });
+    if (found == std::end(kAll)) {
+      return absl::InvalidArgumentError(absl::StrCat("data.", field, ": '", name,
+                                                     "' is not original, coarsened, subdivided, variable_density, "
+                                                     "random_remesh or isotropic_remesh"));
+    }
+    parsed.push_back(*found);
   }
-  return absl::InvalidArgumentError(absl::StrCat(
-      "data.train_remeshing: '", s, "' is not original, coarsened, subdivided, variable_density or random_remesh"));
+  if (!parsed.empty()) *out = parsed;
+  return absl::OkStatus();
 }
 
 absl::Status check(bool ok, const std::string& message) {
@@ -81,7 +91,7 @@ absl::StatusOr<nn::ModelConfig> parseModelSection(const json& model, const std::
 }
 
 absl::Status parseDataSection(const json& data, DataConfig& d) {
-  std::vector<std::string> remeshing;
+  std::vector<std::string> remeshing, validation_remeshing, test_remeshing;
   Section ds(data, "data");
   ds.field("character", &d.character)
       .field("meshes", &d.meshes)
@@ -93,6 +103,9 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("vary_shape", &d.vary_shape)
       .field("arbitrary_source", &d.arbitrary_source)
       .field("train_remeshing", &remeshing)
+      .field("validation_remeshing", &validation_remeshing)
+      .field("test_remeshing", &test_remeshing)
+      .field("test_every_remeshing", &d.test_every_remeshing)
       .field("partial_fraction", &d.partial_fraction)
       .field("max_removed", &d.max_removed)
       .field("hks_eigenpairs", &d.hks_eigenpairs)
@@ -100,16 +113,11 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("hks_max_vertices", &d.hks_max_vertices)
       .field("targets", &d.targets);
   if (absl::Status s = ds.finish(); !s.ok()) return s;
-  if (!remeshing.empty()) {
-    d.train_remeshing.clear();
-    for (const std::string& r : remeshing) {
-      absl::StatusOr<Remeshing> k = parseRemeshing(r);
-      if (!k.ok()) return k.status();
-      d.train_remeshing.push_back(*k);
-    }
+  if (absl::Status s = parseRemeshing("train_remeshing", remeshing, &d.train_remeshing); !s.ok()) return s;
+  if (absl::Status s = parseRemeshing("validation_remeshing", validation_remeshing, &d.validation_remeshing); !s.ok()) {
+    return s;
   }
-
-  return absl::OkStatus();
+  return parseRemeshing("test_remeshing", test_remeshing, &d.test_remeshing);
 }
 
 absl::Status parseTrainingSection(const json& training, TrainingOptions& o) {

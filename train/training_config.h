@@ -36,7 +36,13 @@ struct DataConfig {
   double max_angle_degrees = 30;              // per-joint pose range
   bool vary_shape = true;
   bool arbitrary_source = false;  // deform: sources are random poses, not the rest pose
+  // signals: the re-triangulation kinds of each split (signals_dataset.h); validation empty: the
+  // test kinds; with test_every_remeshing every test instance is scored in every test kind.
   std::vector<Remeshing> train_remeshing = {Remeshing::kOriginal, Remeshing::kRandomRemesh};
+  std::vector<Remeshing> validation_remeshing = {};
+  std::vector<Remeshing> test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided,
+                                           Remeshing::kVariableDensity};
+  bool test_every_remeshing = false;
   double partial_fraction = 0;  // signals: share of training instances with random patches removed
   double max_removed = 0.3;     // ... removing up to this share of the faces
   int hks_eigenpairs = 128;     // hks targets

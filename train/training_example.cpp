@@ -48,6 +48,9 @@ absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& charact
   o.signals = int(c.model.out_channels);
   o.sampling = samplingOf(c.data);
   o.train_remeshing = c.data.train_remeshing;
+  o.validation_remeshing = c.data.validation_remeshing;
+  o.test_remeshing = c.data.test_remeshing;
+  o.test_every_remeshing = c.data.test_every_remeshing;
   absl::StatusOr<SignalsDataset> d = buildSignalsDataset(character, o, cache, progress);
   if (!d.ok()) return d.status();
   sets->signal_targets_sha256 = d->targets_sha256;
@@ -81,6 +84,7 @@ absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& charact
     e.label = absl::StrCat(toString(s.split), " ", s.index, " ", variant);
     e.split = s.split;
     e.variant = variant;
+    e.instance = s.index;
     e.input = prepareMesh(mesh, c.model, c.training.operator_eigenpairs);
     e.target = nn::toTensor(signals.cast<double>());
     splitOf(*sets, s.split).push_back(std::move(e));
@@ -193,8 +197,11 @@ PreparedMesh prepareMesh(const geometry::SurfaceMesh& mesh, const nn::ModelConfi
 
 std::string testSetsKey(const TrainingConfig& c) {
   const DataConfig& d = c.data;
-  std::vector<std::string> remeshing;
-  for (Remeshing r : d.train_remeshing) remeshing.push_back(toString(r));
+  const auto names = [](const std::vector<Remeshing>& kinds) {
+    std::vector<std::string> out;
+    for (Remeshing r : kinds) out.push_back(toString(r));
+    return out;
+  };
   const nlohmann::json key = {{"task", int(c.task)},
                               {"character", d.character},
                               {"meshes", d.meshes},
@@ -205,7 +212,10 @@ std::string testSetsKey(const TrainingConfig& c) {
                               {"max_angle_degrees", d.max_angle_degrees},
                               {"vary_shape", d.vary_shape},
                               {"arbitrary_source", d.arbitrary_source},
-                              {"train_remeshing", remeshing},
+                              {"train_remeshing", names(d.train_remeshing)},
+                              {"validation_remeshing", names(d.validation_remeshing)},
+                              {"test_remeshing", names(d.test_remeshing)},
+                              {"test_every_remeshing", d.test_every_remeshing},
                               {"hks_eigenpairs", d.hks_eigenpairs},
                               {"hks_min_vertices", d.hks_min_vertices},
                               {"hks_max_vertices", d.hks_max_vertices},

@@ -33,6 +33,7 @@ struct TrainingExample {
   std::string label;  // "test 61 coarsened", "test bunny"
   Split split = Split::kTrain;
   std::string variant;  // the re-triangulation kind (signals), "" otherwise
+  int instance = -1;    // signals: the dataset instance; its re-triangulations share it
   PreparedMesh input;
   torch::Tensor pose;         // [3 J] float32 (deform)
   torch::Tensor target;       // [V, C]: signals or HKS; deform: normalised target positions [V, 3]

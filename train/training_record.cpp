@@ -75,6 +75,15 @@ std::string trainingRecordToJson(const TrainingRecord& r) {
   for (const TrainingRecord::Example& e : r.test_examples) {
     t["test_examples"].push_back({{"label", e.label}, {"metrics", metricsToJson(e.metrics)}});
   }
+  if (!r.test_scores.empty()) {
+    t["test_scores"] = json::array();
+    for (const TrainingRecord::Score& e : r.test_scores) {
+      t["test_scores"].push_back({{"label", e.label},
+                                  {"variant", e.variant},
+                                  {"instance", e.instance},
+                                  {"metrics", metricsToJson(e.metrics)}});
+    }
+  }
   return t.dump();
 }
 
@@ -127,6 +136,20 @@ absl::StatusOr<TrainingRecord> parseTrainingRecord(const std::string& text) {
     }
     x.metrics = metricsFrom(metrics);
     r.test_examples.push_back(std::move(x));
+  }
+  json scores = json::array();
+  if (t.contains("test_scores")) {
+    if (absl::Status s = read(t, "test_scores", &scores); !s.ok()) return s;
+  }
+  for (const json& e : scores) {
+    TrainingRecord::Score x;
+    json metrics;
+    for (absl::Status s : {read(e, "label", &x.label), read(e, "variant", &x.variant), read(e, "instance", &x.instance),
+                           read(e, "metrics", &metrics)}) {
+      if (!s.ok()) return s;
+    }
+    x.metrics = metricsFrom(metrics);
+    r.test_scores.push_back(std::move(x));
   }
   return r;
 }

@@ -51,7 +51,15 @@ struct TrainingRecord {
     std::map<std::string, double> metrics;
   };
   std::vector<Example> test_examples;  // the first test examples, for reproduction checks
-  nlohmann::json config;               // the effective training config (its "model" as parsed)
+  // Every test example's metrics (written when present; absent from older records), so that
+  // protocols comparing the variants of one instance can be tabled from the record alone.
+  struct Score {
+    std::string label, variant;  // variant: the re-triangulation kind (signals), "" otherwise
+    int instance = -1;           // the dataset instance (signals), -1 otherwise
+    std::map<std::string, double> metrics;
+  };
+  std::vector<Score> test_scores;
+  nlohmann::json config;  // the effective training config (its "model" as parsed)
 };
 
 std::string trainingRecordToJson(const TrainingRecord& record);

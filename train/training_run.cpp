@@ -131,6 +131,7 @@ TrainingRunResult evaluateRun(const TrainingConfig& config, const TrainingRunOpt
   for (size_t i = 0; i < std::min<size_t>(3, test_examples.size()); ++i) {
     r.test_examples.push_back({test_examples[i].label, test_examples[i].metrics});
   }
+  for (const ExampleEvaluation& e : test_examples) r.test_scores.push_back({e.label, e.variant, e.instance, e.metrics});
   r.config = json::parse(config_text);
   r.config["model"] = json::parse(nn::modelConfigToJson(config.model));
   card.training_json = trainingRecordToJson(r);

@@ -9,6 +9,7 @@
 #include <set>
 
 #include "tests/test_meshes.h"
+#include "worker/geometry/edge_lengths.h"
 #include "worker/geometry/eigenbasis.h"
 #include "worker/geometry/mesh_validation.h"
 
@@ -113,6 +114,54 @@ TEST(Retriangulation, RandomFaceRemovalTakesTheExactCountAndKeepsOneComponent) {
   EXPECT_THROW(removeRandomFaces(s, -0.1, 1), std::invalid_argument);
 }
 
+// Vertices of `r` within 1e-9 of the bounding box diagonal from a vertex of `s`.
+int64_t sourceVerticesKept(const SurfaceMesh& s, const Retriangulation& r) {
+  const double tol = 1e-9 * geometry::boundingBox(s.V).diagonal();
+  int64_t kept = 0;
+  for (int64_t i = 0; i < r.mesh.numVertices(); ++i) {
+    const int32_t v = nearestSourceVertex(s, r.source[size_t(i)]);
+    kept += (s.V.row(v) - r.mesh.V.row(i)).norm() < tol;
+  }
+  return kept;
+}
+
+TEST(Retriangulation, IsotropicRemeshIsAnIndependentMeshingOfTheSameSurface) {
+  auto meshes = closedMeshes();
+  for (const auto& m : testing::testMeshes())
+    if (!m.closed && m.mesh.numVertices() > 50) meshes.push_back({m.name, m.mesh});
+  for (const auto& [name, s] : meshes) {
+    for (double factor : {1.0, 0.7}) {
+      const std::string what = name + " isotropic x" + std::to_string(factor);
+      absl::StatusOr<Retriangulation> r = isotropicRemesh(s, {factor, 5});
+      ASSERT_TRUE(r.ok()) << what << ": " << r.status();
+      expectOnSource(s, *r, what);  // every vertex exactly at its ground-truth point
+      const geometry::ValidationReport before = geometry::validateMesh(s), after = geometry::validateMesh(r->mesh);
+      EXPECT_EQ(after.connected_components, before.connected_components) << what;
+      EXPECT_EQ(after.boundary_loops, before.boundary_loops) << what;
+      EXPECT_EQ(after.genus, before.genus) << what;
+      EXPECT_EQ(after.zero_area_faces, 0) << what;
+      // Edges near the target length, so about 1/factor^2 times the vertices.
+      EXPECT_NEAR(geometry::faceEdgeLengths(r->mesh.V, r->mesh.F).mean() /
+                      (factor * geometry::faceEdgeLengths(s.V, s.F).mean()),
+                  1.0, 0.2)
+          << what;
+      const double ratio = double(r->mesh.numVertices()) / double(s.numVertices()) * factor * factor;
+      EXPECT_GT(ratio, 0.6) << what;
+      EXPECT_LT(ratio, 1.6) << what;
+      // Interior vertices left their source places: only the source's boundary vertices (kept)
+      // and a few that smoothing returned to a vertex are source vertices.
+      const int64_t kept = sourceVerticesKept(s, *r) - before.boundary_edges;  // a loop has as many vertices as edges
+      EXPECT_LT(double(kept), 0.05 * double(r->mesh.numVertices())) << what << ": " << kept << " kept";
+    }
+  }
+  const SurfaceMesh s = testing::uvSphere(12, 16);
+  EXPECT_EQ(isotropicRemesh(s)->mesh.F, isotropicRemesh(s)->mesh.F);
+  EXPECT_EQ(isotropicRemesh(s)->mesh.V, isotropicRemesh(s)->mesh.V);
+  EXPECT_EQ(isotropicRemesh(s, {0.0, 5}).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(isotropicRemesh(s, {1.0, 0}).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(isotropicRemesh(SurfaceMesh{}).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(Retriangulation, VariableDensityIsCoarseOnOneSideAndFineOnTheOther) {
   const SurfaceMesh s = testing::uvSphere(24, 32);
   const Retriangulation v = *variableDensity(s);
@@ -138,10 +187,12 @@ TEST(Retriangulation, TransferredEigenfunctionsStayMOrthonormal) {
   o.k = 16;
   const geometry::OperatorSet ops = testing::basicOperators(s);
   const geometry::Eigenbasis basis = geometry::computeEigenbasis(ops.L, ops.M, o);
-  for (const auto& [what, r] : std::vector<std::pair<std::string, Retriangulation>>{{"subdivided", subdivided(s)},
-                                                                                    {"coarsened", *coarsened(s)},
-                                                                                    {"variable", *variableDensity(s)},
-                                                                                    {"remeshed", randomRemesh(s, 2)}}) {
+  for (const auto& [what, r] :
+       std::vector<std::pair<std::string, Retriangulation>>{{"subdivided", subdivided(s)},
+                                                            {"coarsened", *coarsened(s)},
+                                                            {"variable", *variableDensity(s)},
+                                                            {"remeshed", randomRemesh(s, 2)},
+                                                            {"isotropic", *isotropicRemesh(s)}}) {
     const Eigen::MatrixXd phi = transfer(s, r, basis.vectors);
     const Eigen::VectorXd M = testing::basicOperators(r.mesh).M;
     const Eigen::MatrixXd gram = phi.transpose() * M.asDiagonal() * phi;

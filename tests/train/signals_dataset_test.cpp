@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 
 #include "tests/scratch_directory.h"
@@ -81,6 +82,52 @@ TEST(SignalsDataset, IsDeterministicAndCachedOnDisk) {
   SignalsDatasetOptions other = small();
   other.sampling.seed = 2;
   EXPECT_NE(buildSignalsDataset(hand(), other)->samples[0].pose, a.samples[0].pose);
+}
+
+TEST(SignalsDataset, PairedTestScoresEveryInstanceInEveryKind) {
+  SignalsDatasetOptions o = small();
+  o.train_remeshing = {Remeshing::kOriginal};
+  o.validation_remeshing = {Remeshing::kOriginal};
+  o.test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kIsotropicRemesh};
+  o.test_every_remeshing = true;
+  const SignalsDataset d = *buildSignalsDataset(hand(), o);
+  for (Split split : {Split::kTrain, Split::kValidation}) {
+    for (const SignalSample* s : d.split(split)) {
+      EXPECT_EQ(s->remeshing, Remeshing::kOriginal) << toString(split);
+      EXPECT_EQ(s->mesh.F, hand().rest.F);
+    }
+  }
+  // Each test instance once per kind, all with the instance's pose.
+  std::map<int, std::vector<const SignalSample*>> by_instance;
+  for (const SignalSample* s : d.split(Split::kTest)) by_instance[s->index].push_back(s);
+  ASSERT_EQ(by_instance.size(), 4u);
+  for (const auto& [index, samples] : by_instance) {
+    ASSERT_EQ(samples.size(), 3u) << index;
+    std::set<Remeshing> kinds;
+    for (const SignalSample* s : samples) {
+      kinds.insert(s->remeshing);
+      EXPECT_EQ(s->pose, samples[0]->pose) << index;
+      ASSERT_EQ(s->signals.rows(), s->mesh.numVertices());
+    }
+    EXPECT_EQ(kinds.size(), 3u) << index;
+    // The independent re-meshing: about as many vertices, few of them where the posed hand's are.
+    const SignalSample* original = samples[0];
+    for (const SignalSample* s : samples) {
+      if (s->remeshing != Remeshing::kIsotropicRemesh) continue;
+      EXPECT_NEAR(double(s->mesh.numVertices()) / double(original->mesh.numVertices()), 1.0, 0.35) << index;
+      int64_t shared = 0;
+      for (int64_t v = 0; v < s->mesh.numVertices(); ++v) {
+        shared += (original->mesh.V.rowwise() - s->mesh.V.row(v)).rowwise().norm().minCoeff() < 1e-9;
+      }
+      EXPECT_LT(double(shared), 0.2 * double(s->mesh.numVertices())) << index << ": " << shared << " shared";
+      // The transferred signals are interpolations of the template's: within their range.
+      EXPECT_LE(s->signals.cwiseAbs().maxCoeff(), original->signals.cwiseAbs().maxCoeff() * (1 + 1e-6)) << index;
+    }
+  }
+  // Cycled, the same options give one sample per test instance and another cache key.
+  SignalsDatasetOptions cycled = o;
+  cycled.test_every_remeshing = false;
+  EXPECT_EQ(buildSignalsDataset(hand(), cycled)->split(Split::kTest).size(), 4u);
 }
 
 TEST(SignalsDataset, BadOptionsAreRefused) {

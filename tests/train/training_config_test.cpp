@@ -30,6 +30,28 @@ TEST(TrainingConfig, ParsesFieldsAndKeepsDefaults) {
             "training.loss_weighting: 'faces' is not vertex or area");
 }
 
+TEST(TrainingConfig, ParsesTheReTriangulationKindsOfEverySplit) {
+  const TrainingConfig defaults = *parseTrainingConfig(config("{}"));
+  EXPECT_EQ(defaults.data.train_remeshing, (std::vector<Remeshing>{Remeshing::kOriginal, Remeshing::kRandomRemesh}));
+  EXPECT_TRUE(defaults.data.validation_remeshing.empty());  // the test kinds
+  EXPECT_EQ(defaults.data.test_remeshing.size(), 4u);
+  EXPECT_FALSE(defaults.data.test_every_remeshing);
+  std::string text = config("{}");
+  text.replace(text.find(R"("character")"), 0,
+               R"("train_remeshing": ["original"], "validation_remeshing": ["original"], )"
+               R"("test_remeshing": ["original", "isotropic_remesh"], "test_every_remeshing": true, )");
+  const TrainingConfig c = *parseTrainingConfig(text);
+  EXPECT_EQ(c.data.train_remeshing, std::vector<Remeshing>{Remeshing::kOriginal});
+  EXPECT_EQ(c.data.validation_remeshing, std::vector<Remeshing>{Remeshing::kOriginal});
+  EXPECT_EQ(c.data.test_remeshing, (std::vector<Remeshing>{Remeshing::kOriginal, Remeshing::kIsotropicRemesh}));
+  EXPECT_TRUE(c.data.test_every_remeshing);
+  text = config("{}");
+  text.replace(text.find(R"("character")"), 0, R"("test_remeshing": ["original", "remeshed"], )");
+  EXPECT_EQ(parseTrainingConfig(text).status().message(),
+            "data.test_remeshing: 'remeshed' is not original, coarsened, subdivided, variable_density, random_remesh "
+            "or isotropic_remesh");
+}
+
 TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {
   absl::StatusOr<TrainingConfig> c = parseTrainingConfig(config(R"({"stesp": 40})"));
   ASSERT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument);

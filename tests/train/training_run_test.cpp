@@ -91,6 +91,16 @@ TEST_F(TrainingRun, WritesThePackageTheCardsAndARecordThatRoundTrips) {
   EXPECT_EQ(r.data.seed, 3u);
   EXPECT_EQ(r.architecture, "poissonnet+sa");
   EXPECT_EQ(r.test_examples.size(), 3u);
+  // Every test example is scored in the record, with its instance and re-triangulation kind.
+  ASSERT_EQ(r.test_scores.size(), 4u);
+  for (size_t i = 0; i < r.test_examples.size(); ++i) {
+    EXPECT_EQ(r.test_scores[i].label, r.test_examples[i].label);
+    EXPECT_EQ(r.test_scores[i].metrics, r.test_examples[i].metrics);
+  }
+  for (const TrainingRecord::Score& s : r.test_scores) {
+    EXPECT_EQ(s.label, "test " + std::to_string(s.instance) + " " + s.variant);
+    EXPECT_GE(s.instance, 6);  // after the 4 training and 2 validation instances
+  }
   EXPECT_EQ(r.config["model"]["width"], 16);
   EXPECT_TRUE(fs::exists(fs::path(options_->out) / "tiny.meshattn"));
   EXPECT_EQ(readFile(fs::path(options_->out) / "tiny.md"), markdownCard(result_->card, r));

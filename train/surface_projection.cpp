@@ -1,0 +1,119 @@
+#include "train/surface_projection.h"
+
+#include <limits>
+#include <stdexcept>
+#include <unsupported/Eigen/BVH>
+
+namespace meshattn::train {
+
+namespace {
+
+// The closest point of segment [a, b] to p, as the weight t of b (1 - t of a).
+double closestOnSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const Eigen::Vector3d ab = b - a;
+  const double l2 = ab.squaredNorm();
+  return l2 > 0 ? std::clamp((p - a).dot(ab) / l2, 0.0, 1.0) : 0.0;
+}
+
+}  // namespace
+
+// Ericson, "Real-Time Collision Detection", 5.1.5: the Voronoi regions of the vertices, then of
+// the edges, then the face, so every weight is non-negative by construction.
+Eigen::Vector3d closestOnTriangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                  const Eigen::Vector3d& c) {
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  if (ab.cross(ac).squaredNorm() <= 1e-30 * std::max(ab.squaredNorm(), ac.squaredNorm()) * ac.squaredNorm()) {
+    // Degenerate: the closest point of the three edges.
+    const std::array<std::pair<int, int>, 3> edges = {{{0, 1}, {1, 2}, {2, 0}}};
+    const std::array<const Eigen::Vector3d*, 3> x = {&a, &b, &c};
+    Eigen::Vector3d best = Eigen::Vector3d::Unit(0);
+    double best_d = std::numeric_limits<double>::infinity();
+    for (const auto& [i, j] : edges) {
+      const double t = closestOnSegment(p, *x[size_t(i)], *x[size_t(j)]);
+      const double d = (p - ((1 - t) * *x[size_t(i)] + t * *x[size_t(j)])).squaredNorm();
+      if (d < best_d) {
+        best_d = d;
+        best.setZero();
+        best[i] = 1 - t;
+        best[j] = t;
+      }
+    }
+    return best;
+  }
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return {1, 0, 0};
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return {0, 1, 0};
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return {1 - v, v, 0};
+  }
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return {0, 0, 1};
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return {1 - w, 0, w};
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {0, 1 - w, w};
+  }
+  const double denominator = 1.0 / (va + vb + vc);
+  const double v = vb * denominator, w = vc * denominator;
+  return {1 - v - w, v, w};
+}
+
+struct SurfaceProjection::Tree {
+  Eigen::KdBVH<double, 3, int> bvh;
+};
+
+SurfaceProjection::SurfaceProjection(const geometry::SurfaceMesh& surface) : surface_(surface) {
+  if (surface.numFaces() == 0) throw std::invalid_argument("SurfaceProjection: the surface has no faces");
+  std::vector<int> faces(size_t(surface.numFaces()));
+  std::vector<Eigen::AlignedBox3d> boxes(faces.size());
+  for (int f = 0; f < surface.numFaces(); ++f) {
+    faces[size_t(f)] = f;
+    for (int c = 0; c < 3; ++c) boxes[size_t(f)].extend(surface.V.row(surface.F(f, c)).transpose());
+  }
+  tree_ = std::make_unique<Tree>();
+  tree_->bvh.init(faces.begin(), faces.end(), boxes.begin(), boxes.end());
+}
+
+SurfaceProjection::~SurfaceProjection() = default;
+
+SurfaceProjection::Hit SurfaceProjection::project(const Eigen::Vector3d& query) const {
+  // BVMinimize visits the boxes nearest first and prunes those farther than the best face so far.
+  struct Minimizer {
+    typedef double Scalar;
+    const geometry::SurfaceMesh& s;
+    const Eigen::Vector3d& q;
+    Hit best;
+    double minimumOnVolume(const Eigen::AlignedBox3d& box) const { return box.squaredExteriorDistance(q); }
+    double minimumOnObject(int f) {
+      const Eigen::Vector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
+      const Eigen::Vector3d w = closestOnTriangle(q, a, b, c);
+      const Eigen::Vector3d x = w[0] * a + w[1] * b + w[2] * c;
+      const double d = (x - q).squaredNorm();
+      if (best.point.face < 0 || d < best.squared_distance) {
+        best.point.face = f;
+        best.point.barycentric = w;
+        best.position = x;
+        best.squared_distance = d;
+      }
+      return d;
+    }
+  } m{surface_, query, {}};
+  if (surface_.numFaces() == 1) {
+    m.minimumOnObject(0);  // a one-face tree has no root box
+  } else {
+    Eigen::BVMinimize(tree_->bvh, m);
+  }
+  return m.best;
+}
+
+}  // namespace meshattn::train
