@@ -5,6 +5,7 @@
 #include <chrono>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <sstream>
 
@@ -24,23 +25,32 @@ namespace {
 struct Variant {
   const char* name;
   const char* config;
+  const char* reference;  // the variant this one adds attention to ("" for none)
 };
 
-// The backbone configuration of the targets: 4 blocks x 128, xyz in, 64 out.
+// The configurations of the paper's runtime table, at its backbone (4 blocks x 128, xyz in): for
+// high-frequency signals PoissonNet and PoissonNet + SA (one head of 126 channels after the last
+// block, the paper's width), 64 outputs; for deformation PoissonNet with the pose concatenated to
+// its input and PoissonNet + CA after every block (25 pose tokens), both with the NJF head; and
+// DiffusionNet of the same width as the reference the speed work measures against.
 const Variant kVariants[] = {
-    {"poissonnet", R"({"blocks": 4, "width": 128, "out_channels": 64})"},
+    {"poissonnet", R"({"blocks": 4, "width": 128, "out_channels": 64})", ""},
+    {"poissonnet_sa",
+     R"({"blocks": 4, "width": 128, "out_channels": 64, "self_attention_blocks": [3], "self_attention_width": 126})",
+     "poissonnet"},
+    {"poissonnet_concat", R"({"blocks": 4, "width": 128, "head": "njf", "concat_pose": true, "pose_joints": 25})", ""},
     {"poissonnet_ca",
-     R"({"blocks": 4, "width": 128, "out_channels": 64, "cross_attention_blocks": [0, 1, 2, 3], "pose_joints": 25})"},
-    {"poissonnet_sa", R"({"blocks": 4, "width": 128, "out_channels": 64, "self_attention_blocks": [3]})"},
-    {"diffusionnet", R"({"backbone": "diffusionnet", "blocks": 4, "width": 128, "out_channels": 64})"},
+     R"({"blocks": 4, "width": 128, "head": "njf", "cross_attention_blocks": [0, 1, 2, 3], "pose_joints": 25})",
+     "poissonnet_concat"},
+    {"diffusionnet", R"({"backbone": "diffusionnet", "blocks": 4, "width": 128, "out_channels": 64})", "poissonnet"},
 };
 
-// One variant's timings on a mesh: best of `repeats` forwards, peak memory above the inputs, and for
-// DiffusionNet its reference formulation interleaved (so both see the same machine) with the
-// outputs' largest relative difference. Appends "name":{...} to `line`; PoissonNet's time becomes
-// `backbone`, the reference of the variants after it.
+// One variant's timings on a mesh: its parameter count, best of `repeats` forwards, peak memory
+// above the inputs, and for DiffusionNet its reference formulation interleaved (so both see the
+// same machine) with the outputs' largest relative difference. Appends "name":{...} to `line`
+// with the ratio to its reference variant's time; records its time in `seconds`.
 void timeVariant(const Variant& v, const nn::MeshTensors& tensors, const torch::Tensor& xyz, const torch::Tensor& pose,
-                 int64_t vertices, double& backbone, std::ostringstream& line) {
+                 int64_t vertices, std::map<std::string, double>& seconds, std::ostringstream& line) {
   torch::manual_seed(0);
   nn::MeshModel model(*nn::parseModelConfig(v.config));
   model->eval();
@@ -56,7 +66,7 @@ void timeVariant(const Variant& v, const nn::MeshTensors& tensors, const torch::
         (model->forward(batch)[0].values - expected).abs().max().item<double>() / expected.abs().max().item<double>();
   }
   double best = 1e30, peak = 0;
-  const int repeats = vertices > 50000 ? 1 : diffusionnet ? 10 : 3;
+  const int repeats = vertices > 50000 ? 2 : diffusionnet ? 10 : 3;
   for (int r = 0; r < repeats; ++r) {
     if (reference) {
       const auto t = Clock::now();
@@ -71,9 +81,12 @@ void timeVariant(const Variant& v, const nn::MeshTensors& tensors, const torch::
     }
     peak = std::max(peak, memory.stopMegabytes());
   }
-  if (std::string(v.name) == "poissonnet") backbone = best;
-  line << "\"" << v.name << "\":{\"seconds\":" << best << ",\"peak_mb_above_inputs\":" << peak;
-  if (backbone > 0) line << ",\"vs_poissonnet\":" << best / backbone;
+  seconds[v.name] = best;
+  int64_t parameters = 0;
+  for (const auto& p : model->parameters()) parameters += p.numel();
+  line << "\"" << v.name << "\":{\"parameters\":" << parameters << ",\"seconds\":" << best
+       << ",\"peak_mb_above_inputs\":" << peak;
+  if (seconds.count(v.reference)) line << ",\"vs_" << v.reference << "\":" << best / seconds[v.reference];
   if (reference) {
     line << ",\"reference_seconds\":" << reference_best << ",\"speedup_vs_reference\":" << reference_best / best
          << ",\"max_relative_difference\":" << difference;
@@ -179,12 +192,12 @@ int runModelsBenchmark(const BenchOptions& options) {
          << ",\"threads\":" << at::get_num_threads() << ",\"operator_seconds\":" << operator_seconds
          << ",\"mesh_tensor_seconds\":" << tensor_seconds << ",\"models\":{";
     bool first = true;
-    double backbone = 0;
+    std::map<std::string, double> seconds;
     for (const Variant& v : kVariants) {
       // SA is quadratic: skipped above sa_max_vertices.
       if (std::string(v.name) == "poissonnet_sa" && mesh->numVertices() > options.sa_max_vertices) continue;
       if (!first) line << ",";
-      timeVariant(v, tensors, xyz, pose, mesh->numVertices(), backbone, line);
+      timeVariant(v, tensors, xyz, pose, mesh->numVertices(), seconds, line);
       first = false;
     }
     line << "}}";

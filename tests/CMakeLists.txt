@@ -187,7 +187,8 @@ add_test(NAME eval_cli_unknown_model_test COMMAND meshattn-eval signals --model 
 set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REGULAR_EXPRESSION "no-such-model")
 # The results' table scripts (docs/), on synthetic records with known values.
 add_test(NAME robustness_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/robustness_table_test.py)
-set_tests_properties(robustness_table_test PROPERTIES LABELS data)
+add_test(NAME runtime_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/runtime_table_test.py)
+set_tests_properties(robustness_table_test runtime_table_test PROPERTIES LABELS data)
 
 # The tree's formatting rules (scripts/check-format: clang-format for C++ and protobuf, the CMake
 # style).
