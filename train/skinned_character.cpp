@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "worker/geometry/connected_components.h"
 
 namespace meshattn::train {
 
@@ -93,6 +94,48 @@ absl::Status validateCharacter(const SkinnedCharacter& c) {
     }
   }
   return absl::OkStatus();
+}
+
+SkinnedCharacter largestPiece(const SkinnedCharacter& c) {
+  const geometry::VertexComponents pieces = geometry::vertexComponents(c.rest.F, c.rest.numVertices());
+  if (pieces.count <= 1) return c;
+  std::vector<int64_t> faces(size_t(pieces.count), 0);
+  for (int64_t f = 0; f < c.rest.numFaces(); ++f) ++faces[size_t(pieces.label[size_t(c.rest.F(f, 0))])];
+  const int32_t kept = int32_t(std::max_element(faces.begin(), faces.end()) - faces.begin());
+  if (faces[size_t(kept)] == c.rest.numFaces()) {
+    // Only unreferenced vertices besides the piece: keep the character's numbering.
+    bool all = true;
+    for (int32_t label : pieces.label) all &= label == kept;
+    if (all) return c;
+  }
+  std::vector<int32_t> index(pieces.label.size(), -1);
+  std::vector<int32_t> kept_vertices;
+  for (size_t v = 0; v < pieces.label.size(); ++v) {
+    if (pieces.label[v] != kept) continue;
+    index[v] = int32_t(kept_vertices.size());
+    kept_vertices.push_back(int32_t(v));
+  }
+  SkinnedCharacter out;
+  out.name = c.name;
+  out.joints = c.joints;
+  out.rest.V.resize(Eigen::Index(kept_vertices.size()), 3);
+  for (size_t i = 0; i < kept_vertices.size(); ++i) out.rest.V.row(Eigen::Index(i)) = c.rest.V.row(kept_vertices[i]);
+  out.rest.F.resize(faces[size_t(kept)], 3);
+  Eigen::Index row = 0;
+  for (int64_t f = 0; f < c.rest.numFaces(); ++f) {
+    if (pieces.label[size_t(c.rest.F(f, 0))] != kept) continue;
+    for (int k = 0; k < 3; ++k) out.rest.F(row, k) = index[size_t(c.rest.F(f, k))];
+    ++row;
+  }
+  out.weights.resize(Eigen::Index(kept_vertices.size()), c.weights.cols());
+  std::vector<Eigen::Triplet<double>> entries;
+  for (size_t i = 0; i < kept_vertices.size(); ++i) {
+    for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(c.weights, kept_vertices[i]); it; ++it) {
+      entries.emplace_back(Eigen::Index(i), it.col(), it.value());
+    }
+  }
+  out.weights.setFromTriplets(entries.begin(), entries.end());
+  return out;
 }
 
 }  // namespace meshattn::train

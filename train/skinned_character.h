@@ -55,6 +55,12 @@ absl::StatusOr<geometry::Vertices> poseVertices(const SkinnedCharacter& c, const
 // first violation.
 absl::Status validateCharacter(const SkinnedCharacter& c);
 
+// The character reduced to its largest connected piece (most faces; ties to the piece of the
+// lowest vertex), with its skinning weights: PoissonNet needs one component, and a character
+// modelled in pieces (Frankie's body, tail and eyes) is learned on its body. A one-piece
+// character is returned unchanged.
+SkinnedCharacter largestPiece(const SkinnedCharacter& c);
+
 // Rodrigues: the rotation matrix of an axis-angle vector.
 Eigen::Matrix3d axisAngleMatrix(const Eigen::Vector3d& rotation_vector);
 

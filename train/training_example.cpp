@@ -230,11 +230,15 @@ std::string testSetsKey(const TrainingConfig& c) {
 
 absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path) {
   const std::string ext = absl::AsciiStrToLower(fs::path(path).extension().string());
-  if (ext == ".glb") return loadGlbCharacter(path);
+  if (ext == ".glb") {
+    absl::StatusOr<SkinnedCharacter> c = loadGlbCharacter(path);
+    if (!c.ok()) return c.status();
+    return largestPiece(*c);
+  }
   if (ext == ".iqm") {
     absl::StatusOr<IqmCharacter> c = loadIqmCharacter(path);
     if (!c.ok()) return c.status();
-    return std::move(c->character);
+    return largestPiece(c->character);
   }
   return absl::InvalidArgumentError(absl::StrCat("data.character: ", path, " is neither .glb nor .iqm"));
 }

@@ -74,7 +74,8 @@ absl::StatusOr<TrainingSets> buildTrainingSets(const TrainingConfig& config, con
 // out_channels, operator_eigenpairs). For sharing test sets between models of one data.
 std::string testSetsKey(const TrainingConfig& config);
 
-// The character a config names: GLB or IQM by extension.
+// The character a config names: GLB or IQM by extension, reduced to its largest piece
+// (largestPiece: one-piece characters are unchanged).
 absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path);
 
 }  // namespace meshattn::train

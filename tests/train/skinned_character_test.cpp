@@ -8,6 +8,7 @@
 #include "tests/test_meshes.h"
 #include "train/gltf_loader.h"
 #include "train/iqm_loader.h"
+#include "worker/geometry/mesh_validation.h"
 
 namespace meshattn::train {
 namespace {
@@ -137,6 +138,56 @@ TEST(IqmLoader, MrfixitHasItsJointsAnimationAndOutwardFaces) {
     volume += R.V.row(R.F(t, 0)).dot(R.V.row(R.F(t, 1)).cross(R.V.row(R.F(t, 2))));
   EXPECT_GT(volume, 0);
   EXPECT_EQ(iqmCharacterFromBytes("INTERQUAKEMODEL", "short").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(LargestPiece, KeepsTheBiggestComponentWithItsWeights) {
+  // One-piece characters come back unchanged.
+  EXPECT_EQ(largestPiece(hand()).rest.F, hand().rest.F);
+  EXPECT_EQ(largestPiece(mrfixit().character).rest.V, mrfixit().character.rest.V);
+  // The hand beside a small tetrahedron weighted to the last joint: the hand is kept, exactly.
+  SkinnedCharacter two = hand();
+  const int64_t n = two.rest.numVertices();
+  two.rest.V.conservativeResize(n + 4, 3);
+  two.rest.V.bottomRows(4) << 1, 0, 0, 2, 0, 0, 1, 1, 0, 1, 0, 1;
+  const geometry::Faces F = two.rest.F;
+  two.rest.F.resize(F.rows() + 4, 3);
+  two.rest.F.topRows(F.rows()) = F;
+  two.rest.F.bottomRows(4) << n, n + 2, n + 1, n, n + 1, n + 3, n + 1, n + 2, n + 3, n, n + 3, n + 2;
+  Eigen::SparseMatrix<double, Eigen::RowMajor> W(n + 4, two.numJoints());
+  std::vector<Eigen::Triplet<double>> entries;
+  for (int64_t v = 0; v < n; ++v)
+    for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(hand().weights, v); it; ++it)
+      entries.emplace_back(v, it.col(), it.value());
+  for (int64_t v = n; v < n + 4; ++v) entries.emplace_back(v, two.numJoints() - 1, 1.0);
+  W.setFromTriplets(entries.begin(), entries.end());
+  two.weights = W;
+  ASSERT_TRUE(validateCharacter(two).ok()) << validateCharacter(two);
+  const SkinnedCharacter kept = largestPiece(two);
+  EXPECT_EQ(kept.rest.V, hand().rest.V);
+  EXPECT_EQ(kept.rest.F, hand().rest.F);
+  EXPECT_TRUE(kept.weights.isApprox(hand().weights));
+  EXPECT_TRUE(validateCharacter(kept).ok());
+}
+
+TEST(IqmLoader, FrankiesBodyIsItsLargestPiece) {
+  absl::StatusOr<IqmCharacter> f = loadIqmCharacter(characterPath("frankie/Frankie.iqm"));
+  ASSERT_TRUE(f.ok()) << f.status() << " (run scripts/fetch-data)";
+  EXPECT_EQ(f->character.numJoints(), 52);
+  const geometry::ValidationReport whole = geometry::validateMesh(f->character.rest);
+  EXPECT_GT(whole.connected_components, 1);  // body, tail, eyes
+  const SkinnedCharacter body = largestPiece(f->character);
+  ASSERT_TRUE(validateCharacter(body).ok()) << validateCharacter(body);
+  const geometry::ValidationReport piece = geometry::validateMesh(body.rest);
+  EXPECT_EQ(piece.connected_components, 1);
+  EXPECT_EQ(piece.non_manifold_edges, 0);
+  EXPECT_GT(body.rest.numVertices(), f->character.rest.numVertices() / 2);
+  RecordProperty("body_vertices", std::to_string(body.rest.numVertices()));
+  // A pose moves the body smoothly: no vertex travels farther than the rotated limbs allow.
+  Pose pose = Pose::Zero(body.numJoints(), 3);
+  pose.row(body.numJoints() / 2) << 0.3, 0.0, 0.0;
+  absl::StatusOr<geometry::Vertices> V = poseVertices(body, pose);
+  ASSERT_TRUE(V.ok()) << V.status();
+  EXPECT_LT((*V - body.rest.V).rowwise().norm().maxCoeff(), diagonal(body.rest.V));
 }
 
 TEST(IqmLoader, RecordedFramesBecomePosesThatReproduceThem) {
