@@ -206,8 +206,9 @@ absl::Status checkTrainingConfig(const TrainingConfig& c) {
   if ((c.task == tasks::ModelTask::kDeform) != njf) {
     return absl::InvalidArgumentError("model.head: deform models have the njf head, signals and hks the linear one");
   }
-  if (c.task == tasks::ModelTask::kDeform && c.model.cross_attention_blocks.empty() && !c.model.concat_pose) {
-    return absl::InvalidArgumentError("model: a deform model takes the pose (cross_attention_blocks or concat_pose)");
+  if (c.task == tasks::ModelTask::kDeform && !nn::MeshModelImpl::configTakesPose(c.model)) {
+    return absl::InvalidArgumentError(
+        "model: a deform model takes the pose (cross_attention_blocks, concat_pose or pose_every_block)");
   }
   if (c.model.input == nn::InputFeatures::kCustom) {
     return absl::InvalidArgumentError("model.input: the trainer makes xyz or hks inputs, not custom ones");

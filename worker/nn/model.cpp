@@ -57,6 +57,7 @@ void visitFields(Config& c, Visit&& visit) {
   visit("naive_attention", c.naive_attention);
   visit("pose_joints", c.pose_joints);
   visit("concat_pose", c.concat_pose);
+  visit("pose_every_block", c.pose_every_block);
   visit("token_channels", c.token_channels);
   visit("cross_attention_width", c.cross_attention_width);
   visit("head", c.head);
@@ -145,6 +146,8 @@ absl::Status checkModelConfig(const ModelConfig& c) {
   }
   if (c.concat_pose && c.pose_joints < 1)
     return absl::InvalidArgumentError("model config: concat_pose needs pose_joints >= 1");
+  if (c.pose_every_block && c.pose_joints < 1)
+    return absl::InvalidArgumentError("model config: pose_every_block needs pose_joints >= 1");
   if (c.head == HeadType::kLinear && c.out_channels < 1)
     return absl::InvalidArgumentError("model config: out_channels must be at least 1");
   if (c.complex_layers < 1) return absl::InvalidArgumentError("model config: complex_layers must be at least 1");
@@ -217,6 +220,15 @@ MeshModelImpl::MeshModelImpl(const ModelConfig& config_) : config(config_) {
   if (!config.cross_attention_blocks.empty()) {
     pose_tokens->push_back(PoseTokens(PoseTokensOptions(config.pose_joints, config.token_channels)));
   }
+  if (config.pose_every_block) {
+    pose_mlp = register_module(
+        "pose_mlp",
+        torch::nn::Sequential(torch::nn::Linear(3 * config.pose_joints, config.token_channels), torch::nn::GELU(),
+                              torch::nn::Linear(config.token_channels, config.token_channels)));
+    pose_projections = register_module("pose_projections", torch::nn::ModuleList());
+    for (int64_t b = 0; b < config.blocks; ++b)
+      pose_projections->push_back(torch::nn::Linear(config.token_channels, w));
+  }
   if (config.head == HeadType::kLinear) {
     linear_head = register_module("linear_head", torch::nn::Linear(w, config.out_channels));
   } else {
@@ -229,7 +241,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   TORCH_CHECK(!batch.empty(), "MeshModel: empty batch");
   std::vector<int64_t> sizes;
   std::vector<torch::Tensor> features;
-  std::vector<torch::Tensor> tokens(batch.size());
+  std::vector<torch::Tensor> tokens(batch.size()), pose_codes(batch.size());
   for (size_t i = 0; i < batch.size(); ++i) {
     const ModelInput& in = batch[i];
     TORCH_CHECK(in.mesh != nullptr, "MeshModel: batch item ", i, " has no mesh");
@@ -244,6 +256,7 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
     if (!config.cross_attention_blocks.empty()) {
       tokens[i] = pose_tokens[0]->as<PoseTokens>()->forward(in.pose.to(torch::kFloat32));
     }
+    if (config.pose_every_block) pose_codes[i] = pose_mlp->forward(in.pose.to(torch::kFloat32).reshape({1, -1}));
     sizes.push_back(in.mesh->num_vertices);
     torch::Tensor f = in.features.to(torch::kFloat32);
     if (config.concat_pose) {
@@ -264,7 +277,10 @@ std::vector<ModelOutput> MeshModelImpl::forward(const std::vector<ModelInput>& b
   };
   progress.check("model", 0.0);
   for (int64_t b = 0; b < config.blocks; ++b) {
-    x = per_mesh(x, [&](const torch::Tensor& xi, size_t i) -> torch::Tensor {
+    x = per_mesh(x, [&](const torch::Tensor& x_in, size_t i) -> torch::Tensor {
+      // [V, w] + [1, w]: the block's pose bias on every vertex.
+      const torch::Tensor xi =
+          config.pose_every_block ? x_in + pose_projections[b]->as<torch::nn::Linear>()->forward(pose_codes[i]) : x_in;
       torch::Tensor y =
           config.backbone == Backbone::kPoissonNet ? blocks[b]->as<PoissonBlock>()->forward(xi, *batch[i].mesh)
           : (b == 0 && fold_input) ? blocks[b]->as<DiffusionBlock>()->forward(xi, input_layer, *batch[i].mesh)

@@ -11,6 +11,7 @@
 
 #include <torch/nn/module.h>
 #include <torch/nn/modules/container/modulelist.h>
+#include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/pimpl.h>
 #include <torch/types.h>
@@ -44,6 +45,10 @@ struct ModelConfig {
   bool naive_attention = false;      // SA without the mass (the ablation)
   int64_t pose_joints = 0;           // pose parameters: joints x 3 axis-angle values
   bool concat_pose = false;          // the pose appended to every vertex's input (the baseline to CA)
+  // The pose through an MLP (3J -> token_channels -> token_channels, GELU) and, per block, a linear
+  // map of its output added to every vertex's input to that block: PoissonNet's own conditioning
+  // for reposing, the stronger baseline to CA.
+  bool pose_every_block = false;
   int64_t token_channels = 128;
   int64_t cross_attention_width = 128;
   HeadType head = HeadType::kLinear;
@@ -58,7 +63,7 @@ std::string modelConfigToJson(const ModelConfig& config);
 struct ModelInput {
   const MeshTensors* mesh = nullptr;  // not owned
   torch::Tensor features;             // [V, in_channels]
-  torch::Tensor pose;                 // [pose_joints * 3] when the model has CA or concat_pose
+  torch::Tensor pose;                 // [pose_joints * 3] when takesPose()
 };
 
 struct ModelOutput {
@@ -74,12 +79,17 @@ class MeshModelImpl : public torch::nn::Module {
   // GeometryError(kCancelled).
   std::vector<ModelOutput> forward(const std::vector<ModelInput>& batch, const geometry::Progress& progress = {});
   // Whether forward needs ModelInput::pose.
-  bool takesPose() const { return !config.cross_attention_blocks.empty() || config.concat_pose; }
+  bool takesPose() const { return configTakesPose(config); }
+  static bool configTakesPose(const ModelConfig& c) {
+    return !c.cross_attention_blocks.empty() || c.concat_pose || c.pose_every_block;
+  }
 
   ModelConfig config;
   torch::nn::Linear input_layer{nullptr};
   torch::nn::ModuleList blocks{nullptr}, self_attention{nullptr}, cross_attention{nullptr};
   torch::nn::ModuleList pose_tokens{nullptr};
+  torch::nn::Sequential pose_mlp{nullptr};          // pose_every_block only
+  torch::nn::ModuleList pose_projections{nullptr};  // pose_every_block only: one Linear per block
   torch::nn::Linear linear_head{nullptr};
   torch::nn::ModuleList njf_head{nullptr};
   // Per block: index into self_attention (its first of self_attention_layers) / cross_attention, or -1.

@@ -109,6 +109,7 @@ std::string ServedModel::architecture() const {
   if (!c.self_attention_blocks.empty()) a += c.naive_attention ? "+sa(naive)" : "+sa";
   if (!c.cross_attention_blocks.empty()) a += "+ca";
   if (c.concat_pose) a += "+pose";
+  if (c.pose_every_block) a += "+posemlp";
   if (c.head == nn::HeadType::kNjf) a += "+njf";
   return a;
 }

@@ -91,6 +91,32 @@ TEST(Model, StackedSelfAttentionLayersRunInOrderAfterTheirBlock) {
   EXPECT_GT((out - model->linear_head(once)).abs().max().item<float>(), 1e-3);  // the second layer is not skipped
 }
 
+TEST(Model, PoseEveryBlockAddsAPoseBiasBeforeEachBlock) {
+  // input -> (+ P_0 mlp(pose)) -> block 0 -> (+ P_1 mlp(pose)) -> block 1 -> head, written out by hand.
+  torch::manual_seed(6);
+  const MeshTensors m = testing::meshTensors(testing::testMeshes()[0].mesh);
+  MeshModel model(config(R"({"blocks": 2, "width": 8, "pose_joints": 4, "pose_every_block": true, "token_channels": 16,
+                             "out_channels": 3})"));
+  EXPECT_TRUE(model->takesPose());
+  ASSERT_EQ(model->pose_projections->size(), 2u);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor pose = torch::randn({12});
+  const torch::Tensor code = model->pose_mlp->forward(pose.reshape({1, -1}));
+  EXPECT_EQ(code.sizes(), (std::vector<int64_t>{1, 16}));
+  torch::Tensor x = model->input_layer(m.positions);
+  for (int b = 0; b < 2; ++b) {
+    x = x + model->pose_projections[b]->as<torch::nn::Linear>()->forward(code);
+    x = model->blocks[b]->as<PoissonBlock>()->forward(x, m);
+  }
+  const torch::Tensor out = model->forward({{&m, m.positions, pose}})[0].values;
+  EXPECT_LT((out - model->linear_head(x)).abs().max().item<float>(), 1e-5);
+  // Another pose gives another output; the config round-trips; a missing joint count is refused.
+  EXPECT_GT((model->forward({{&m, m.positions, torch::randn({12})}})[0].values - out).abs().max().item<float>(), 1e-4);
+  EXPECT_TRUE(parseModelConfig(modelConfigToJson(model->config))->pose_every_block);
+  EXPECT_THAT(std::string(parseModelConfig(R"({"pose_every_block": true})").status().message()),
+              HasSubstr("pose_every_block needs pose_joints"));
+}
+
 TEST(Model, BatchingEqualsOneByOne) {
   torch::manual_seed(1);
   const MeshTensors a = testing::meshTensors(geometry::icosphere(2)),
@@ -98,7 +124,8 @@ TEST(Model, BatchingEqualsOneByOne) {
   for (const std::string json :
        {R"({"blocks": 2, "width": 16, "self_attention_blocks": [0], "out_channels": 5})",
         R"({"backbone": "diffusionnet", "blocks": 2, "width": 16, "self_attention_blocks": [1], "out_channels": 5})",
-        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
+        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})",
+        R"({"blocks": 2, "width": 16, "pose_every_block": true, "pose_joints": 4, "head": "njf"})"}) {
     SCOPED_TRACE(json);
     MeshModel model(config(json));
     torch::NoGradGuard no_grad;
@@ -121,7 +148,8 @@ TEST(Model, EveryKernelPathGivesTheSameOutputsAtOneToFourThreads) {
   for (const std::string json :
        {R"({"blocks": 2, "width": 32, "self_attention_blocks": [0, 1], "attention_heads": 4, "out_channels": 5})",
         R"({"backbone": "diffusionnet", "blocks": 2, "width": 32, "self_attention_blocks": [1], "out_channels": 5})",
-        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})"}) {
+        R"({"blocks": 2, "width": 16, "cross_attention_blocks": [1], "pose_joints": 4, "head": "njf"})",
+        R"({"blocks": 2, "width": 16, "pose_every_block": true, "pose_joints": 4, "head": "njf"})"}) {
     SCOPED_TRACE(json);
     torch::manual_seed(3);
     MeshModel model(config(json));
