@@ -188,7 +188,8 @@ set_tests_properties(eval_cli_unknown_model_test PROPERTIES LABELS data PASS_REG
 # The results' table scripts (docs/), on synthetic records with known values.
 add_test(NAME robustness_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/robustness_table_test.py)
 add_test(NAME runtime_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/runtime_table_test.py)
-set_tests_properties(robustness_table_test runtime_table_test PROPERTIES LABELS data)
+add_test(NAME hks_folds_table_test COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/hks_folds_table_test.py)
+set_tests_properties(robustness_table_test runtime_table_test hks_folds_table_test PROPERTIES LABELS data)
 
 # The tree's formatting rules (scripts/check-format: clang-format for C++ and protobuf, the CMake
 # style).

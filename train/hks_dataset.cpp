@@ -1,9 +1,13 @@
 #include "train/hks_dataset.h"
 
+#include <cctype>
 #include <cmath>
 #include <filesystem>
+#include <map>
 #include <optional>
 
+#include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "train/dataset_file.h"
 #include "train/retriangulation.h"
@@ -60,7 +64,36 @@ Split hksSplitOf(const std::string& name, const HksDatasetOptions& o) {
                                                        : Split::kTrain;
 }
 
+std::string hksShapeGroup(const std::string& name) {
+  std::string n = absl::AsciiStrToLower(name);
+  if (absl::StartsWith(n, "refined_")) n = n.substr(8);
+  size_t end = 0;
+  while (end < n.size() && n[end] != '_' && n[end] != '-' &&
+         !(end > 0 && std::isdigit(static_cast<unsigned char>(n[end])) &&
+           std::isalpha(static_cast<unsigned char>(n[end - 1])))) {
+    ++end;
+  }
+  return n.substr(0, end);
+}
+
 namespace {
+
+// The k-fold splits of the samples: shapes dealt round-robin into `folds` folds in the order of
+// their names' hashes.
+void assignFolds(HksDataset& d, const HksDatasetOptions& o) {
+  std::map<std::string, std::string> order;  // hash of the shape -> shape
+  for (const HksSample& s : d.samples) {
+    const std::string group = hksShapeGroup(s.name);
+    order[cache::toHex(cache::sha256(group))] = group;
+  }
+  std::map<std::string, int> fold_of;
+  int next = 0;
+  for (const auto& [hash, group] : order) fold_of[group] = next++ % o.folds;
+  for (HksSample& s : d.samples) {
+    const int fold = fold_of[hksShapeGroup(s.name)];
+    s.split = fold == o.fold ? Split::kTest : fold == (o.fold + 1) % o.folds ? Split::kValidation : Split::kTrain;
+  }
+}
 
 // Why a mesh cannot be an HKS sample ("" when it can).
 std::string unusableForHks(const geometry::ValidationReport& report, const HksDatasetOptions& o) {
@@ -126,6 +159,10 @@ absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths
     return absl::InvalidArgumentError(
         "HKS dataset: need eigenpairs >= 2, times >= 1, 4 <= min_vertices <= max_vertices");
   }
+  if (o.folds != 0 && (o.folds < 3 || o.fold < 0 || o.fold >= o.folds)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("HKS dataset: folds ", o.folds, " must be 0 or at least 3, and fold ", o.fold, " in [0, folds)"));
+  }
   HksDataset d;
   for (size_t k = 0; k < paths.size(); ++k) {
     progress.check("meshes", double(k) / double(std::max<size_t>(1, paths.size())));
@@ -160,6 +197,7 @@ absl::StatusOr<HksDataset> buildHksDataset(const std::vector<std::string>& paths
     d.samples.push_back(*std::move(s));
   }
   progress.check("meshes", 1.0);
+  if (o.folds > 0) assignFolds(d, o);
   return d;
 }
 

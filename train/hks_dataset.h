@@ -2,7 +2,10 @@
 // at most `max_vertices` by quadric decimation, with its exact heat kernel signature (k
 // eigenpairs, `times` auto-scaled diffusion times, scaled form) as the target. The split is by
 // mesh: a mesh's name decides its split through a hash, so a mesh is never in two splits and
-// adding meshes does not move the others.
+// adding meshes does not move the others. With `folds`, the split is a fold of k-fold
+// cross-validation instead: the usable meshes' shapes (hksShapeGroup: a mesh's variants together)
+// are dealt round-robin into k folds in the order of their names' hashes; fold `fold` is the test
+// split, the next fold the validation split, the others train.
 #pragma once
 
 #include <string>
@@ -21,6 +24,8 @@ struct HksDatasetOptions {
   int min_vertices = 1000;  // smaller meshes are skipped
   int max_vertices = 5000;  // larger ones are decimated to this
   double test_fraction = 0.2, validation_fraction = 0.1;
+  int folds = 0;  // k-fold cross-validation over the usable meshes (at least 3), 0: the hash split
+  int fold = 0;   // the test fold, in [0, folds)
 };
 
 struct HksSample {
@@ -36,8 +41,12 @@ struct HksDataset {
   std::vector<const HksSample*> split(Split s) const;
 };
 
-// The split a mesh name falls in.
+// The split a mesh name falls in under the hash split (folds = 0).
 Split hksSplitOf(const std::string& name, const HksDatasetOptions& options);
+// The shape a mesh is a variant of: its lower-case name without a "refined_" prefix, up to the
+// first '_' or '-' or a digit after a letter ("refined_elephant", "elephant-with-holes" ->
+// "elephant"; "bunny00" -> "bunny"; "rotor_small" -> "rotor"; "3torus" -> "3torus").
+std::string hksShapeGroup(const std::string& name);
 
 // `paths`: mesh files (OBJ, PLY, OFF, STL). Meshes that are not a single closed, manifold,
 // oriented surface, or too small, are listed in `skipped` with the reason.

@@ -111,6 +111,8 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("hks_eigenpairs", &d.hks_eigenpairs)
       .field("hks_min_vertices", &d.hks_min_vertices)
       .field("hks_max_vertices", &d.hks_max_vertices)
+      .field("hks_folds", &d.hks_folds)
+      .field("hks_fold", &d.hks_fold)
       .field("targets", &d.targets);
   if (absl::Status s = ds.finish(); !s.ok()) return s;
   if (absl::Status s = parseRemeshing("train_remeshing", remeshing, &d.train_remeshing); !s.ok()) return s;

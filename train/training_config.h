@@ -47,6 +47,7 @@ struct DataConfig {
   double max_removed = 0.3;     // ... removing up to this share of the faces
   int hks_eigenpairs = 128;     // hks targets
   int hks_min_vertices = 1000, hks_max_vertices = 5000;
+  int hks_folds = 0, hks_fold = 0;  // hks: k-fold cross-validation (hks_dataset.h); 0: the hash split
   // signals: the folder of the template's targets (signal_targets.h), relative to the data folder;
   // "" computes them each time and stores nothing (the tests' tiny models).
   std::string targets = "targets";

@@ -122,7 +122,9 @@ absl::Status addHks(const TrainingConfig& c, const std::string& folder, const st
   if (ec) return absl::NotFoundError(absl::StrCat("data.meshes: cannot list ", folder, ": ", ec.message()));
   std::sort(paths.begin(), paths.end());
   HksDatasetOptions o;
-  if (sets->test_only) {
+  o.folds = c.data.hks_folds;
+  o.fold = c.data.hks_fold;
+  if (sets->test_only && o.folds == 0) {  // the folds are dealt over the usable meshes: all are read
     std::vector<std::string> test;
     for (const std::string& p : paths)
       if (hksSplitOf(fs::path(p).stem().string(), o) == Split::kTest) test.push_back(p);
@@ -219,6 +221,8 @@ std::string testSetsKey(const TrainingConfig& c) {
                               {"hks_eigenpairs", d.hks_eigenpairs},
                               {"hks_min_vertices", d.hks_min_vertices},
                               {"hks_max_vertices", d.hks_max_vertices},
+                              {"hks_folds", d.hks_folds},
+                              {"hks_fold", d.hks_fold},
                               {"targets", d.targets},
                               {"backbone", int(c.model.backbone)},
                               {"input", int(c.model.input)},

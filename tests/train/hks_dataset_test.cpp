@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include "tests/scratch_directory.h"
 #include "tests/test_meshes.h"
 #include "worker/geometry/mesh_validation.h"
@@ -56,6 +58,52 @@ TEST(HksDataset, SplitsAreByNameAndTheCacheReproducesTheSamples) {
     EXPECT_EQ(a.samples[i].hks, b.samples[i].hks);
     EXPECT_EQ(a.samples[i].mesh.F, b.samples[i].mesh.F);
   }
+}
+
+TEST(HksDataset, ShapeGroupsKeepAMeshsVariantsTogether) {
+  EXPECT_EQ(hksShapeGroup("refined_elephant"), "elephant");
+  EXPECT_EQ(hksShapeGroup("elephant-with-holes"), "elephant");
+  EXPECT_EQ(hksShapeGroup("elephant"), "elephant");
+  EXPECT_EQ(hksShapeGroup("bunny00"), "bunny");
+  EXPECT_EQ(hksShapeGroup("rotor_small"), "rotor");
+  EXPECT_EQ(hksShapeGroup("ChineseDragon-10kv"), "chinesedragon");
+  EXPECT_EQ(hksShapeGroup("3torus"), "3torus");
+  EXPECT_EQ(hksShapeGroup("knot1"), "knot");
+}
+
+TEST(HksDataset, KFoldsTestEveryMeshOnceWithItsVariants) {
+  std::vector<std::string> paths = meshes();
+  for (const char* extra : {"cgal/refined_elephant.off", "cgal/bunny00.off", "cgal/homer.off", "cgal/man.off"}) {
+    paths.push_back(testing::externalDataPath(extra));
+  }
+  HksDatasetOptions o = small();
+  o.folds = 3;
+  std::map<std::string, int> tested, validated;
+  size_t usable = 0;
+  for (int fold = 0; fold < 3; ++fold) {
+    o.fold = fold;
+    const HksDataset d = *buildHksDataset(paths, o);
+    usable = d.samples.size();
+    std::map<std::string, Split> split_of_group;
+    for (const HksSample& s : d.samples) {
+      if (s.split == Split::kTest) ++tested[s.name];
+      if (s.split == Split::kValidation) ++validated[s.name];
+      // Variants of one shape share their split.
+      const auto [it, inserted] = split_of_group.emplace(hksShapeGroup(s.name), s.split);
+      EXPECT_EQ(it->second, s.split) << s.name;
+    }
+    EXPECT_FALSE(d.split(Split::kTrain).empty()) << fold;
+  }
+  EXPECT_EQ(usable, 7u);             // cow, elephant, camel, refined_elephant, bunny00, homer, man
+  ASSERT_EQ(tested.size(), usable);  // every mesh tested, once
+  for (const auto& [name, times] : tested) EXPECT_EQ(times, 1) << name;
+  for (const auto& [name, times] : validated) EXPECT_EQ(times, 1) << name;
+  EXPECT_EQ(validated.size(), usable);
+  o.folds = 2;
+  EXPECT_EQ(buildHksDataset(paths, o).status().code(), absl::StatusCode::kInvalidArgument);
+  o.folds = 3;
+  o.fold = 3;
+  EXPECT_EQ(buildHksDataset(paths, o).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace
