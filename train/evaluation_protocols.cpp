@@ -167,6 +167,8 @@ absl::StatusOr<ResultsTable> deform(ModelEvaluator& ev, const std::vector<std::s
   t.columns = {"chamfer", "Hausdorff", "vertex MSE", "finger vertex MSE", "parameters"};
   std::vector<std::pair<std::string, const TrainingSets*>> identity;   // the "source unchanged" rows
   std::vector<std::pair<Row, std::vector<TrainingExample>>> recorded;  // recorded animations
+  std::vector<std::pair<std::string, const TrainingSets*>> band_identity;
+  std::vector<Row> band_rows;  // target poses in the unseen band
   for (const std::string& name : names) {
     absl::StatusOr<ModelEvaluator::ModelResult> r = ev.evaluate(name);
     if (!r.ok()) return r.status();
@@ -189,9 +191,27 @@ absl::StatusOr<ResultsTable> deform(ModelEvaluator& ev, const std::vector<std::s
                            deformValues(m, parameters)},
                           *std::move(frames)});
     }
+    // Target poses from the band of joint angles above the training range, [max, 1.5 max].
+    TrainingConfig band = c;
+    band.data.min_angle_degrees = c.data.max_angle_degrees;
+    band.data.max_angle_degrees = 1.5 * c.data.max_angle_degrees;
+    absl::StatusOr<const TrainingSets*> band_sets = ev.testSets(band);
+    if (!band_sets.ok()) return band_sets.status();
+    nn::MeshModel net = r->model->model;
+    const std::string band_name = absl::StrFormat("%s, joint angles %g to %g degrees (never trained on)", kind,
+                                                  band.data.min_angle_degrees, band.data.max_angle_degrees);
+    band_rows.push_back(
+        {absl::StrCat(name, ", ", band_name),
+         deformValues(meanMetrics(evaluateModel(net, tasks::ModelTask::kDeform, (*band_sets)->test)), parameters)});
+    if (std::none_of(band_identity.begin(), band_identity.end(), [&](const auto& x) { return x.first == band_name; })) {
+      band_identity.push_back({band_name, *band_sets});
+    }
     dumpDeformExamples(ev.options(), name, *r);
   }
   for (const auto& [kind, sets] : identity)
+    t.rows.push_back(unchangedRow("source unchanged (no model), " + kind, sets->test));
+  for (const Row& row : band_rows) t.rows.push_back(row);
+  for (const auto& [kind, sets] : band_identity)
     t.rows.push_back(unchangedRow("source unchanged (no model), " + kind, sets->test));
   for (const auto& [row, frames] : recorded) {
     t.rows.push_back(row);

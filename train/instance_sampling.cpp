@@ -31,6 +31,7 @@ void hashInstanceInputs(cache::Sha256& h, const SkinnedCharacter& c, const Insta
   h.updateValue(s.pose.max_angle_radians).updateValue(s.pose.rotate_root);
   h.updateValue(s.shape.bone_length).updateValue(s.shape.thickness).updateValue(s.shape.anisotropic);
   h.updateValue(s.vary_shape);
+  if (s.pose.min_angle_radians != 0) h.updateValue(s.pose.min_angle_radians);  // keys of older caches unchanged
 }
 
 Instance drawInstance(const SkinnedCharacter& c, const InstanceSampling& s, std::mt19937_64& rng) {

@@ -12,7 +12,9 @@ Pose randomPose(const SkinnedCharacter& c, std::mt19937_64& rng, const PoseSampl
     if (c.joints[size_t(j)].parent < 0 && !o.rotate_root) continue;
     Eigen::Vector3d axis(gauss(rng), gauss(rng), gauss(rng));
     axis /= std::max(axis.norm(), 1e-12);
-    const double angle = unit(rng) * std::min(o.max_angle_radians, c.joints[size_t(j)].limit_radians);
+    const double high = std::min(o.max_angle_radians, c.joints[size_t(j)].limit_radians);
+    const double low = std::min(o.min_angle_radians, high);
+    const double angle = low + unit(rng) * (high - low);
     pose.row(j) = (angle * axis).transpose();
   }
   return pose;

@@ -16,10 +16,11 @@ namespace meshattn::train {
 
 struct PoseSamplerOptions {
   double max_angle_radians = 0.5236;  // per joint (30 degrees), and never beyond the joint's limit
+  double min_angle_radians = 0;       // angles uniform in [min, max]: min > 0 draws a band training never saw
   bool rotate_root = false;           // root joints stay in their bind orientation
 };
 
-// Each joint: a uniformly random axis and an angle uniform in [0, max angle].
+// Each joint: a uniformly random axis and an angle uniform in [min angle, max angle].
 Pose randomPose(const SkinnedCharacter& c, std::mt19937_64& rng, const PoseSamplerOptions& options = {});
 
 struct ShapeVariation {

@@ -100,6 +100,7 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("test", &d.test)
       .field("seed", &d.seed)
       .field("max_angle_degrees", &d.max_angle_degrees)
+      .field("min_angle_degrees", &d.min_angle_degrees)
       .field("vary_shape", &d.vary_shape)
       .field("arbitrary_source", &d.arbitrary_source)
       .field("train_remeshing", &remeshing)
@@ -179,6 +180,8 @@ absl::Status checkTrainingConfig(const TrainingConfig& c) {
            check(skinned || !d.meshes.empty(), "data.meshes: hks needs a folder of meshes"),
            check(d.train >= 1 && d.validation >= 1 && d.test >= 1, "data: train, validation and test must be >= 1"),
            check(d.max_angle_degrees >= 0 && d.max_angle_degrees <= 180, "data.max_angle_degrees: outside [0, 180]"),
+           check(d.min_angle_degrees >= 0 && d.min_angle_degrees <= d.max_angle_degrees,
+                 "data.min_angle_degrees: outside [0, max_angle_degrees]"),
            check(d.partial_fraction >= 0 && d.partial_fraction <= 1, "data.partial_fraction: outside [0, 1]"),
            check(d.max_removed >= 0 && d.max_removed < 0.9, "data.max_removed: outside [0, 0.9)"),
            check(d.hks_eigenpairs >= 2, "data.hks_eigenpairs: at least 2"),

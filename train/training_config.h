@@ -34,6 +34,7 @@ struct DataConfig {
   int train = 48, validation = 8, test = 16;  // instances per split (signals, deform)
   uint64_t seed = 1;                          // the dataset's seed (independent of the training seed)
   double max_angle_degrees = 30;              // per-joint pose range
+  double min_angle_degrees = 0;               // ... from this angle (an unseen band when above 0)
   bool vary_shape = true;
   bool arbitrary_source = false;  // deform: sources are random poses, not the rest pose
   // signals: the re-triangulation kinds of each split (signals_dataset.h); validation empty: the

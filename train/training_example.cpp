@@ -30,6 +30,7 @@ InstanceSampling samplingOf(const DataConfig& d) {
   s.test = d.test;
   s.seed = d.seed;
   s.pose.max_angle_radians = d.max_angle_degrees * M_PI / 180.0;
+  s.pose.min_angle_radians = d.min_angle_degrees * M_PI / 180.0;
   s.vary_shape = d.vary_shape;
   return s;
 }
@@ -212,6 +213,7 @@ std::string testSetsKey(const TrainingConfig& c) {
                               {"test", d.test},
                               {"seed", d.seed},
                               {"max_angle_degrees", d.max_angle_degrees},
+                              {"min_angle_degrees", d.min_angle_degrees},
                               {"vary_shape", d.vary_shape},
                               {"arbitrary_source", d.arbitrary_source},
                               {"train_remeshing", names(d.train_remeshing)},

@@ -61,6 +61,20 @@ TEST(RandomPose, StaysWithinTheAngleAndIsDeterministic) {
   for (int j = 0; j < hand().numJoints(); ++j) EXPECT_LE(p.row(j).norm(), 0.5236 + 1e-12);
   EXPECT_EQ(p.row(0).norm(), 0.0);  // the root stays
   EXPECT_GT(p.norm(), 0.1);
+  // A band [min, max]: every moved joint's angle inside it (joints limited below min reach their limit).
+  PoseSamplerOptions band;
+  band.min_angle_radians = 0.5236;
+  band.max_angle_radians = 0.7854;
+  std::mt19937_64 c(3);
+  const Pose r = randomPose(hand(), c, band);
+  int in_band = 0;
+  for (int j = 1; j < hand().numJoints(); ++j) {
+    const double limit = hand().joints[size_t(j)].limit_radians;
+    EXPECT_LE(r.row(j).norm(), std::min(0.7854, limit) + 1e-12) << j;
+    EXPECT_GE(r.row(j).norm(), std::min(0.5236, limit) - 1e-12) << j;
+    in_band += r.row(j).norm() >= 0.5236 - 1e-12;
+  }
+  EXPECT_GT(in_band, hand().numJoints() / 2);
 }
 
 }  // namespace

@@ -242,7 +242,7 @@ TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
   ASSERT_TRUE(r.ok()) << r.status();
   absl::StatusOr<ResultsTable> t = evaluationTable(**ev, EvaluationTable::kDeform, {"tiny-deform"});
   ASSERT_TRUE(t.ok()) << t.status();
-  ASSERT_EQ(t->rows.size(), 2u);
+  ASSERT_EQ(t->rows.size(), 4u);
   EXPECT_EQ(t->rows[0].label, "tiny-deform (poissonnet+ca+njf), single source");
   double vertex = 0, unchanged = 0;
   for (size_t i = 0; i < r->examples.size(); ++i) {
@@ -255,6 +255,13 @@ TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
   EXPECT_EQ(t->rows[1].label, "source unchanged (no model), hand, single source");
   EXPECT_NEAR(t->rows[1].values[2], unchanged, 1e-12);
   EXPECT_TRUE(std::isnan(t->rows[1].values[4]));  // no parameters
+  // The unseen band of joint angles, 30 to 45 degrees: the model and the unchanged source on it;
+  // its targets are farther from the source than the in-range ones.
+  EXPECT_EQ(t->rows[2].label, "tiny-deform, hand, single source, joint angles 30 to 45 degrees (never trained on)");
+  EXPECT_EQ(t->rows[3].label,
+            "source unchanged (no model), hand, single source, joint angles 30 to 45 degrees (never trained on)");
+  EXPECT_GT(t->rows[3].values[2], t->rows[1].values[2]);
+  EXPECT_EQ(t->rows[2].values[4], t->rows[0].values[4]);
 }
 
 // The correspondence table: a full row and two partial rows per model; nothing is removed from
