@@ -133,13 +133,15 @@ absl::StatusOr<std::vector<TrainingExample>> recordedFrames(const EvaluationOpti
   absl::StatusOr<IqmCharacter> iqm = loadIqmCharacter((fs::path(o.data) / c.data.character).string());
   if (!iqm.ok()) return iqm.status();
   const SkinnedCharacter& ch = iqm->character;
+  absl::StatusOr<nn::MeshModel> encoder = loadSignalsEncoder(c);
+  if (!encoder.ok()) return encoder.status();
   std::vector<TrainingExample> frames;
   for (const IqmAnimation& a : iqm->animations) {
     for (int f = 0; f < int(a.local.size()); f += 10) {
       const Pose pose = framePose(ch, a, f);
       absl::StatusOr<geometry::Vertices> V = poseVertices(ch, pose);
       if (!V.ok()) return V.status();
-      frames.push_back(deformExample(c, ch.rest, pose, *V, fingerVertices(ch)));
+      frames.push_back(deformExample(c, ch.rest, pose, *V, fingerVertices(ch), &*encoder));
       frames.back().label = absl::StrCat("frame ", f);
     }
   }

@@ -114,7 +114,8 @@ absl::Status parseDataSection(const json& data, DataConfig& d) {
       .field("hks_max_vertices", &d.hks_max_vertices)
       .field("hks_folds", &d.hks_folds)
       .field("hks_fold", &d.hks_fold)
-      .field("targets", &d.targets);
+      .field("targets", &d.targets)
+      .field("signals_encoder", &d.signals_encoder);
   if (absl::Status s = ds.finish(); !s.ok()) return s;
   if (absl::Status s = parseRemeshing("train_remeshing", remeshing, &d.train_remeshing); !s.ok()) return s;
   if (absl::Status s = parseRemeshing("validation_remeshing", validation_remeshing, &d.validation_remeshing); !s.ok()) {
@@ -215,8 +216,12 @@ absl::Status checkTrainingConfig(const TrainingConfig& c) {
     return absl::InvalidArgumentError(
         "model: a deform model takes the pose (cross_attention_blocks, concat_pose or pose_every_block)");
   }
-  if (c.model.input == nn::InputFeatures::kCustom) {
-    return absl::InvalidArgumentError("model.input: the trainer makes xyz or hks inputs, not custom ones");
+  if ((c.model.input == nn::InputFeatures::kCustom) != !c.data.signals_encoder.empty()) {
+    return absl::InvalidArgumentError(
+        "model.input: the trainer makes xyz or hks inputs, and custom ones only from a data.signals_encoder");
+  }
+  if (!c.data.signals_encoder.empty() && c.task != tasks::ModelTask::kDeform) {
+    return absl::InvalidArgumentError("data.signals_encoder: only deform models take an encoder's signals");
   }
   return absl::OkStatus();
 }

@@ -52,6 +52,10 @@ struct DataConfig {
   // signals: the folder of the template's targets (signal_targets.h), relative to the data folder;
   // "" computes them each time and stores nothing (the tests' tiny models).
   std::string targets = "targets";
+  // deform: a signals model package (relative to the working directory, the repository root) whose
+  // predicted canonical signals on the source follow the normalised positions as input features
+  // (the positional-encoding ablation); the model's input is then "custom" with 3 + its outputs.
+  std::string signals_encoder;
 };
 
 struct TrainingOptions {

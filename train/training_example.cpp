@@ -16,6 +16,7 @@
 #include "train/signals_dataset.h"
 #include "worker/geometry/geometry_error.h"
 #include "worker/geometry/operator_set.h"
+#include "worker/nn/model_package.h"
 #include "worker/nn/poisson_block.h"
 
 namespace meshattn::train {
@@ -95,6 +96,8 @@ absl::Status addSignals(const TrainingConfig& c, const SkinnedCharacter& charact
 
 absl::Status addDeform(const TrainingConfig& c, const SkinnedCharacter& character, const std::string& cache,
                        const geometry::Progress& progress, TrainingSets* sets) {
+  absl::StatusOr<nn::MeshModel> encoder = loadSignalsEncoder(c);
+  if (!encoder.ok()) return encoder.status();
   DeformDatasetOptions o;
   o.sampling = samplingOf(c.data);
   o.arbitrary_source = c.data.arbitrary_source;
@@ -104,7 +107,7 @@ absl::Status addDeform(const TrainingConfig& c, const SkinnedCharacter& characte
     const DeformSample& s = d->samples[i];
     progress.check("examples", double(i) / double(d->samples.size()));
     if (sets->test_only && s.split != Split::kTest) continue;
-    TrainingExample e = deformExample(c, s.source, s.target_pose, s.target, d->finger_vertices);
+    TrainingExample e = deformExample(c, s.source, s.target_pose, s.target, d->finger_vertices, &*encoder);
     e.label = absl::StrCat(toString(s.split), " ", s.index);
     e.split = s.split;
     splitOf(*sets, s.split).push_back(std::move(e));
@@ -163,9 +166,21 @@ nn::ModelInput modelInput(const TrainingExample& e) {
 }
 
 TrainingExample deformExample(const TrainingConfig& c, const geometry::SurfaceMesh& source, const Pose& target_pose,
-                              const geometry::Vertices& target_positions, const std::vector<char>& finger_vertices) {
+                              const geometry::Vertices& target_positions, const std::vector<char>& finger_vertices,
+                              nn::MeshModel* encoder) {
   TrainingExample e;
-  e.input = prepareMesh(source, c.model, c.training.operator_eigenpairs);
+  if (encoder != nullptr && !encoder->is_empty()) {
+    nn::ModelConfig xyz = c.model;
+    xyz.input = nn::InputFeatures::kXyz;
+    xyz.in_channels = 3;
+    e.input = prepareMesh(source, xyz, c.training.operator_eigenpairs);
+    torch::NoGradGuard no_grad;
+    (*encoder)->eval();
+    const torch::Tensor signals = (*encoder)->forward({{e.input.tensors.get(), e.input.features, {}}})[0].values;
+    e.input.features = torch::cat({e.input.features, signals}, 1);
+  } else {
+    e.input = prepareMesh(source, c.model, c.training.operator_eigenpairs);
+  }
   e.pose = poseTensor(target_pose);
   // The target in the source's normalisation, centred like the NJF output.
   torch::Tensor target = tasks::normalizedPositions({target_positions, source.F}, e.input.normalization);
@@ -226,12 +241,30 @@ std::string testSetsKey(const TrainingConfig& c) {
                               {"hks_folds", d.hks_folds},
                               {"hks_fold", d.hks_fold},
                               {"targets", d.targets},
+                              {"signals_encoder", d.signals_encoder},
                               {"backbone", int(c.model.backbone)},
                               {"input", int(c.model.input)},
                               {"in_channels", c.model.in_channels},
                               {"out_channels", c.model.out_channels},
                               {"operator_eigenpairs", c.training.operator_eigenpairs}};
   return key.dump();
+}
+
+absl::StatusOr<nn::MeshModel> loadSignalsEncoder(const TrainingConfig& c) {
+  if (c.data.signals_encoder.empty()) return nn::MeshModel(nullptr);
+  absl::StatusOr<nn::MeshModel> m = nn::loadModel(c.data.signals_encoder);
+  if (!m.ok()) return m.status();
+  const nn::ModelConfig& e = (*m)->config;
+  if (e.backbone != nn::Backbone::kPoissonNet || e.input != nn::InputFeatures::kXyz ||
+      e.head != nn::HeadType::kLinear || (*m)->takesPose()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("data.signals_encoder: ", c.data.signals_encoder, " is not a PoissonNet signals model on xyz"));
+  }
+  if (c.model.in_channels != 3 + e.out_channels) {
+    return absl::InvalidArgumentError(absl::StrCat("model.in_channels: ", c.model.in_channels,
+                                                   " but the encoder gives 3 + ", e.out_channels, " input channels"));
+  }
+  return m;
 }
 
 absl::StatusOr<SkinnedCharacter> loadCharacter(const std::string& path) {

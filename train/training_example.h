@@ -46,10 +46,17 @@ struct TrainingExample {
 nn::ModelInput modelInput(const TrainingExample& example);
 
 // A deformation example: `source` posed to `target_positions` (V: #V x 3) by `target_pose`;
-// `finger_vertices` (#V, 0/1) marks the vertices the loss weights extra.
+// `finger_vertices` (#V, 0/1) marks the vertices the loss weights extra. With `encoder` (the
+// config's data.signals_encoder, loadSignalsEncoder), the input features are the normalised
+// positions followed by the encoder's predictions on the source, [V, 3 + C].
 TrainingExample deformExample(const TrainingConfig& config, const geometry::SurfaceMesh& source,
                               const Pose& target_pose, const geometry::Vertices& target_positions,
-                              const std::vector<char>& finger_vertices);
+                              const std::vector<char>& finger_vertices, nn::MeshModel* encoder = nullptr);
+
+// The signals model a config's data.signals_encoder names, or an empty model (nullptr inside)
+// without one. INVALID_ARGUMENT unless it is a PoissonNet model on xyz with a linear head whose
+// outputs plus 3 make the config's in_channels; the loader's error for a missing or damaged file.
+absl::StatusOr<nn::MeshModel> loadSignalsEncoder(const TrainingConfig& config);
 
 struct TrainingSets {
   std::vector<TrainingExample> train, validation, test;

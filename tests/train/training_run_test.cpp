@@ -3,6 +3,7 @@
 // table measures, each metric recomputed here from the model's own predictions.
 #include "train/training_run.h"
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -15,6 +16,7 @@
 #include "tests/scratch_directory.h"
 #include "train/evaluation_metrics.h"
 #include "train/evaluation_protocols.h"
+#include "worker/nn/model_package.h"
 
 namespace meshattn::train {
 namespace {
@@ -262,6 +264,45 @@ TEST_F(TrainingRun, DeformTableScoresTheModelBesideTheUnchangedSource) {
             "source unchanged (no model), hand, single source, joint angles 30 to 45 degrees (never trained on)");
   EXPECT_GT(t->rows[3].values[2], t->rows[1].values[2]);
   EXPECT_EQ(t->rows[2].values[4], t->rows[0].values[4]);
+}
+
+// The positional-encoding ablation: a deform model whose inputs are the positions followed by a
+// signals model's predictions on the source; a custom input without an encoder, or channels that
+// do not add up, are refused by name.
+TEST_F(TrainingRun, ASignalsEncoderAppendsItsPredictionsToTheDeformInputs) {
+  const std::string encoder = (fs::path(options_->out) / "tiny.meshattn").string();
+  const std::string base = R"({"task": "deform", "name": "tiny-pe",
+    "model": {"backbone": "poissonnet", "input": "custom", "in_channels": IN, "width": 16, "blocks": 1,
+              "cross_attention_blocks": [0], "pose_joints": 25, "token_channels": 16, "cross_attention_width": 16,
+              "head": "njf"},
+    "data": {"character": "characters/hand/left.glb", "train": 1, "validation": 1, "test": 2, "seed": 3, ENCODER},
+    "training": {"steps": 1, "threads": 1}})";
+  auto make = [&](const std::string& in, const std::string& enc) {
+    std::string text = base;
+    text.replace(text.find("IN"), 2, in);
+    text.replace(text.find("ENCODER"), 7, enc.empty() ? R"("seed": 3)" : R"("signals_encoder": ")" + enc + "\"");
+    return parseTrainingConfig(text);
+  };
+  absl::StatusOr<TrainingConfig> c = make("11", encoder);
+  ASSERT_TRUE(c.ok()) << c.status();
+  absl::StatusOr<TrainingSets> sets = buildTrainingSets(*c, MESHATTN_DATA_DIR, "", {}, /*test_only=*/true);
+  ASSERT_TRUE(sets.ok()) << sets.status();
+  ASSERT_EQ(sets->test.size(), 2u);
+  absl::StatusOr<nn::MeshModel> net = nn::loadModel(encoder);
+  ASSERT_TRUE(net.ok());
+  for (const TrainingExample& e : sets->test) {
+    ASSERT_EQ(e.input.features.sizes(), (std::vector<int64_t>{e.input.mesh.numVertices(), 11}));
+    torch::NoGradGuard no_grad;
+    (*net)->eval();
+    const torch::Tensor xyz = e.input.features.slice(1, 0, 3);
+    const torch::Tensor signals = (*net)->forward({{e.input.tensors.get(), xyz, {}}})[0].values;
+    EXPECT_LT((e.input.features.slice(1, 3) - signals).abs().max().item<float>(), 1e-6);
+  }
+  EXPECT_THAT(std::string(make("11", "").status().message()), ::testing::HasSubstr("data.signals_encoder"));
+  absl::StatusOr<TrainingConfig> wrong = make("12", encoder);
+  ASSERT_TRUE(wrong.ok());
+  EXPECT_THAT(std::string(buildTrainingSets(*wrong, MESHATTN_DATA_DIR, "", {}, true).status().message()),
+              ::testing::HasSubstr("in_channels: 12 but the encoder gives 3 + 8"));
 }
 
 // The correspondence table: a full row and two partial rows per model; nothing is removed from
