@@ -1,7 +1,7 @@
 // meshattn-eval: the paper's tables measured on meshattn's held-out test data, for bundled models
 // (train/evaluation_protocols.h: what each table measures).
 //
-//   meshattn-eval robustness|signals|deform|hks|correspondence --model NAME [--model NAME ...]
+//   meshattn-eval robustness|signals|deform|hks|correspondence|rotations --model NAME [--model NAME ...]
 //                 [--models models/] [--data data/] [--cache data/cache/] [--json]
 //                 [--markdown FILE] [--dump DIR] [--threads N]
 //
@@ -33,7 +33,7 @@ struct Flags {
 };
 
 tools::CommandLine commandLine(Flags& f) {
-  tools::CommandLine cl("meshattn-eval", "robustness|signals|deform|hks|correspondence --model NAME... [options]",
+  tools::CommandLine cl("meshattn-eval", "robustness|signals|deform|hks|correspondence|rotations --model NAME... [options]",
                         "Measures one table of docs/results.md with trained models on their held-out test data.");
   cl.repeated("model", &f.models, "a model to evaluate (repeatable)");
   cl.option("models", &f.evaluation.models, "model cards folder");

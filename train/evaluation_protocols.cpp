@@ -9,6 +9,7 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <numeric>
+#include <random>
 #include <set>
 
 #include "absl/strings/match.h"
@@ -406,6 +407,47 @@ absl::StatusOr<ResultsTable> correspondence(ModelEvaluator& ev, const std::vecto
   return t;
 }
 
+// The test meshes turned by `degrees` about an axis drawn per example (seeded by its index), the
+// positions input rotated about the unit-area centre it is expressed in; the targets unchanged.
+std::vector<TrainingExample> rotated(const std::vector<TrainingExample>& test, double degrees) {
+  std::vector<TrainingExample> out = test;
+  for (size_t i = 0; i < out.size(); ++i) {
+    std::mt19937_64 rng(0x5EED + i);
+    std::normal_distribution<double> gauss;
+    const Eigen::Vector3d axis = Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng)).normalized();
+    const Eigen::Matrix3d R = axisAngleMatrix(axis * degrees * M_PI / 180.0);
+    out[i].input.features = torch::matmul(out[i].input.features, nn::toTensor(R).t().to(torch::kFloat32));
+  }
+  return out;
+}
+
+absl::StatusOr<ResultsTable> rotations(ModelEvaluator& ev, const std::vector<std::string>& names) {
+  ResultsTable t;
+  t.title = "Canonical signals and HKS on test meshes rotated in 3D";
+  const std::vector<double> angles = {0, 30, 90, 180};
+  t.columns = {"rotation (degrees)", "PSNR (dB)", "area PSNR (dB)", "drop from 0 degrees (dB)"};
+  for (const std::string& name : names) {
+    absl::StatusOr<ModelEvaluator::ModelResult> r = ev.evaluate(name);
+    if (!r.ok()) return r.status();
+    if (r->config.model.input != nn::InputFeatures::kXyz || r->config.task == tasks::ModelTask::kDeform) {
+      return absl::InvalidArgumentError(absl::StrCat(name, ": rotations need a signals or hks model on xyz input"));
+    }
+    nn::MeshModel net = r->model->model;
+    double upright = NAN;
+    for (double degrees : angles) {
+      const auto m = meanMetrics(evaluateModel(net, r->model->card.task, rotated(r->sets->test, degrees)));
+      if (degrees == 0) upright = at(m, "psnr_db");
+      t.rows.push_back({absl::StrCat(name, " (", r->model->architecture(), "), trained with rotations up to ",
+                                     r->config.training.rotation_degrees, " degrees"),
+                        {degrees, at(m, "psnr_db"), at(m, "area_psnr_db"), upright - at(m, "psnr_db")}});
+    }
+  }
+  t.notes.push_back(
+      "Each test mesh turned about its own random axis (the same axes for every model and angle); the targets are "
+      "intrinsic and do not change. A model on xyz input is invariant only to the rotations it was trained with.");
+  return t;
+}
+
 }  // namespace
 
 absl::StatusOr<EvaluationTable> parseEvaluationTable(std::string_view name) {
@@ -414,8 +456,10 @@ absl::StatusOr<EvaluationTable> parseEvaluationTable(std::string_view name) {
   if (name == "deform") return EvaluationTable::kDeform;
   if (name == "hks") return EvaluationTable::kHks;
   if (name == "correspondence") return EvaluationTable::kCorrespondence;
-  return absl::InvalidArgumentError(absl::StrCat(
-      "\"", std::string(name.substr(0, 40)), "\" is not a table (robustness, signals, deform, hks, correspondence)"));
+  if (name == "rotations") return EvaluationTable::kRotations;
+  return absl::InvalidArgumentError(absl::StrCat("\"", std::string(name.substr(0, 40)),
+                                                 "\" is not a table (robustness, signals, deform, hks, correspondence, "
+                                                 "rotations)"));
 }
 
 absl::StatusOr<std::unique_ptr<ModelEvaluator>> ModelEvaluator::open(EvaluationOptions options) {
@@ -485,6 +529,8 @@ absl::StatusOr<ResultsTable> evaluationTable(ModelEvaluator& ev, EvaluationTable
       return deform(ev, models);
     case EvaluationTable::kCorrespondence:
       return correspondence(ev, models);
+    case EvaluationTable::kRotations:
+      return rotations(ev, models);
   }
   return absl::InvalidArgumentError("unknown table");
 }

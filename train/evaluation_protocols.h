@@ -6,6 +6,8 @@
 //   deform          chamfer, Hausdorff, vertex and finger MSE, beside "source unchanged" rows; on
 //                   mrfixit also its recorded animation frames
 //   correspondence  geodesic error of nearest-neighbour matches on full and partial shapes
+//   rotations       signals and hks models on their test meshes rotated in 3D by 0 to 180 degrees
+//                   (the targets are intrinsic, so they do not change): PSNR per angle
 //
 // With a dump folder, the meshes and per-vertex values the pictures are rendered from are written
 // there as JSON (docs/render-results). meshattn-eval is a thin command line over this.
@@ -27,8 +29,8 @@
 
 namespace meshattn::train {
 
-enum class EvaluationTable { kRobustness, kSignals, kDeform, kHks, kCorrespondence };
-// "robustness", "signals", "deform", "hks", "correspondence"; INVALID_ARGUMENT otherwise.
+enum class EvaluationTable { kRobustness, kSignals, kDeform, kHks, kCorrespondence, kRotations };
+// "robustness", "signals", "deform", "hks", "correspondence", "rotations"; INVALID_ARGUMENT otherwise.
 absl::StatusOr<EvaluationTable> parseEvaluationTable(std::string_view name);
 
 struct EvaluationOptions {

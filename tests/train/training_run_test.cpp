@@ -215,6 +215,17 @@ TEST_F(TrainingRun, TablesMeasureWhatTheySay) {
   EXPECT_EQ(v[9], v[5] - std::min({v[6], v[7], v[8]}));
   EXPECT_NE(v[8], v[3]);  // variable density: the area weighting changes what is measured
 
+  // Rotations: the unrotated row is the signals table's; a turned mesh changes the prediction.
+  absl::StatusOr<ResultsTable> turned = evaluationTable(**ev, EvaluationTable::kRotations, {"tiny"});
+  ASSERT_TRUE(turned.ok()) << turned.status();
+  ASSERT_EQ(turned->rows.size(), 4u);
+  EXPECT_EQ(turned->rows[0].values[0], 0.0);
+  EXPECT_NEAR(turned->rows[0].values[1], psnr, 1e-9);
+  EXPECT_EQ(turned->rows[0].values[3], 0.0);
+  EXPECT_EQ(turned->rows[3].values[0], 180.0);
+  EXPECT_NE(turned->rows[3].values[1], turned->rows[0].values[1]);
+  EXPECT_EQ(*parseEvaluationTable("rotations"), EvaluationTable::kRotations);
+
   EXPECT_EQ(evaluationTable(**ev, EvaluationTable::kSignals, {"nope"}).status().code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(evaluationTable(**ev, EvaluationTable::kSignals, {}).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(parseEvaluationTable("tables").status().code(), absl::StatusCode::kInvalidArgument);
