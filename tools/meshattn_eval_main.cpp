@@ -33,7 +33,8 @@ struct Flags {
 };
 
 tools::CommandLine commandLine(Flags& f) {
-  tools::CommandLine cl("meshattn-eval", "robustness|signals|deform|hks|correspondence|rotations --model NAME... [options]",
+  tools::CommandLine cl("meshattn-eval",
+                        "robustness|signals|deform|hks|correspondence|rotations --model NAME... [options]",
                         "Measures one table of docs/results.md with trained models on their held-out test data.");
   cl.repeated("model", &f.models, "a model to evaluate (repeatable)");
   cl.option("models", &f.evaluation.models, "model cards folder");
