@@ -20,6 +20,7 @@
 #include "train/evaluation_metrics.h"
 #include "train/iqm_loader.h"
 #include "train/training_record.h"
+#include "worker/geometry/mesh_io.h"
 #include "worker/tasks/nearest_neighbors.h"
 
 namespace meshattn::train {
@@ -421,6 +422,33 @@ std::vector<TrainingExample> rotated(const std::vector<TrainingExample>& test, d
   return out;
 }
 
+// A signals model's predictions on meshes that are not characters (CGAL's elephant, homer and
+// cow), for pictures only: there is no ground truth for a hand's or a humanoid's canonical signals
+// on them.
+absl::Status dumpShapes(const EvaluationOptions& o, const ModelEvaluator::ModelResult& r) {
+  for (const char* name : {"elephant", "homer", "cow"}) {
+    absl::StatusOr<geometry::LoadedMesh> loaded =
+        geometry::readMesh((fs::path(o.data) / "test/cgal" / name).string() + ".off");
+    if (!loaded.ok()) return loaded.status();
+    const PreparedMesh p = prepareMesh(loaded->mesh, r.config.model, r.config.training.operator_eigenpairs);
+    nn::MeshModel net = r.model->model;
+    torch::NoGradGuard no_grad;
+    net->eval();
+    const Eigen::MatrixXd P = toMatrix(net->forward({{p.tensors.get(), p.features, {}}})[0].values);
+    json channels = json::array();
+    for (Eigen::Index c : shownChannels(P.cols()))
+      channels.push_back({{"channel", c}, {"prediction", matrixJson(P.col(c))}});
+    writeDump(o, absl::StrCat(r.model->card.name, "-shape-", name),
+              {{"model", r.model->card.name},
+               {"label", absl::StrCat("shape ", name, " (no ground truth)")},
+               {"V", matrixJson(p.mesh.V)},
+               {"F", matrixJson(p.mesh.F.cast<double>())},
+               {"metrics", json::object()},
+               {"channels", channels}});
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<ResultsTable> rotations(ModelEvaluator& ev, const std::vector<std::string>& names) {
   ResultsTable t;
   t.title = "Canonical signals and HKS on test meshes rotated in 3D";
@@ -440,6 +468,9 @@ absl::StatusOr<ResultsTable> rotations(ModelEvaluator& ev, const std::vector<std
       t.rows.push_back({absl::StrCat(name, " (", r->model->architecture(), "), trained with rotations up to ",
                                      r->config.training.rotation_degrees, " degrees"),
                         {degrees, at(m, "psnr_db"), at(m, "area_psnr_db"), upright - at(m, "psnr_db")}});
+    }
+    if (!ev.options().dump.empty() && r->model->card.task == tasks::ModelTask::kSignals) {
+      if (absl::Status s = dumpShapes(ev.options(), *r); !s.ok()) return s;
     }
   }
   t.notes.push_back(
