@@ -24,10 +24,9 @@ Mesh::Point toPoint(const Eigen::Vector3d& p) { return {p[0], p[1], p[2]}; }
 
 class Remesher {
  public:
-  Remesher(const geometry::SurfaceMesh& source, double target) : source_(source), projection_(source) {
-    high_ = 4.0 / 3.0 * target;
-    low_ = 4.0 / 5.0 * target;
-  }
+  // Edges are kept within [4/5, 4/3] of the target length, as Botsch and Kobbelt choose.
+  Remesher(const geometry::SurfaceMesh& source, double target)
+      : source_(source), projection_(source), high_(4.0 / 3.0 * target), low_(4.0 / 5.0 * target) {}
 
   absl::Status build() {
     std::vector<Mesh::VertexHandle> vh;
@@ -189,7 +188,7 @@ class Remesher {
   const geometry::SurfaceMesh& source_;
   SurfaceProjection projection_;
   Mesh mesh_;
-  double high_ = 0, low_ = 0;
+  const double high_, low_;
 };
 
 }  // namespace

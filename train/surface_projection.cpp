@@ -1,8 +1,11 @@
 #include "train/surface_projection.h"
 
+#include <algorithm>
+#include <array>
 #include <limits>
 #include <stdexcept>
 #include <unsupported/Eigen/BVH>
+#include <utility>
 
 namespace meshattn::train {
 
