@@ -1,5 +1,6 @@
 #include "train/signals_dataset.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <optional>
 #include <random>
@@ -31,6 +32,14 @@ std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o, 
     h.updateValue(-2);
     for (Remeshing r : o.validation_remeshing) h.updateValue(int(r));
     h.updateValue(o.test_every_remeshing);
+  }
+  // The independent re-meshing's algorithm version: a change to its output must change the key.
+  constexpr int kIsotropicRemeshVersion = 1;
+  for (const auto* kinds : {&o.train_remeshing, &o.validation_remeshing, &o.test_remeshing}) {
+    if (std::find(kinds->begin(), kinds->end(), Remeshing::kIsotropicRemesh) != kinds->end()) {
+      h.updateValue(kIsotropicRemeshVersion);
+      break;
+    }
   }
   return cache::toHex(h.finish());
 }
