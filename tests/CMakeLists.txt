@@ -166,6 +166,7 @@ meshattn_add_test(hks_dataset_test train/hks_dataset_test.cpp data meshattn_data
 meshattn_add_test(correspondence_dataset_test train/correspondence_dataset_test.cpp data meshattn_test_characters)
 meshattn_add_test(evaluation_metrics_test train/evaluation_metrics_test.cpp data meshattn_data)
 meshattn_add_test(training_config_test train/training_config_test.cpp data meshattn_training)
+target_compile_definitions(training_config_test PRIVATE MESHATTN_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 meshattn_add_test(training_example_test train/training_example_test.cpp data meshattn_training)
 target_compile_definitions(training_example_test PRIVATE MESHATTN_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
 meshattn_add_test(trainer_test train/trainer_test.cpp data meshattn_training)

@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
 namespace meshattn::train {
 namespace {
 
@@ -70,6 +74,31 @@ TEST(TrainingConfig, RefusesUnknownFieldsAndBadValuesNamingThem) {
   c = parseTrainingConfig(deform);
   EXPECT_NE(c.status().message().find("njf"), std::string_view::npos) << c.status().message();
   EXPECT_EQ(parseTrainingConfig("{").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Every committed training config (the bundled models' and the experiments') parses, names
+// itself after its file, and points at data the fetch scripts provide.
+TEST(TrainingConfig, EveryCommittedConfigParses) {
+  int checked = 0;
+  for (const char* folder : {"models/training", "models/experiments/training"}) {
+    for (const auto& entry : std::filesystem::directory_iterator(std::filesystem::path(MESHATTN_SOURCE_DIR) / folder)) {
+      if (entry.path().extension() != ".json") continue;
+      SCOPED_TRACE(entry.path().string());
+      std::ifstream in(entry.path());
+      std::stringstream text;
+      text << in.rdbuf();
+      absl::StatusOr<TrainingConfig> c = parseTrainingConfig(text.str(), entry.path().parent_path().string());
+      ASSERT_TRUE(c.ok()) << c.status();
+      EXPECT_EQ(c->name, entry.path().stem().string());
+      const std::string data = c->task == tasks::ModelTask::kHks ? c->data.meshes : c->data.character;
+      EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(MESHATTN_SOURCE_DIR) / "data" / data)) << data;
+      if (!c->data.signals_encoder.empty()) {
+        EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(MESHATTN_SOURCE_DIR) / c->data.signals_encoder));
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 60);
 }
 
 TEST(TrainingConfig, LearningRateSchedules) {
