@@ -104,4 +104,35 @@ double vertexMse(const Eigen::MatrixXd& P, const Eigen::MatrixXd& T, const std::
   return n ? sum / double(n) : std::numeric_limits<double>::quiet_NaN();
 }
 
+double studentT975(int64_t dof) {
+  if (dof < 1) throw std::invalid_argument("studentT975: degrees of freedom must be at least 1");
+  static constexpr double kTable[] = {12.706205, 4.302653, 3.182446, 2.776445, 2.570582,
+                                      2.446912,  2.364624, 2.306004, 2.262157, 2.228139};
+  if (dof <= 10) return kTable[dof - 1];
+  const double z = 1.959963984540054, v = double(dof), z2 = z * z;
+  const double z3 = z2 * z, z5 = z3 * z2, z7 = z5 * z2, z9 = z7 * z2;
+  return z + (z3 + z) / (4 * v) + (5 * z5 + 16 * z3 + 3 * z) / (96 * v * v) +
+         (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v * v * v) +
+         (79 * z9 + 776 * z7 + 1482 * z5 - 1920 * z3 - 945 * z) / (92160 * v * v * v * v);
+}
+
+MeanInterval meanInterval95(const std::vector<double>& values) {
+  MeanInterval r;
+  r.count = int64_t(values.size());
+  if (values.empty()) {
+    r.mean = r.half_width = std::numeric_limits<double>::quiet_NaN();
+    return r;
+  }
+  for (double x : values) r.mean += x / double(values.size());
+  if (values.size() < 2) {
+    r.half_width = std::numeric_limits<double>::quiet_NaN();
+    return r;
+  }
+  double squares = 0;
+  for (double x : values) squares += (x - r.mean) * (x - r.mean);
+  const double sd = std::sqrt(squares / double(values.size() - 1));
+  r.half_width = studentT975(r.count - 1) * sd / std::sqrt(double(r.count));
+  return r;
+}
+
 }  // namespace meshattn::train

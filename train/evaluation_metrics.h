@@ -40,4 +40,16 @@ PointSetDistances pointSetDistances(const Eigen::MatrixXd& A, const Eigen::Matri
 // P, T: #V x 3. `subset` (0/1 per vertex) empty: every vertex. NaN for an empty subset.
 double vertexMse(const Eigen::MatrixXd& P, const Eigen::MatrixXd& T, const std::vector<char>& subset = {});
 
+// The two-sided 95% quantile of Student's t with `dof` >= 1 degrees of freedom: tabulated to 1e-6
+// up to 10, Cornish-Fisher's expansion about the normal quantile above (within 1e-5 there).
+double studentT975(int64_t dof);
+
+// The mean of paired differences and the half-width of its 95% interval, t s / sqrt(n) with the
+// sample standard deviation s (NaN half-width for fewer than 2 values, NaN mean for none).
+struct MeanInterval {
+  double mean = 0, half_width = 0;
+  int64_t count = 0;
+};
+MeanInterval meanInterval95(const std::vector<double>& values);
+
 }  // namespace meshattn::train

@@ -83,35 +83,65 @@ void dumpSignalExamples(const EvaluationOptions& o, const ModelEvaluator::ModelR
   }
 }
 
+// The paired protocol: the model's test instances (its card's data) re-drawn in every
+// re-triangulation kind, so every kind is compared with the original on the same poses and shapes.
+TrainingConfig pairedRobustnessConfig(const TrainingConfig& c) {
+  TrainingConfig paired = c;
+  paired.data.test_remeshing = {Remeshing::kOriginal, Remeshing::kCoarsened, Remeshing::kSubdivided,
+                                Remeshing::kVariableDensity, Remeshing::kIsotropicRemesh};
+  paired.data.test_every_remeshing = true;
+  return paired;
+}
+
 absl::StatusOr<ResultsTable> robustness(ModelEvaluator& ev, const std::vector<std::string>& names) {
   ResultsTable t;
-  t.title = "Robustness to re-triangulation: PSNR (dB) on held-out poses and shapes";
-  const std::vector<std::string> variants = {"original", "coarsened", "subdivided", "variable_density"};
-  t.columns = {
-      "original",        "coarsened",        "subdivided",        "variable density",        "largest drop",
-      "original (area)", "coarsened (area)", "subdivided (area)", "variable density (area)", "largest drop (area)"};
+  t.title = "Robustness to re-triangulation: paired PSNR drops (dB) on held-out poses and shapes";
+  t.columns = {"instances",
+               "original",
+               "re-triangulated",
+               "paired drop",
+               "95% half-width",
+               "original (area)",
+               "re-triangulated (area)",
+               "paired drop (area)",
+               "95% half-width (area)"};
   for (const std::string& name : names) {
     absl::StatusOr<ModelEvaluator::ModelResult> r = ev.evaluate(name);
     if (!r.ok()) return r.status();
-    Row row{name + " (" + r->model->architecture() + ")", {}};
-    for (const char* metric : {"psnr_db", "area_psnr_db"}) {
-      // Not clamped: negative when every variant scores higher than the original.
-      double drop = -std::numeric_limits<double>::infinity();
-      const double original = at(r->means, absl::StrCat(metric, "/original"));
-      for (const std::string& v : variants) {
-        row.values.push_back(at(r->means, absl::StrCat(metric, "/", v)));
-        if (v != "original") drop = std::max(drop, original - row.values.back());
+    absl::StatusOr<const TrainingSets*> sets = ev.testSets(pairedRobustnessConfig(r->config));
+    if (!sets.ok()) return sets.status();
+    nn::MeshModel net = r->model->model;
+    const std::vector<ExampleEvaluation> scored = evaluateModel(net, r->model->card.task, (*sets)->test);
+    std::map<int, std::map<std::string, const ExampleEvaluation*>> by_instance;
+    for (const ExampleEvaluation& e : scored) by_instance[e.instance][e.variant] = &e;
+    for (const char* kind : {"coarsened", "subdivided", "variable_density", "isotropic_remesh"}) {
+      Row row{absl::StrCat(name, " (", r->model->architecture(), "), ", kind), {}};
+      for (const char* metric : {"psnr_db", "area_psnr_db"}) {
+        std::vector<double> drops;
+        double original = 0, remeshed = 0;
+        for (const auto& [instance, kinds] : by_instance) {
+          if (!kinds.count("original") || !kinds.count(kind)) continue;
+          const double a = kinds.at("original")->metrics.at(metric), b = kinds.at(kind)->metrics.at(metric);
+          original += a;
+          remeshed += b;
+          drops.push_back(a - b);
+        }
+        const MeanInterval d = meanInterval95(drops);
+        if (row.values.empty()) row.values.push_back(double(d.count));
+        const double n = double(std::max<int64_t>(1, d.count));
+        for (double v : {original / n, remeshed / n, d.mean, d.half_width}) row.values.push_back(v);
       }
-      row.values.push_back(drop);
+      t.rows.push_back(row);
     }
-    t.rows.push_back(row);
     dumpSignalExamples(ev.options(), *r);
   }
   t.notes.push_back(
-      "PSNR = 10 log10(range^2 / MSE) per test mesh over all 64 eigenfunctions (unit-area scale), averaged per "
-      "re-triangulation kind; largest drop = original minus the worst variant (negative when every variant scores "
-      "higher than the original). (area): the same with the MSE weighted by each vertex's lumped mass, which does "
-      "not count densely meshed regions more.");
+      "Every test instance (a held-out pose and shape of the model's own data) scored in its original triangulation "
+      "and in every re-triangulation; PSNR = 10 log10(range^2 / MSE) per mesh over all 64 eigenfunctions, averaged "
+      "over the instances; paired drop = the mean of original minus re-triangulated PSNR per instance, with the "
+      "half-width of its 95% interval (Student's t). isotropic_remesh: an independent re-meshing (vertices off the "
+      "template's), ground truth at the closest point of the posed surface. (area): the MSE weighted by each "
+      "vertex's lumped mass.");
   return t;
 }
 

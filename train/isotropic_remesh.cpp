@@ -37,6 +37,11 @@ class Remesher {
         return absl::InvalidArgumentError(absl::StrCat("isotropicRemesh: face ", f, " makes the mesh non-manifold"));
       }
     }
+    // Each vertex's source face, so that it is projected near where it was (SurfaceProjection::
+    // projectNear), never onto another part of the surface that passes closer.
+    mesh_.add_property(source_face_);
+    const Retriangulation start = identity(source_);
+    for (const auto& v : mesh_.vertices()) mesh_.property(source_face_, v) = start.source[size_t(v.idx())].face;
     mesh_.request_vertex_status();
     mesh_.request_edge_status();
     mesh_.request_face_status();
@@ -58,7 +63,7 @@ class Remesher {
     out.mesh.V.resize(Eigen::Index(mesh_.n_vertices()), 3);
     out.source.resize(mesh_.n_vertices());
     for (const auto& v : mesh_.vertices()) {
-      const SurfaceProjection::Hit hit = projection_.project(toEigen(mesh_.point(v)));
+      const SurfaceProjection::Hit hit = projectNear(v, toEigen(mesh_.point(v)));
       out.mesh.V.row(v.idx()) = hit.position.transpose();
       out.source[size_t(v.idx())] = hit.point;
     }
@@ -89,7 +94,9 @@ class Remesher {
         const Mesh::HalfedgeHandle h = mesh_.halfedge_handle(e, 0);
         const Mesh::Point mid =
             0.5 * (mesh_.point(mesh_.from_vertex_handle(h)) + mesh_.point(mesh_.to_vertex_handle(h)));
-        mesh_.split(e, mesh_.add_vertex(mid));
+        const Mesh::VertexHandle added = mesh_.add_vertex(mid);
+        mesh_.property(source_face_, added) = mesh_.property(source_face_, mesh_.from_vertex_handle(h));
+        mesh_.split(e, added);
         split = true;
       }
     }
@@ -171,8 +178,10 @@ class Remesher {
     mesh_.update_face_normals();
     mesh_.update_vertex_normals();
     std::vector<Mesh::Point> moved(mesh_.n_vertices());
+    std::vector<int32_t> faces(mesh_.n_vertices());
     for (const auto& v : mesh_.vertices()) {
       moved[size_t(v.idx())] = mesh_.point(v);
+      faces[size_t(v.idx())] = mesh_.property(source_face_, v);
       if (mesh_.is_boundary(v) || mesh_.valence(v) == 0) continue;
       Mesh::Point centroid(0, 0, 0);
       for (const auto& n : mesh_.vv_range(v)) centroid += mesh_.point(n);
@@ -180,13 +189,25 @@ class Remesher {
       const Mesh::Normal normal = mesh_.normal(v);
       Mesh::Point step = centroid - mesh_.point(v);
       step -= OpenMesh::dot(step, normal) * normal;
-      moved[size_t(v.idx())] = toPoint(projection_.project(toEigen(mesh_.point(v) + step)).position);
+      const SurfaceProjection::Hit hit = projectNear(v, toEigen(mesh_.point(v) + step));
+      moved[size_t(v.idx())] = toPoint(hit.position);
+      faces[size_t(v.idx())] = hit.point.face;
     }
-    for (const auto& v : mesh_.vertices()) mesh_.set_point(v, moved[size_t(v.idx())]);
+    for (const auto& v : mesh_.vertices()) {
+      mesh_.set_point(v, moved[size_t(v.idx())]);
+      mesh_.property(source_face_, v) = faces[size_t(v.idx())];
+    }
+  }
+
+  // The closest point to `p` within three vertex rings of `v`'s source face: a step of smoothing
+  // or a split moves a vertex by about an edge, and the source is meshed about as finely.
+  SurfaceProjection::Hit projectNear(Mesh::VertexHandle v, const Eigen::Vector3d& p) const {
+    return projection_.projectNear(p, mesh_.property(source_face_, v), 3);
   }
 
   const geometry::SurfaceMesh& source_;
   SurfaceProjection projection_;
+  OpenMesh::VPropHandleT<int32_t> source_face_;
   Mesh mesh_;
   const double high_, low_;
 };

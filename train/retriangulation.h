@@ -11,7 +11,8 @@
 // - isotropicRemesh: an independent re-meshing (Botsch and Kobbelt's incremental isotropic
 //   remeshing: split, collapse, flip to even valences, tangential smoothing, projection onto the
 //   source), so that interior vertices are not source vertices and no face is a source face;
-//   ground truth by the closest point of the source surface;
+//   ground truth by the closest point of the source surface near each vertex's own source face
+//   (SurfaceProjection::projectNear), never on another part that passes closer;
 // - removePatches: random geodesic-ball patches removed up to a fraction of the faces, the
 //   largest remaining component kept (partial shapes with whole regions missing);
 // - removeRandomFaces: a uniform random sample of the faces removed, the largest remaining

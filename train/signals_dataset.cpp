@@ -34,7 +34,7 @@ std::string cacheKey(const SkinnedCharacter& c, const SignalsDatasetOptions& o, 
     h.updateValue(o.test_every_remeshing);
   }
   // The independent re-meshing's algorithm version: a change to its output must change the key.
-  constexpr int kIsotropicRemeshVersion = 1;
+  constexpr int kIsotropicRemeshVersion = 3;  // 3: projected near each vertex's source face
   for (const auto* kinds : {&o.train_remeshing, &o.validation_remeshing, &o.test_remeshing}) {
     if (std::find(kinds->begin(), kinds->end(), Remeshing::kIsotropicRemesh) != kinds->end()) {
       h.updateValue(kIsotropicRemeshVersion);

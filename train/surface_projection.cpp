@@ -85,6 +85,49 @@ SurfaceProjection::SurfaceProjection(const geometry::SurfaceMesh& surface) : sur
   }
   tree_ = std::make_unique<Tree>();
   tree_->bvh.init(faces.begin(), faces.end(), boxes.begin(), boxes.end());
+  vertex_faces_.resize(size_t(surface.numVertices()));
+  for (int32_t f = 0; f < surface.numFaces(); ++f)
+    for (int c = 0; c < 3; ++c) vertex_faces_[size_t(surface.F(f, c))].push_back(f);
+}
+
+SurfaceProjection::Hit SurfaceProjection::projectNear(const Eigen::Vector3d& query, int32_t face, int rings) const {
+  if (face < 0 || face >= surface_.numFaces()) throw std::invalid_argument("SurfaceProjection: face out of range");
+  // A few rings hold tens of faces: membership by a linear search, no #F-sized marks per query.
+  std::vector<int32_t> near = {face}, frontier = {face};
+  size_t outer_ring_start = 0;  // where the last ring's faces begin in `near`
+  for (int r = 0; r < rings; ++r) {
+    std::vector<int32_t> next;
+    for (int32_t f : frontier)
+      for (int c = 0; c < 3; ++c)
+        for (int32_t g : vertex_faces_[size_t(surface_.F(f, c))])
+          if (std::find(near.begin(), near.end(), g) == near.end()) {
+            near.push_back(g);
+            next.push_back(g);
+          }
+    if (next.empty()) break;  // the whole component is in
+    outer_ring_start = near.size() - next.size();
+    frontier = std::move(next);
+  }
+  Hit best;
+  size_t best_index = 0;
+  for (size_t i = 0; i < near.size(); ++i) {
+    const int32_t f = near[i];
+    const Eigen::Vector3d a = surface_.V.row(surface_.F(f, 0)), b = surface_.V.row(surface_.F(f, 1)),
+                          c = surface_.V.row(surface_.F(f, 2));
+    const Eigen::Vector3d w = closestOnTriangle(query, a, b, c);
+    const Eigen::Vector3d x = w[0] * a + w[1] * b + w[2] * c;
+    const double d = (x - query).squaredNorm();
+    if (best.point.face < 0 || d < best.squared_distance) {
+      best = {{f, w}, x, d};
+      best_index = i;
+    }
+  }
+  // A closest point on the outermost ring may be the region's edge rather than the surface's:
+  // the search widens (clamping many points onto one boundary edge would make flat triangles).
+  if (rings > 0 && outer_ring_start > 0 && best_index >= outer_ring_start && rings < 12) {
+    return projectNear(query, face, rings + 3);
+  }
+  return best;
 }
 
 SurfaceProjection::~SurfaceProjection() = default;

@@ -1,7 +1,9 @@
 // SurfaceProjection: the closest point of a triangle mesh to a query point, as a face and
 // barycentric coordinates, through a bounding-volume hierarchy over the faces (Eigen's KdBVH), so
-// a query costs about log #F triangle tests. Built once per surface and reused for many queries,
-// as a re-mesher projecting every vertex at every iteration does.
+// a query costs about log #F triangle tests; or the closest point among the faces near a known
+// face, for a point that moved a little along the surface (a re-mesher's vertex), which cannot
+// jump to another part of the surface that happens to pass closer (a finger onto its neighbour).
+// Built once per surface and reused for many queries.
 #pragma once
 
 #include <Eigen/Core>
@@ -31,11 +33,14 @@ class SurfaceProjection {
     double squared_distance = 0;  // from the query
   };
   Hit project(const Eigen::Vector3d& query) const;
+  // The closest point among the faces within `rings` vertex rings of `face` (rings 0: the face).
+  Hit projectNear(const Eigen::Vector3d& query, int32_t face, int rings) const;
 
  private:
   struct Tree;
   const geometry::SurfaceMesh& surface_;
   std::unique_ptr<Tree> tree_;
+  std::vector<std::vector<int32_t>> vertex_faces_;  // #V: the faces around each vertex
 };
 
 }  // namespace meshattn::train

@@ -94,5 +94,25 @@ TEST(EvaluationMetrics, AreaWeightedErrorIsAQuadratureOverTheSurface) {
   EXPECT_THROW(areaMeanSquaredError(P, T, -uniform), std::invalid_argument);
 }
 
+TEST(EvaluationMetrics, StudentQuantilesAndIntervals) {
+  // Tabulated t(0.975, dof) (any statistics table): the expansion is within 1e-5 above 10.
+  EXPECT_NEAR(studentT975(1), 12.706205, 1e-6);
+  EXPECT_NEAR(studentT975(2), 4.302653, 1e-6);
+  EXPECT_NEAR(studentT975(10), 2.228139, 1e-6);
+  EXPECT_NEAR(studentT975(11), 2.200985, 1e-5);
+  EXPECT_NEAR(studentT975(31), 2.039513, 1e-5);
+  EXPECT_NEAR(studentT975(100), 1.983972, 1e-5);
+  EXPECT_NEAR(studentT975(100000), 1.959988, 1e-5);
+  EXPECT_THROW(studentT975(0), std::invalid_argument);
+  // 1, 2, 3: mean 2, s.d. 1, half-width t(0.975, 2) / sqrt(3).
+  const MeanInterval m = meanInterval95({1, 2, 3});
+  EXPECT_EQ(m.count, 3);
+  EXPECT_NEAR(m.mean, 2.0, 1e-15);
+  EXPECT_NEAR(m.half_width, 4.302653 / std::sqrt(3.0), 1e-6);
+  EXPECT_TRUE(std::isnan(meanInterval95({5}).half_width));
+  EXPECT_EQ(meanInterval95({5}).mean, 5.0);
+  EXPECT_TRUE(std::isnan(meanInterval95({}).mean));
+}
+
 }  // namespace
 }  // namespace meshattn::train

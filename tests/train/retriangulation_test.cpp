@@ -11,6 +11,7 @@
 #include "tests/test_meshes.h"
 #include "worker/geometry/edge_lengths.h"
 #include "worker/geometry/eigenbasis.h"
+#include "worker/geometry/icosphere.h"
 #include "worker/geometry/mesh_validation.h"
 
 namespace meshattn::train {
@@ -160,6 +161,26 @@ TEST(Retriangulation, IsotropicRemeshIsAnIndependentMeshingOfTheSameSurface) {
   EXPECT_EQ(isotropicRemesh(s, {0.0, 5}).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(isotropicRemesh(s, {1.0, 0}).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(isotropicRemesh(SurfaceMesh{}).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(Retriangulation, IsotropicRemeshNeverProjectsAcrossAGap) {
+  // Two unit spheres touching at a point: near it the global closest point of a moved vertex can
+  // lie on the other sphere (12 faces straddle them with a global projection); each new face must
+  // stay on the sphere it came from.
+  const SurfaceMesh one = geometry::icosphere(3);
+  SurfaceMesh two;
+  two.V.resize(2 * one.numVertices(), 3);
+  two.V << one.V, one.V.rowwise() + Eigen::RowVector3d(2.0, 0, 0);
+  two.F.resize(2 * one.numFaces(), 3);
+  two.F << one.F, one.F.array() + int32_t(one.numVertices());
+  absl::StatusOr<Retriangulation> r = isotropicRemesh(two);
+  ASSERT_TRUE(r.ok()) << r.status();
+  expectOnSource(two, *r, "two spheres");
+  const int64_t half = one.numFaces();
+  for (int64_t f = 0; f < r->mesh.numFaces(); ++f) {
+    const bool first = r->source[size_t(r->mesh.F(f, 0))].face < half;
+    for (int c = 1; c < 3; ++c) EXPECT_EQ(r->source[size_t(r->mesh.F(f, c))].face < half, first) << "face " << f;
+  }
 }
 
 TEST(Retriangulation, VariableDensityIsCoarseOnOneSideAndFineOnTheOther) {

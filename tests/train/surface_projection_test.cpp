@@ -7,6 +7,7 @@
 #include <random>
 
 #include "tests/test_meshes.h"
+#include "worker/geometry/icosphere.h"
 
 namespace meshattn::train {
 namespace {
@@ -65,6 +66,30 @@ TEST(SurfaceProjection, EqualsAScanOfEveryFaceOnEveryMesh) {
       EXPECT_LT(projection.project(x).squared_distance, 1e-24 * radius * radius) << m.name;
     }
   }
+}
+
+TEST(SurfaceProjection, ProjectNearFindsTheClosestPointAroundAFaceAndWidensAtItsEdge) {
+  const geometry::SurfaceMesh sphere = geometry::icosphere(3);
+  const SurfaceProjection projection(sphere);
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> normal(0.0, 0.05);
+  for (int32_t f = 0; f < sphere.numFaces(); f += 13) {
+    // A point a little off the face's centre: the closest point is near it, the global one.
+    const Eigen::Vector3d centre = evaluate(sphere, {f, Eigen::Vector3d::Constant(1.0 / 3)}).transpose();
+    const Eigen::Vector3d q = 1.01 * centre + Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+    EXPECT_NEAR(projection.projectNear(q, f, 3).squared_distance, projection.project(q).squared_distance, 1e-15);
+    // A point three or four edges away: the one-ring region's edge is nearest at first, and the
+    // search widens until it holds the point itself.
+    for (int32_t g = 0; g < sphere.numFaces(); ++g) {
+      const Eigen::Vector3d p = evaluate(sphere, {g, Eigen::Vector3d::Constant(1.0 / 3)}).transpose();
+      const double d = (p - centre).norm();
+      if (d < 0.45 || d > 0.6) continue;
+      EXPECT_LT(projection.projectNear(p, f, 1).squared_distance, 1e-24) << f << " to " << g;
+      break;
+    }
+  }
+  EXPECT_THROW(projection.projectNear({0, 0, 1}, -1, 2), std::invalid_argument);
+  EXPECT_THROW(projection.projectNear({0, 0, 1}, int32_t(sphere.numFaces()), 2), std::invalid_argument);
 }
 
 TEST(SurfaceProjection, RefusesAnEmptySurfaceAndHandlesOneFace) {

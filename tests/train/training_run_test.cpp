@@ -207,13 +207,20 @@ TEST_F(TrainingRun, TablesMeasureWhatTheySay) {
 
   absl::StatusOr<ResultsTable> robust = evaluationTable(**ev, EvaluationTable::kRobustness, {"tiny"});
   ASSERT_TRUE(robust.ok()) << robust.status();
-  const std::vector<double>& v = robust->rows.at(0).values;
-  ASSERT_EQ(v.size(), 10u);
-  EXPECT_EQ(v[0], r->means.at("psnr_db/original"));
-  EXPECT_EQ(v[4], v[0] - std::min({v[1], v[2], v[3]}));  // largest drop: original minus the worst variant
-  EXPECT_EQ(v[5], r->means.at("area_psnr_db/original"));
-  EXPECT_EQ(v[9], v[5] - std::min({v[6], v[7], v[8]}));
-  EXPECT_NE(v[8], v[3]);  // variable density: the area weighting changes what is measured
+  // Paired: the 4 test instances re-drawn in all 5 kinds, one row per kind after the original.
+  ASSERT_EQ(robust->rows.size(), 4u);
+  EXPECT_EQ(robust->rows[0].label, "tiny (poissonnet+sa), coarsened");
+  EXPECT_EQ(robust->rows[3].label, "tiny (poissonnet+sa), isotropic_remesh");
+  for (const ResultsTable::Row& row : robust->rows) {
+    const std::vector<double>& v = row.values;
+    ASSERT_EQ(v.size(), robust->columns.size());
+    EXPECT_EQ(v[0], 4.0) << row.label;                  // instances
+    EXPECT_EQ(v[1], robust->rows[0].values[1]);         // the same originals in every row
+    EXPECT_NEAR(v[3], v[1] - v[2], 1e-9) << row.label;  // mean of paired drops = difference of means
+    EXPECT_GT(v[4], 0.0) << row.label;                  // an interval from 4 instances
+    EXPECT_NEAR(v[7], v[5] - v[6], 1e-9) << row.label;
+  }
+  EXPECT_NE(robust->rows[2].values[7], robust->rows[2].values[3]);  // variable density: area weighting differs
 
   // Rotations: the unrotated row is the signals table's; a turned mesh changes the prediction.
   absl::StatusOr<ResultsTable> turned = evaluationTable(**ev, EvaluationTable::kRotations, {"tiny"});
