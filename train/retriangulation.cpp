@@ -21,14 +21,6 @@ namespace {
 
 using geometry::SurfaceMesh;
 
-// Faces around each source vertex.
-std::vector<std::vector<int32_t>> vertexFaces(const SurfaceMesh& m) {
-  std::vector<std::vector<int32_t>> vf(size_t(m.numVertices()));
-  for (int32_t f = 0; f < m.numFaces(); ++f)
-    for (int c = 0; c < 3; ++c) vf[size_t(m.F(f, c))].push_back(f);
-  return vf;
-}
-
 // `p` written on source face f, if it lies on that face's closure.
 std::optional<Eigen::Vector3d> expressOn(const SurfaceMesh& s, const SurfacePoint& p, int32_t f) {
   if (p.face == f) return p.barycentric;
@@ -114,6 +106,13 @@ Retriangulation keptFaces(const SurfaceMesh& s, const std::vector<char>& keep) {
 }
 
 }  // namespace
+
+std::vector<std::vector<int32_t>> vertexFaces(const SurfaceMesh& m) {
+  std::vector<std::vector<int32_t>> vf(size_t(m.numVertices()));
+  for (int32_t f = 0; f < m.numFaces(); ++f)
+    for (int c = 0; c < 3; ++c) vf[size_t(m.F(f, c))].push_back(f);
+  return vf;
+}
 
 int32_t nearestSourceVertex(const SurfaceMesh& s, const SurfacePoint& p) {
   Eigen::Index corner = 0;

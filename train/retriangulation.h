@@ -40,6 +40,8 @@ struct Retriangulation {
   std::vector<SurfacePoint> source;  // one per vertex of `mesh`
 };
 
+// The faces around each vertex of `mesh` (#V lists, faces in increasing order).
+std::vector<std::vector<int32_t>> vertexFaces(const geometry::SurfaceMesh& mesh);
 // The position of a surface point on `source`.
 Eigen::RowVector3d evaluate(const geometry::SurfaceMesh& source, const SurfacePoint& p);
 // The vertex of `source` nearest to p in its face (the corner of largest barycentric weight): the

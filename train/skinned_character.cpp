@@ -102,12 +102,6 @@ SkinnedCharacter largestPiece(const SkinnedCharacter& c) {
   std::vector<int64_t> faces(size_t(pieces.count), 0);
   for (int64_t f = 0; f < c.rest.numFaces(); ++f) ++faces[size_t(pieces.label[size_t(c.rest.F(f, 0))])];
   const int32_t kept = int32_t(std::max_element(faces.begin(), faces.end()) - faces.begin());
-  if (faces[size_t(kept)] == c.rest.numFaces()) {
-    // Only unreferenced vertices besides the piece: keep the character's numbering.
-    bool all = true;
-    for (int32_t label : pieces.label) all &= label == kept;
-    if (all) return c;
-  }
   std::vector<int32_t> index(pieces.label.size(), -1);
   std::vector<int32_t> kept_vertices;
   for (size_t v = 0; v < pieces.label.size(); ++v) {

@@ -75,7 +75,20 @@ struct SurfaceProjection::Tree {
   Eigen::KdBVH<double, 3, int> bvh;
 };
 
-SurfaceProjection::SurfaceProjection(const geometry::SurfaceMesh& surface) : surface_(surface) {
+namespace {
+
+// Face f's closest point to q.
+SurfaceProjection::Hit faceHit(const geometry::SurfaceMesh& s, int32_t f, const Eigen::Vector3d& q) {
+  const Eigen::Vector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
+  const Eigen::Vector3d w = closestOnTriangle(q, a, b, c);
+  const Eigen::Vector3d x = w[0] * a + w[1] * b + w[2] * c;
+  return {{f, w}, x, (x - q).squaredNorm()};
+}
+
+}  // namespace
+
+SurfaceProjection::SurfaceProjection(const geometry::SurfaceMesh& surface)
+    : surface_(surface), vertex_faces_(vertexFaces(surface)) {
   if (surface.numFaces() == 0) throw std::invalid_argument("SurfaceProjection: the surface has no faces");
   std::vector<int> faces(size_t(surface.numFaces()));
   std::vector<Eigen::AlignedBox3d> boxes(faces.size());
@@ -85,17 +98,18 @@ SurfaceProjection::SurfaceProjection(const geometry::SurfaceMesh& surface) : sur
   }
   tree_ = std::make_unique<Tree>();
   tree_->bvh.init(faces.begin(), faces.end(), boxes.begin(), boxes.end());
-  vertex_faces_.resize(size_t(surface.numVertices()));
-  for (int32_t f = 0; f < surface.numFaces(); ++f)
-    for (int c = 0; c < 3; ++c) vertex_faces_[size_t(surface.F(f, c))].push_back(f);
 }
+
+SurfaceProjection::~SurfaceProjection() = default;
 
 SurfaceProjection::Hit SurfaceProjection::projectNear(const Eigen::Vector3d& query, int32_t face, int rings) const {
   if (face < 0 || face >= surface_.numFaces()) throw std::invalid_argument("SurfaceProjection: face out of range");
   // A few rings hold tens of faces: membership by a linear search, no #F-sized marks per query.
   std::vector<int32_t> near = {face}, frontier = {face};
-  size_t outer_ring_start = 0;  // where the last ring's faces begin in `near`
-  for (int r = 0; r < rings; ++r) {
+  Hit best = faceHit(surface_, face, query);
+  bool best_on_outer_ring = false;
+  // Grows the region by one vertex ring; false once the whole component is in.
+  auto grow = [&] {
     std::vector<int32_t> next;
     for (int32_t f : frontier)
       for (int c = 0; c < 3; ++c)
@@ -104,33 +118,32 @@ SurfaceProjection::Hit SurfaceProjection::projectNear(const Eigen::Vector3d& que
             near.push_back(g);
             next.push_back(g);
           }
-    if (next.empty()) break;  // the whole component is in
-    outer_ring_start = near.size() - next.size();
-    frontier = std::move(next);
-  }
-  Hit best;
-  size_t best_index = 0;
-  for (size_t i = 0; i < near.size(); ++i) {
-    const int32_t f = near[i];
-    const Eigen::Vector3d a = surface_.V.row(surface_.F(f, 0)), b = surface_.V.row(surface_.F(f, 1)),
-                          c = surface_.V.row(surface_.F(f, 2));
-    const Eigen::Vector3d w = closestOnTriangle(query, a, b, c);
-    const Eigen::Vector3d x = w[0] * a + w[1] * b + w[2] * c;
-    const double d = (x - query).squaredNorm();
-    if (best.point.face < 0 || d < best.squared_distance) {
-      best = {{f, w}, x, d};
-      best_index = i;
+    best_on_outer_ring = false;
+    for (int32_t g : next) {
+      const Hit h = faceHit(surface_, g, query);
+      if (h.squared_distance < best.squared_distance) {
+        best = h;
+        best_on_outer_ring = true;
+      }
     }
-  }
+    frontier = std::move(next);
+    return !frontier.empty();
+  };
   // A closest point on the outermost ring may be the region's edge rather than the surface's:
-  // the search widens (clamping many points onto one boundary edge would make flat triangles).
-  if (rings > 0 && outer_ring_start > 0 && best_index >= outer_ring_start && rings < 12) {
-    return projectNear(query, face, rings + 3);
+  // the search widens three rings at a time while the region has fewer than 12 (clamping many
+  // points onto one boundary edge would make flat triangles).
+  int grown = 0;
+  auto growTo = [&](int target) {
+    while (grown < target && grow()) ++grown;
+    return grown == target;
+  };
+  bool more = growTo(rings);
+  for (int target = rings; more && best_on_outer_ring && target < 12;) {
+    target += 3;
+    more = growTo(target);
   }
   return best;
 }
-
-SurfaceProjection::~SurfaceProjection() = default;
 
 SurfaceProjection::Hit SurfaceProjection::project(const Eigen::Vector3d& query) const {
   // BVMinimize visits the boxes nearest first and prunes those farther than the best face so far.
@@ -141,17 +154,9 @@ SurfaceProjection::Hit SurfaceProjection::project(const Eigen::Vector3d& query) 
     Hit best;
     double minimumOnVolume(const Eigen::AlignedBox3d& box) const { return box.squaredExteriorDistance(q); }
     double minimumOnObject(int f) {
-      const Eigen::Vector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
-      const Eigen::Vector3d w = closestOnTriangle(q, a, b, c);
-      const Eigen::Vector3d x = w[0] * a + w[1] * b + w[2] * c;
-      const double d = (x - q).squaredNorm();
-      if (best.point.face < 0 || d < best.squared_distance) {
-        best.point.face = f;
-        best.point.barycentric = w;
-        best.position = x;
-        best.squared_distance = d;
-      }
-      return d;
+      const Hit h = faceHit(s, f, q);
+      if (best.point.face < 0 || h.squared_distance < best.squared_distance) best = h;
+      return h.squared_distance;
     }
   } m{surface_, query, {}};
   if (surface_.numFaces() == 1) {
