@@ -111,6 +111,7 @@ meshattn_target_warnings(meshattn_cache)
 add_library(meshattn_nn
   worker/nn/attention_kernel.cpp
   worker/nn/fused_attention.cpp
+  worker/nn/register_tile_attention.cpp
   worker/nn/mass_attention.cpp
   worker/nn/cross_attention.cpp
   worker/nn/mesh_tensors.cpp

@@ -97,6 +97,8 @@ int runAttentionBenchmark(const BenchOptions& options) {
   std::sort(sizes.begin(), sizes.end());
   for (const int64_t n : sizes) {
     const Timing fused = timeKernel({nn::AttentionKernel::kFused, options.query_tile, options.key_tile}, n, heads, d);
+    const Timing sgemm =
+        timeKernel({nn::AttentionKernel::kFusedSgemm, options.query_tile, options.key_tile}, n, heads, d);
     const Timing reference = timeKernel({nn::AttentionKernel::kReference, 0, 0}, n, heads, d);
     double dense = -1;
     if (n <= dense_below) {
@@ -111,13 +113,19 @@ int runAttentionBenchmark(const BenchOptions& options) {
     std::ostringstream out;
     out << "{\"vertices\":" << n << ",\"channels\":" << channels << ",\"heads\":" << heads
         << ",\"threads\":" << at::get_num_threads() << ",\"query_tile\":" << options.query_tile
-        << ",\"key_tile\":" << options.key_tile << ",\"forward_seconds\":" << fused.forward
-        << ",\"forward_backward_seconds\":" << fused.forward_backward
+        << ",\"key_tile\":" << options.key_tile << ",\"fused_tiles\":\""
+        << nn::attentionTiles({nn::AttentionKernel::kFused}, torch::kFloat32, d, d)
+        << "\",\"forward_seconds\":" << fused.forward << ",\"forward_backward_seconds\":" << fused.forward_backward
         << ",\"reference_forward_seconds\":" << reference.forward
         << ",\"reference_forward_backward_seconds\":" << reference.forward_backward
         << ",\"forward_speedup\":" << reference.forward / fused.forward
         << ",\"forward_backward_speedup\":" << reference.forward_backward / fused.forward_backward
+        << ",\"sgemm_tiles_forward_seconds\":" << sgemm.forward
+        << ",\"sgemm_tiles_forward_backward_seconds\":" << sgemm.forward_backward
+        << ",\"sgemm_tiles_forward_speedup\":" << reference.forward / sgemm.forward
+        << ",\"sgemm_tiles_forward_backward_speedup\":" << reference.forward_backward / sgemm.forward_backward
         << ",\"output_relative_difference\":" << relativeDifference(fused.out, reference.out)
+        << ",\"sgemm_tiles_output_relative_difference\":" << relativeDifference(sgemm.out, reference.out)
         << ",\"gradient_relative_difference\":" << relativeDifference(fused.grad, reference.grad)
         << ",\"dense_forward_seconds\":" << dense << ",\"forward_gflops\":" << gflops << ",\"mm_gflops\":" << mm
         << ",\"forward_vs_mm\":" << gflops / mm << ",\"forward_peak_mb_above_inputs\":" << fused.peak_mb

@@ -9,6 +9,7 @@
 
 #include "worker/geometry/kernel_path.h"
 #include "worker/nn/fused_attention.h"
+#include "worker/nn/register_tile_attention.h"
 
 namespace meshattn::nn {
 namespace {
@@ -28,6 +29,28 @@ void checkInputs(const torch::Tensor& q, const torch::Tensor& k, const torch::Te
               "attention: q, k, v must share a dtype");
   TORCH_CHECK(k.size(1) > 0, "attention: there are no keys");
   TORCH_CHECK(torch::isfinite(bias).all().item<bool>(), "attention: the bias must be finite");
+}
+
+// Which code computes a call: chunkedAttention resolves the options, the dtype, the CPU and the
+// process's kernel path into one of these once.
+enum class Path : int64_t { kRegisterTiles, kSgemmTiles, kReference };
+
+Path pathFor(const AttentionOptions& options, torch::ScalarType dtype, int64_t d, int64_t dv) {
+  static const bool registers = fused::registers::supported();
+  TORCH_CHECK(options.kernel != AttentionKernel::kFusedRegisters || registers,
+              "attention: register tiles need AVX-512 (x86-64-v4), which this CPU does not have");
+  if (options.kernel == AttentionKernel::kReference || dtype != torch::kFloat32 ||
+      geometry::kernelPath() != geometry::KernelPath::kFast) {
+    return Path::kReference;
+  }
+  // Register tiles beat sgemm tiles where the tile products are thin (measured in
+  // `meshattn-bench attention`, which times both); from 32 channels a head sgemm's are faster.
+  const bool narrow = d <= 16 && dv <= 16;
+  if (options.kernel == AttentionKernel::kFusedRegisters ||
+      (options.kernel == AttentionKernel::kFused && registers && narrow)) {
+    return Path::kRegisterTiles;
+  }
+  return Path::kSgemmTiles;
 }
 
 // The tile sizes options ask for, or the kernel's defaults.
@@ -132,16 +155,22 @@ fused::Gradients referenceBackward(const torch::Tensor& q, const torch::Tensor& 
 class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttentionFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& q, const torch::Tensor& k,
-                               const torch::Tensor& v, const torch::Tensor& bias, double scale, bool fused,
+                               const torch::Tensor& v, const torch::Tensor& bias, double scale, int64_t path_code,
                                int64_t tile_q, int64_t tile_k) {
-    // The fused kernel reads any unit-stride head views in place; the reference needs contiguous ones.
-    auto prepared = [&](const torch::Tensor& t) { return fused && fused::readable(t) ? t : t.contiguous(); };
+    const Path path = static_cast<Path>(path_code);
+    const float scale_f = static_cast<float>(scale);
+    // The fused kernels read any unit-stride head views in place; the reference needs contiguous ones.
+    auto prepared = [&](const torch::Tensor& t) {
+      return path != Path::kReference && fused::readable(t) ? t : t.contiguous();
+    };
     const torch::Tensor qs = prepared(q), ks = prepared(k), vs = prepared(v), b = bias.to(q.scalar_type()).contiguous();
-    const fused::Forward r = fused ? fused::forward(qs, ks, vs, b, static_cast<float>(scale), tile_q, tile_k)
-                                   : referenceForward(qs, ks, vs, b, scale, {tile_q, tile_k});
+    const fused::Forward r = path == Path::kRegisterTiles
+                                 ? fused::registers::forward(qs, ks, vs, b, scale_f, tile_q, tile_k)
+                             : path == Path::kSgemmTiles ? fused::forward(qs, ks, vs, b, scale_f, tile_q, tile_k)
+                                                         : referenceForward(qs, ks, vs, b, scale, {tile_q, tile_k});
     ctx->save_for_backward({qs, ks, vs, b, r.out, r.lse});
     ctx->saved_data["scale"] = scale;
-    ctx->saved_data["fused"] = fused;
+    ctx->saved_data["path"] = path_code;
     ctx->saved_data["tile_q"] = tile_q;
     ctx->saved_data["tile_k"] = tile_k;
     return r.out;
@@ -152,11 +181,13 @@ class ChunkedAttentionFunction : public torch::autograd::Function<ChunkedAttenti
     const auto saved = ctx->get_saved_variables();
     const torch::Tensor &q = saved[0], &k = saved[1], &v = saved[2], &bias = saved[3], &out = saved[4], &lse = saved[5];
     const double scale = ctx->saved_data["scale"].toDouble();
+    const float scale_f = static_cast<float>(scale);
     const int64_t tq = ctx->saved_data["tile_q"].toInt(), tk = ctx->saved_data["tile_k"].toInt();
+    const Path path = static_cast<Path>(ctx->saved_data["path"].toInt());
     const fused::Gradients g =
-        ctx->saved_data["fused"].toBool()
-            ? fused::backward(q, k, v, bias, static_cast<float>(scale), tq, tk, out, lse, grads[0])
-            : referenceBackward(q, k, v, bias, scale, {tq, tk}, out, lse, grads[0]);
+        path == Path::kRegisterTiles ? fused::registers::backward(q, k, v, bias, scale_f, tq, tk, out, lse, grads[0])
+        : path == Path::kSgemmTiles  ? fused::backward(q, k, v, bias, scale_f, tq, tk, out, lse, grads[0])
+                                     : referenceBackward(q, k, v, bias, scale, {tq, tk}, out, lse, grads[0]);
     return {g.dq, g.dk, g.dv, torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
   }
 };
@@ -169,10 +200,23 @@ torch::Tensor chunkedAttention(const torch::Tensor& q, const torch::Tensor& k, c
   TORCH_CHECK(options.query_tile >= 0 && options.key_tile >= 0,
               "attention: tile sizes must be positive (or 0 for the kernel's defaults), got ", options.query_tile,
               " x ", options.key_tile);
-  const bool fused = options.kernel == AttentionKernel::kFused && q.scalar_type() == torch::kFloat32 &&
-                     q.device().is_cpu() && geometry::kernelPath() == geometry::KernelPath::kFast;
+  const Path path = q.device().is_cpu() ? pathFor(options, q.scalar_type(), q.size(2), v.size(2)) : Path::kReference;
+  const bool fused = path != Path::kReference;
   const Tiles tiles = tilesOf(options, fused);
-  return ChunkedAttentionFunction::apply(q, k, v, bias.detach(), scale, fused, tiles.query, tiles.key);
+  return ChunkedAttentionFunction::apply(q, k, v, bias.detach(), scale, static_cast<int64_t>(path), tiles.query,
+                                         tiles.key);
+}
+
+const char* attentionTiles(const AttentionOptions& options, torch::ScalarType dtype, int64_t d, int64_t dv) {
+  switch (pathFor(options, dtype, d, dv)) {
+    case Path::kRegisterTiles:
+      return "registers";
+    case Path::kSgemmTiles:
+      return "sgemm";
+    case Path::kReference:
+      break;
+  }
+  return "reference";
 }
 
 torch::Tensor denseAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,

@@ -1,4 +1,6 @@
-// The fused float32 kernel behind chunkedAttention (attention_kernel.h), forward and backward.
+// The fused float32 kernel behind chunkedAttention (attention_kernel.h), forward and backward,
+// with its tile products through oneDNN's sgemm: the path for every CPU and for heads of 32 or
+// more channels (register_tile_attention.h holds the AVX-512 register tiles for narrow heads).
 //
 // Work is split by query tile; each work item runs every head of its tile, so a key tile is read
 // from memory once for all heads and the [N, 3W] projection's per-head views need no copy. Per

@@ -5,8 +5,11 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <string>
 #include <utility>
 #include <vector>
+
+#include "worker/nn/register_tile_attention.h"
 
 namespace meshattn::nn {
 namespace {
@@ -22,6 +25,30 @@ class TwoThreads : public ::testing::Environment {
 const auto* const kTwoThreads = ::testing::AddGlobalTestEnvironment(new TwoThreads);
 
 TEST(AttentionKernel, RunsOnTwoThreads) { EXPECT_EQ(at::get_num_threads(), 2); }
+
+bool registerTiles() { return fused::registers::supported(); }
+
+// The fused kernel's tile products: as chunkedAttention picks them, sgemm tiles, and register
+// tiles at every width where the CPU has AVX-512.
+std::vector<AttentionKernel> fusedKernels() {
+  std::vector<AttentionKernel> kernels = {AttentionKernel::kFused, AttentionKernel::kFusedSgemm};
+  if (registerTiles()) kernels.push_back(AttentionKernel::kFusedRegisters);
+  return kernels;
+}
+
+std::string nameOf(AttentionKernel kernel) {
+  switch (kernel) {
+    case AttentionKernel::kFused:
+      return "fused";
+    case AttentionKernel::kFusedRegisters:
+      return "registers";
+    case AttentionKernel::kFusedSgemm:
+      return "sgemm";
+    case AttentionKernel::kReference:
+      break;
+  }
+  return "reference";
+}
 
 TEST(AttentionKernel, ChunkedEqualsDenseWhenTilesDoNotDivide) {
   torch::manual_seed(1);
@@ -49,9 +76,12 @@ TEST(AttentionKernel, FusedEqualsDenseToFloatRounding) {
                                     bias.to(torch::kFloat64), 0.25);
   for (const auto& [tq, tk] :
        std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {7, 13}, {70, 61}, {1, 1}, {64, 16}, {5, 1000}}) {
-    const auto fused = chunkedAttention(q, k, v, bias, 0.25, {AttentionKernel::kFused, tq, tk});
-    ASSERT_EQ(fused.sizes(), dense.sizes());
-    EXPECT_LT((fused.to(torch::kFloat64) - dense).abs().max().item<double>(), 2e-6) << tq << "x" << tk;
+    for (const AttentionKernel kernel : fusedKernels()) {
+      const auto fused = chunkedAttention(q, k, v, bias, 0.25, {kernel, tq, tk});
+      ASSERT_EQ(fused.sizes(), dense.sizes());
+      EXPECT_LT((fused.to(torch::kFloat64) - dense).abs().max().item<double>(), 2e-6)
+          << nameOf(kernel) << " at " << tq << "x" << tk;
+    }
   }
 }
 
@@ -70,10 +100,13 @@ TEST(AttentionKernel, FusedGradientsEqualTheReference) {
   };
   const auto reference = gradients({AttentionKernel::kReference, 0, 0});
   for (const auto& [tq, tk] : std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {6, 17}, {1, 1}, {45, 53}}) {
-    const auto fused = gradients({AttentionKernel::kFused, tq, tk});
-    for (size_t i = 0; i < 3; ++i) {
-      const double scale = reference[i].abs().max().item<double>();
-      EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale) << i << " at " << tq << "x" << tk;
+    for (const AttentionKernel kernel : fusedKernels()) {
+      const auto fused = gradients({kernel, tq, tk});
+      for (size_t i = 0; i < 3; ++i) {
+        const double scale = reference[i].abs().max().item<double>();
+        EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale)
+            << nameOf(kernel) << ": gradient " << i << " at " << tq << "x" << tk;
+      }
     }
   }
 }
@@ -86,10 +119,13 @@ TEST(AttentionKernel, FusedReadsHeadViewsInPlace) {
   const auto qkv = torch::randn({n, 3 * h * d});
   auto split = [&](int64_t i) { return qkv.narrow(1, i * h * d, h * d).view({n, h, d}).permute({1, 0, 2}); };
   const auto bias = massBias(torch::rand({n}) + 0.05);
-  const auto in_place = chunkedAttention(split(0), split(1), split(2), bias, 0.3);
-  const auto copied = chunkedAttention(split(0).contiguous(), split(1).contiguous(), split(2).contiguous(), bias, 0.3);
-  EXPECT_EQ((in_place - copied).abs().max().item<float>(), 0.0f);
-  EXPECT_TRUE(in_place.permute({1, 0, 2}).is_contiguous());
+  for (const AttentionKernel kernel : fusedKernels()) {
+    const auto in_place = chunkedAttention(split(0), split(1), split(2), bias, 0.3, {kernel});
+    const auto copied =
+        chunkedAttention(split(0).contiguous(), split(1).contiguous(), split(2).contiguous(), bias, 0.3, {kernel});
+    EXPECT_EQ((in_place - copied).abs().max().item<float>(), 0.0f) << nameOf(kernel);
+    EXPECT_TRUE(in_place.permute({1, 0, 2}).is_contiguous()) << nameOf(kernel);
+  }
 }
 
 // Every thread count gives the reference's answer to float rounding (the work split and the
@@ -111,13 +147,82 @@ TEST(AttentionKernel, FusedEqualsTheReferenceAtOneToFourThreads) {
   const auto reference = run(AttentionKernel::kReference);
   for (int threads = 1; threads <= 4; ++threads) {
     at::set_num_threads(threads);
-    const auto fused = run(AttentionKernel::kFused);
-    for (size_t i = 0; i < fused.size(); ++i) {
-      const double scale = reference[i].abs().max().item<double>();
-      EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale) << i << " on " << threads;
+    for (const AttentionKernel kernel : fusedKernels()) {
+      const auto fused = run(kernel);
+      for (size_t i = 0; i < fused.size(); ++i) {
+        const double scale = reference[i].abs().max().item<double>();
+        EXPECT_LT((fused[i] - reference[i]).abs().max().item<double>(), 2e-5 * scale)
+            << nameOf(kernel) << ": result " << i << " on " << threads;
+      }
     }
   }
   at::set_num_threads(2);
+}
+
+// Register tiles pad queries to 8 rows, keys to 64 and value channels to 16: every width and
+// count around those (one channel, 5, 16, 33, 126; one key, 63, 65, 130) gives the float64
+// formula's output and the reference's gradients.
+TEST(AttentionKernel, RegisterTilesEqualTheFormulaAtEveryPadding) {
+  if (!registerTiles()) {
+    EXPECT_THROW(chunkedAttention(torch::randn({1, 4, 3}), torch::randn({1, 5, 3}), torch::randn({1, 5, 2}),
+                                  torch::zeros({5}), 1.0, {AttentionKernel::kFusedRegisters}),
+                 c10::Error);
+    return;
+  }
+  torch::manual_seed(15);
+  struct Case {
+    int64_t heads, nq, nk, d, dv;
+  };
+  for (const Case& c : std::vector<Case>{{1, 1, 1, 1, 1},
+                                         {2, 9, 63, 5, 7},
+                                         {3, 17, 65, 16, 16},
+                                         {1, 70, 130, 33, 20},
+                                         {1, 40, 100, 126, 126},
+                                         {4, 130, 7, 8, 8}}) {
+    auto make = [](std::vector<int64_t> shape) { return torch::randn(shape).requires_grad_(true); };
+    const auto q = make({c.heads, c.nq, c.d}), k = make({c.heads, c.nk, c.d}), v = make({c.heads, c.nk, c.dv});
+    const auto bias = massBias(torch::rand({c.nk}) + 0.05);
+    const auto w = torch::randn({c.heads, c.nq, c.dv});
+    const double scale = 1.0 / std::sqrt(double(c.d));
+    const auto dense = denseAttention(q.detach().to(torch::kFloat64), k.detach().to(torch::kFloat64),
+                                      v.detach().to(torch::kFloat64), bias.to(torch::kFloat64), scale);
+    auto run = [&](AttentionKernel kernel, int64_t tq, int64_t tk) {
+      for (const auto& t : {q, k, v}) {
+        if (t.grad().defined()) t.grad().zero_();
+      }
+      const auto out = chunkedAttention(q, k, v, bias, scale, {kernel, tq, tk});
+      (out * w).sum().backward();
+      return std::vector<torch::Tensor>{out.detach().clone(), q.grad().clone(), k.grad().clone(), v.grad().clone()};
+    };
+    const auto reference = run(AttentionKernel::kReference, 0, 0);
+    for (const auto& [tq, tk] : std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {1, 1}, {24, 100}}) {
+      const auto registers = run(AttentionKernel::kFusedRegisters, tq, tk);
+      EXPECT_LT((registers[0].to(torch::kFloat64) - dense).abs().max().item<double>(), 2e-6)
+          << c.heads << "x" << c.nq << "x" << c.nk << "x" << c.d << "x" << c.dv << " at " << tq << "x" << tk;
+      for (size_t i = 1; i < 4; ++i) {
+        const double largest = reference[i].abs().max().item<double>();
+        EXPECT_LE((registers[i] - reference[i]).abs().max().item<double>(), 2e-5 * largest)  // one key: both 0
+            << "gradient " << i << " of " << c.heads << "x" << c.nq << "x" << c.nk << "x" << c.d << "x" << c.dv;
+      }
+    }
+  }
+}
+
+// kFused takes register tiles for heads of at most 16 channels on AVX-512 CPUs and sgemm tiles
+// otherwise; float64 and the reference kernel path take the reference.
+TEST(AttentionKernel, FusedPicksTilesByHeadWidth) {
+  const AttentionOptions fused{AttentionKernel::kFused};
+  const std::string narrow = registerTiles() ? "registers" : "sgemm";
+  EXPECT_EQ(attentionTiles(fused, torch::kFloat32, 16, 16), narrow);
+  EXPECT_EQ(attentionTiles(fused, torch::kFloat32, 8, 8), narrow);
+  EXPECT_EQ(attentionTiles(fused, torch::kFloat32, 32, 32), "sgemm");
+  EXPECT_EQ(attentionTiles(fused, torch::kFloat32, 126, 126), "sgemm");
+  EXPECT_EQ(attentionTiles({AttentionKernel::kFusedSgemm}, torch::kFloat32, 16, 16), "sgemm");
+  EXPECT_EQ(attentionTiles(fused, torch::kFloat64, 16, 16), "reference");
+  EXPECT_EQ(attentionTiles({AttentionKernel::kReference}, torch::kFloat32, 16, 16), "reference");
+  if (registerTiles()) {
+    EXPECT_EQ(attentionTiles({AttentionKernel::kFusedRegisters}, torch::kFloat32, 126, 126), "registers");
+  }
 }
 
 TEST(AttentionKernel, GradientsEqualAutogradThroughTheDenseFormula) {
@@ -167,10 +272,12 @@ TEST(AttentionKernel, Float32AndLargeScoresStayFinite) {
   const double s_max = torch::matmul(q, k.transpose(1, 2)).abs().max().item<double>();
   const double tolerance = 8 * 6e-8 * s_max * v.abs().max().item<double>();
   EXPECT_GT(s_max, 1000.0);
-  for (const AttentionKernel kernel : {AttentionKernel::kReference, AttentionKernel::kFused}) {
+  std::vector<AttentionKernel> kernels = fusedKernels();
+  kernels.push_back(AttentionKernel::kReference);
+  for (const AttentionKernel kernel : kernels) {
     const auto out = chunkedAttention(q, k, v, torch::zeros({300}), 1.0, {kernel, 64, 100});
-    EXPECT_TRUE(torch::isfinite(out).all().item<bool>());
-    EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance);
+    EXPECT_TRUE(torch::isfinite(out).all().item<bool>()) << nameOf(kernel);
+    EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance) << nameOf(kernel);
   }
 }
 
