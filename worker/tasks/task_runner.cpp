@@ -105,11 +105,12 @@ int64_t TaskRunner::estimatePeakBytes(const TaskSpec& spec) const {
     return m.mesh ? m.mesh->numVertices() * (8 * std::max(request.eigenpairs, 0) + 600) : 0;
   };
   // The operators are computed first (the eigensolver's peak), then the network runs over the kept
-  // set: 128 float32 channels with about 8 tensors of them alive at once (attention is chunked).
+  // set: 128 float32 channels with about 8 tensors of them alive at once (attention is chunked),
+  // and 3 more while the register-tile attention holds its packed copies of q, k and v.
   auto meshBytes = [&](const MeshRef& m) -> int64_t {
     if (!m.mesh) return 0;
     const int64_t n = m.mesh->numVertices(), f = m.mesh->numFaces();
-    const int64_t network = model ? n * 128 * 4 * 8 : 0;
+    const int64_t network = model ? n * 128 * 4 * 11 : 0;
     return std::max(geometry::estimateOperatorPeakBytes(n, f, o), keptBytes(m) + network);
   };
   if (const auto* t = std::get_if<CorrespondTask>(&spec)) {
