@@ -159,7 +159,8 @@ MESHATTN_AVX512 void forwardTile(const float* q, int64_t d, const float* kt, con
   for (int64_t c = 0; c < dvp; c += 16) {
     __m512 a[kForwardRows][2];
 #pragma GCC unroll 8
-    for (int64_t r = 0; r < kForwardRows; ++r) a[r][0] = _mm512_loadu_ps(acc + r * dvp + c), a[r][1] = _mm512_setzero_ps();
+    for (int64_t r = 0; r < kForwardRows; ++r)
+      a[r][0] = _mm512_loadu_ps(acc + r * dvp + c), a[r][1] = _mm512_setzero_ps();
     for (int64_t j = 0; j < kForwardKeys; j += 2) {
       const __m512 v0 = _mm512_loadu_ps(v + j * dvp + c), v1 = _mm512_loadu_ps(v + (j + 1) * dvp + c);
 #pragma GCC unroll 8
@@ -221,8 +222,8 @@ MESHATTN_AVX512 inline void addRowProducts(float* acc, const float* x, int64_t c
 // dO^T P to dvt and q^T dS to dkt (same layout as kt, vt) and writes dS to ds [8] x 16 floats at a
 // row stride of kBlock.
 MESHATTN_AVX512 void backwardTile(const float* q, int64_t d, const float* dout, int64_t dv, const float* kt,
-                                  const float* vt, const float* bias, const float* lse, const float* delta,
-                                  float* dvt, float* dkt, float* ds) {
+                                  const float* vt, const float* bias, const float* lse, const float* delta, float* dvt,
+                                  float* dkt, float* ds) {
   __m512 p[kBackwardRows], g[kBackwardRows];
 #pragma GCC unroll 8
   for (int64_t r = 0; r < kBackwardRows; ++r) p[r] = g[r] = _mm512_setzero_ps();
@@ -314,15 +315,17 @@ bool supported() {
 Forward forward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& bias,
                 float scale, int64_t tile_q, int64_t tile_k) {
   const int64_t heads = q.size(0), nq = q.size(1), nk = k.size(1), d = q.size(2), dv = v.size(2);
-  ForwardProblem pb{heads, nq, nk, d, dv, roundUp(dv, 16), 0, roundUp(nk, kBlock), tileRows(tile_q, kForwardRows), 0,
-                    nullptr, nullptr, nullptr, nullptr};
+  ForwardProblem pb{
+      heads, nq,      nk,      d,       dv,     roundUp(dv, 16), 0, roundUp(nk, kBlock), tileRows(tile_q, kForwardRows),
+      0,     nullptr, nullptr, nullptr, nullptr};
   pb.nq_pad = roundUp(nq, kForwardRows);
   pb.chunk = keyChunk(tile_k, pb.nk_pad);
   const torch::Tensor qp = packRows(viewOf(q), heads, nq, d, pb.nq_pad, d, scale);
   const torch::Tensor kt = packTransposed(viewOf(k), heads, nk, d, pb.nk_pad);
   const torch::Tensor vp = packRows(viewOf(v), heads, nk, dv, pb.nk_pad, pb.dvp, 1.0f);
   const torch::Tensor bp = packBias(bias, pb.nk_pad);
-  pb.q = qp.data_ptr<float>(), pb.kt = kt.data_ptr<float>(), pb.v = vp.data_ptr<float>(), pb.bias = bp.data_ptr<float>();
+  pb.q = qp.data_ptr<float>(), pb.kt = kt.data_ptr<float>(), pb.v = vp.data_ptr<float>(),
+  pb.bias = bp.data_ptr<float>();
 
   torch::Tensor out = headsLast(heads, nq, dv);
   torch::Tensor lse = torch::empty({heads, nq}, torch::kFloat32);
@@ -359,8 +362,23 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
                    const torch::Tensor& dout) {
   const torch::Tensor dout_r = readable(dout) ? dout : dout.contiguous();
   const int64_t heads = q.size(0), nq = q.size(1), nk = k.size(1), d = q.size(2), dv = v.size(2);
-  BackwardProblem pb{heads, nq, nk, d, dv, roundUp(d, 16), roundUp(nq, kBackwardRows), roundUp(nk, kBlock),
-                     tileRows(tile_q, kBackwardRows), 0, nullptr, nullptr, nullptr, nullptr, nullptr, nullptr, nullptr,
+  BackwardProblem pb{heads,
+                     nq,
+                     nk,
+                     d,
+                     dv,
+                     roundUp(d, 16),
+                     roundUp(nq, kBackwardRows),
+                     roundUp(nk, kBlock),
+                     tileRows(tile_q, kBackwardRows),
+                     0,
+                     nullptr,
+                     nullptr,
+                     nullptr,
+                     nullptr,
+                     nullptr,
+                     nullptr,
+                     nullptr,
                      nullptr};
   pb.chunk = keyChunk(tile_k, pb.nk_pad);
   const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out), dO = viewOf(dout_r);
