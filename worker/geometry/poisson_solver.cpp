@@ -82,7 +82,13 @@ Eigen::MatrixXd PoissonSolver::gather(const Eigen::Ref<const Eigen::MatrixXd>& B
     const double* b = B.col(j).data();
     double* br = Br.col(j).data();
     std::fill(sums.begin(), sums.end(), 0.0);
-    for (int64_t v = 0; v < n; ++v) sums[component_[v]] += b[v];
+    if (num_components_ == 1) {
+      // One component (the common case): a plain, vectorised sum instead of the indexed one,
+      // whose every addition waits on the last through memory.
+      sums[0] = Eigen::Map<const Eigen::VectorXd>(b, n).sum();
+    } else {
+      for (int64_t v = 0; v < n; ++v) sums[component_[v]] += b[v];
+    }
     if (!adjoint) {
       // P: each component's uniform mean removed (the projection onto range(L)).
       for (int c = 0; c < num_components_; ++c) sums[c] /= component_count_[c];
@@ -106,16 +112,23 @@ Eigen::MatrixXd PoissonSolver::scatter(const Eigen::MatrixXd& Xr, bool adjoint) 
     const double* xr = Xr.col(j).data();
     double* x = X.col(j).data();
     std::fill(sums.begin(), sums.end(), 0.0);
-    for (int64_t v = 0; v < n; ++v) {
-      x[v] = reduced_[v] < 0 ? 0.0 : xr[reduced_[v]];  // pinned vertices are 0
-      sums[component_[v]] += adjoint ? x[v] : mass_[v] * x[v];
+    for (int64_t v = 0; v < n; ++v) x[v] = reduced_[v] < 0 ? 0.0 : xr[reduced_[v]];  // pinned vertices are 0
+    const Eigen::Map<const Eigen::VectorXd> xv(x, n);
+    if (num_components_ == 1) {  // as in gather: one vectorised reduction
+      sums[0] = adjoint ? xv.sum() : mass_.dot(xv);
+    } else {
+      for (int64_t v = 0; v < n; ++v) sums[component_[v]] += adjoint ? x[v] : mass_[v] * x[v];
     }
     // Forward: C_M, each component's mass-weighted mean removed; adjoint: P, its uniform mean.
     for (int c = 0; c < num_components_; ++c) {
       const double weight = adjoint ? component_count_[c] : component_mass_[c];
       sums[c] = weight > 0.0 ? sums[c] / weight : 0.0;
     }
-    for (int64_t v = 0; v < n; ++v) x[v] -= sums[component_[v]];
+    if (num_components_ == 1) {
+      Eigen::Map<Eigen::VectorXd>(x, n).array() -= sums[0];
+    } else {
+      for (int64_t v = 0; v < n; ++v) x[v] -= sums[component_[v]];
+    }
   });
   return X;
 }
