@@ -39,12 +39,13 @@ inline float laneMax(const Lanes& v) {
 // n = round(x log2 e), |r| <= ln(2)/2 and a degree-7 Taylor polynomial for e^r (truncation below
 // 1e-9). Adding 1.5 * 2^23 rounds x log2(e) to n, held in the low mantissa bits. Arguments are
 // clamped to [-87.3, 88]: e^x is 0 below -87.3 (where it leaves float's normal range) and
-// saturates at e^88 above (2^n must stay a normal float: n <= 127).
+// saturates at e^88 above (2^n must stay a normal float: n <= 127). NaN stays NaN (the clamps
+// compare so that a NaN lane keeps its value).
 inline void expInPlace(Lanes& x) {
   const Lanes zero{};
   const LaneBits underflow = x < -87.3f;
-  Lanes c = x < 88.0f ? x : zero + 88.0f;
-  c = c > -87.3f ? c : zero - 87.3f;
+  Lanes c = x > 88.0f ? zero + 88.0f : x;
+  c = c < -87.3f ? zero - 87.3f : c;
   const Lanes shifted = c * 1.44269504088896341f + 12582912.0f;
   const Lanes n = shifted - 12582912.0f;
   const Lanes r = (c - n * 0.693145751953125f) - n * 1.42860682030941723212e-6f;  // ln 2 in two parts

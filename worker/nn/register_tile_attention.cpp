@@ -14,8 +14,6 @@
 #include <limits>
 #include <vector>
 
-#include "worker/nn/lanes.h"
-
 namespace meshattn::nn::fused::registers {
 namespace {
 
@@ -88,11 +86,12 @@ torch::Tensor packBias(const torch::Tensor& bias, int64_t n_pad) {
 #define MESHATTN_AVX512 __attribute__((target("arch=x86-64-v4")))
 
 // e^x for the kernels' arguments, which are at most a rounding above 0 (scores minus their row's
-// running max or log-sum-exp): lanes.h's reduction and degree-7 polynomial (within 2e-7
-// relative), with AVX-512's round and scale instructions in place of its clamps and exponent bit
-// arithmetic. Below -104, 2^n underflows: the result is 0 (or a subnormal just above it).
+// running max or log-sum-exp): the reduction and degree-7 polynomial of lanes.h's expInPlace
+// (within 2e-7 relative), with AVX-512's round and scale instructions in place of its clamps and exponent bit
+// arithmetic. Below -104, 2^n underflows: the result is 0 (or a subnormal just above it). NaN
+// stays NaN (vmaxps returns its second operand when either is NaN).
 MESHATTN_AVX512 inline __m512 expOf(__m512 x) {
-  x = _mm512_max_ps(x, _mm512_set1_ps(-104.0f));
+  x = _mm512_max_ps(_mm512_set1_ps(-104.0f), x);
   const __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
                                         _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
   __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693145751953125f), x);  // ln 2 in two parts

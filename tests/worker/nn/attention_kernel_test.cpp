@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -278,6 +279,22 @@ TEST(AttentionKernel, Float32AndLargeScoresStayFinite) {
     const auto out = chunkedAttention(q, k, v, torch::zeros({300}), 1.0, {kernel, 64, 100});
     EXPECT_TRUE(torch::isfinite(out).all().item<bool>()) << nameOf(kernel);
     EXPECT_LT((out.to(torch::kFloat64) - reference).abs().max().item<double>(), tolerance) << nameOf(kernel);
+  }
+}
+
+// A NaN in a query reaches that query's output on every kernel instead of being exponentiated
+// into a finite (wrong) weight; the other rows stay finite.
+TEST(AttentionKernel, ANaNQueryGivesANaNRow) {
+  torch::manual_seed(5);
+  auto q = torch::randn({2, 40, 16});
+  const auto k = torch::randn({2, 70, 16}), v = torch::randn({2, 70, 16});
+  q[1][7][3] = std::numeric_limits<float>::quiet_NaN();
+  std::vector<AttentionKernel> kernels = fusedKernels();
+  kernels.push_back(AttentionKernel::kReference);
+  for (const AttentionKernel kernel : kernels) {
+    const auto out = chunkedAttention(q, k, v, massBias(torch::rand({70}) + 0.05), 0.25, {kernel});
+    EXPECT_TRUE(torch::isnan(out[1][7]).all().item<bool>()) << nameOf(kernel);
+    EXPECT_EQ(torch::isfinite(out).sum().item<int64_t>(), out.numel() - 16) << nameOf(kernel);
   }
 }
 

@@ -49,6 +49,16 @@ TEST(Lanes, ExpUnderflowsToZeroAndSaturatesWithoutInfinity) {
   EXPECT_EQ(x[4], x[5]);
 }
 
+TEST(Lanes, ExpKeepsNaN) {
+  Lanes x{};
+  x[0] = std::numeric_limits<float>::quiet_NaN();
+  x[1] = -std::numeric_limits<float>::quiet_NaN();
+  expInPlace(x);
+  EXPECT_TRUE(std::isnan(x[0]));
+  EXPECT_TRUE(std::isnan(x[1]));
+  EXPECT_EQ(x[2], 1.0f);
+}
+
 // sinCos over [-8192, 8192] (dense near 0, where the quadrant logic switches every pi/4) against
 // the double-precision functions.
 TEST(Lanes, SinCosAreWithinFloatRoundingOverTheirRange) {
