@@ -13,9 +13,9 @@
 //
 // Two kernels compute it. The fused one (fused_attention.h) runs every head of a query tile
 // together and exponentiates with a vectorised polynomial in place; its tile products run in
-// AVX-512 registers (register_tile_attention.h) or through oneDNN's sgemm; it is float32 only. The reference expresses
-// the same recurrence in torch ops, one head at a time; it takes float32 or float64 and is the oracle the fused kernel
-// is tested and benchmarked against.
+// AVX-512 registers (register_tile_attention.h) or through oneDNN's sgemm; it is float32 only.
+// The reference expresses the same recurrence in torch ops, one head at a time; it takes float32
+// or float64 and is the oracle the fused kernel is tested and benchmarked against.
 //
 // Shapes: q [H, Nq, D], k [H, Nk, D], v [H, Nk, Dv], bias [Nk] (finite); returns [H, Nq, Dv].
 // CPU; any strides (views of a row-major [N, H x D] projection are read in place by the fused

@@ -14,21 +14,7 @@
 namespace meshattn::nn::fused {
 namespace {
 
-// An [H, N, D] float32 tensor as a pointer and its head and row strides.
-struct View {
-  float* data;
-  int64_t head_stride, row_stride;
-  float* row(int64_t h, int64_t i) const { return data + h * head_stride + i * row_stride; }
-};
-
-View viewOf(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
-
-// Storage row-major [N, H, D], returned as the [H, N, D] view: zeros for accumulators, or
-// uninitialised for a result written in full.
-torch::Tensor headsLast(int64_t heads, int64_t rows, int64_t channels, bool zeroed) {
-  const std::vector<int64_t> shape = {rows, heads, channels};
-  return (zeroed ? torch::zeros(shape, torch::kFloat32) : torch::empty(shape, torch::kFloat32)).permute({1, 0, 2});
-}
+using View = HeadView;
 
 constexpr float kMinusInfinity = -std::numeric_limits<float>::infinity();
 
@@ -145,6 +131,13 @@ Shape shapeOf(const torch::Tensor& q, const torch::Tensor& k, const torch::Tenso
 
 }  // namespace
 
+HeadView headViewOf(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
+
+torch::Tensor headsLast(int64_t heads, int64_t rows, int64_t channels, bool zeroed) {
+  const std::vector<int64_t> shape = {rows, heads, channels};
+  return (zeroed ? torch::zeros(shape, torch::kFloat32) : torch::empty(shape, torch::kFloat32)).permute({1, 0, 2});
+}
+
 bool readable(const torch::Tensor& t) {
   return t.scalar_type() == torch::kFloat32 && t.device().is_cpu() && t.dim() == 3 && t.stride(2) == 1;
 }
@@ -154,7 +147,7 @@ Forward forward(const torch::Tensor& q, const torch::Tensor& k, const torch::Ten
   const Shape n = shapeOf(q, k, v, tile_q, tile_k);
   torch::Tensor out = headsLast(n.heads, n.nq, n.dv, /*zeroed=*/false);
   torch::Tensor lse = torch::empty({n.heads, n.nq}, torch::kFloat32);
-  const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out);
+  const View Q = headViewOf(q), K = headViewOf(k), V = headViewOf(v), O = headViewOf(out);
   const float* b = bias.data_ptr<float>();
   float* lse_data = lse.data_ptr<float>();
   at::parallel_for(0, n.q_tiles, 1, [&](int64_t begin, int64_t end) {
@@ -203,11 +196,12 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
     dk_parts[t] = headsLast(n.heads, n.nk, n.d, /*zeroed=*/true);
     dv_parts[t] = headsLast(n.heads, n.nk, n.dv, /*zeroed=*/true);
   }
-  const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out), dO = viewOf(dout_r), dQ = viewOf(dq);
+  const View Q = headViewOf(q), K = headViewOf(k), V = headViewOf(v), O = headViewOf(out), dO = headViewOf(dout_r),
+             dQ = headViewOf(dq);
   const float* b = bias.data_ptr<float>();
   const float* lse_data = lse.data_ptr<float>();
   at::parallel_for(0, n.q_tiles, 1, [&](int64_t begin, int64_t end) {
-    const View dK = viewOf(dk_parts[at::get_thread_num()]), dV = viewOf(dv_parts[at::get_thread_num()]);
+    const View dK = headViewOf(dk_parts[at::get_thread_num()]), dV = headViewOf(dv_parts[at::get_thread_num()]);
     std::vector<float> p(n.tile_q * n.tile_k), dp(n.tile_q * n.tile_k), qs(n.heads * n.tile_q * n.d),
         delta(n.heads * n.tile_q);
     for (int64_t item = begin; item < end; ++item) {

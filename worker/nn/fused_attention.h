@@ -43,4 +43,17 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
 // Whether t can be read in place by the kernel (float32, CPU, unit stride along D).
 bool readable(const torch::Tensor& t);
 
+// What both tile paths (here and register_tile_attention.h) read and allocate with.
+// An [H, N, D] float32 tensor as a pointer and its head and row strides (unit stride along D).
+struct HeadView {
+  float* data;
+  int64_t head_stride, row_stride;
+  float* row(int64_t h, int64_t i) const { return data + h * head_stride + i * row_stride; }
+};
+HeadView headViewOf(const torch::Tensor& t);
+
+// Storage row-major [N, H, D], returned as the [H, N, D] view: zeros for accumulators, or
+// uninitialised for a result written in full.
+torch::Tensor headsLast(int64_t heads, int64_t rows, int64_t channels, bool zeroed);
+
 }  // namespace meshattn::nn::fused

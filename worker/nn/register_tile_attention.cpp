@@ -28,19 +28,7 @@ constexpr float kMinusInfinity = -std::numeric_limits<float>::infinity();
 
 int64_t roundUp(int64_t x, int64_t multiple) { return (x + multiple - 1) / multiple * multiple; }
 
-// An [H, N, C] float32 tensor as a pointer and its head and row strides (unit channel stride).
-struct View {
-  const float* data;
-  int64_t head_stride, row_stride;
-  const float* row(int64_t h, int64_t i) const { return data + h * head_stride + i * row_stride; }
-};
-
-View viewOf(const torch::Tensor& t) { return {t.data_ptr<float>(), t.stride(0), t.stride(1)}; }
-
-// Storage row-major [N, H, C], returned as the [H, N, C] view (as fused_attention.cpp's results).
-torch::Tensor headsLast(int64_t heads, int64_t rows, int64_t channels) {
-  return torch::empty({rows, heads, channels}, torch::kFloat32).permute({1, 0, 2});
-}
+using View = HeadView;
 
 // x [H, N, C] as [H][N_pad / 64][C][64]: each block of 64 rows transposed, padding rows zero.
 torch::Tensor packTransposed(const View& x, int64_t heads, int64_t n, int64_t channels, int64_t n_pad) {
@@ -175,8 +163,10 @@ MESHATTN_AVX512 void forwardTile(const float* q, int64_t d, const float* kt, con
 
 // The packed inputs of a forward.
 struct ForwardProblem {
-  int64_t heads, nq, nk, d, dv, dvp, nq_pad, nk_pad, tile_rows, chunk;
-  const float *q, *kt, *v, *bias;  // [H][nq_pad][d] scaled, [H][blocks][d][64], [H][nk_pad][dvp], [nk_pad]
+  int64_t heads = 0, d = 0, dvp = 0;  // dvp: value channels padded to 16
+  int64_t nq_pad = 0, nk_pad = 0, tile_rows = 0, chunk = 0;
+  const float *q = nullptr, *kt = nullptr, *v = nullptr, *bias = nullptr;
+  // [H][nq_pad][d] scaled, [H][blocks][d][64], [H][nk_pad][dvp], [nk_pad]
 };
 
 // Runs the query tile starting at row q0 over every key: state (m [H][T], lsum [H][T][16],
@@ -266,8 +256,10 @@ MESHATTN_AVX512 void queryGradientTile(const float* ds, const float* k, int64_t 
 
 // The packed inputs of a backward.
 struct BackwardProblem {
-  int64_t heads, nq, nk, d, dv, dp, nq_pad, nk_pad, tile_rows, chunk;
-  const float *q, *dout, *kt, *vt, *k, *bias, *lse, *delta;
+  int64_t heads = 0, d = 0, dv = 0, dp = 0;  // dp: key channels padded to 16
+  int64_t nq_pad = 0, nk_pad = 0, tile_rows = 0, chunk = 0;
+  const float *q = nullptr, *dout = nullptr, *kt = nullptr, *vt = nullptr, *k = nullptr, *bias = nullptr,
+              *lse = nullptr, *delta = nullptr;
   // [H][nq_pad][d] scaled, [H][nq_pad][dv], [H][blocks][d][64], [H][blocks][dv][64], [H][nk_pad][dp],
   // [nk_pad], [H][nq_pad], [H][nq_pad]
 };
@@ -314,19 +306,18 @@ bool supported() {
 Forward forward(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& bias,
                 float scale, int64_t tile_q, int64_t tile_k) {
   const int64_t heads = q.size(0), nq = q.size(1), nk = k.size(1), d = q.size(2), dv = v.size(2);
-  ForwardProblem pb{
-      heads, nq,      nk,      d,       dv,     roundUp(dv, 16), 0, roundUp(nk, kBlock), tileRows(tile_q, kForwardRows),
-      0,     nullptr, nullptr, nullptr, nullptr};
-  pb.nq_pad = roundUp(nq, kForwardRows);
-  pb.chunk = keyChunk(tile_k, pb.nk_pad);
-  const torch::Tensor qp = packRows(viewOf(q), heads, nq, d, pb.nq_pad, d, scale);
-  const torch::Tensor kt = packTransposed(viewOf(k), heads, nk, d, pb.nk_pad);
-  const torch::Tensor vp = packRows(viewOf(v), heads, nk, dv, pb.nk_pad, pb.dvp, 1.0f);
+  ForwardProblem pb;
+  pb.heads = heads, pb.d = d, pb.dvp = roundUp(dv, 16);
+  pb.nq_pad = roundUp(nq, kForwardRows), pb.nk_pad = roundUp(nk, kBlock);
+  pb.tile_rows = tileRows(tile_q, kForwardRows), pb.chunk = keyChunk(tile_k, pb.nk_pad);
+  const torch::Tensor qp = packRows(headViewOf(q), heads, nq, d, pb.nq_pad, d, scale);
+  const torch::Tensor kt = packTransposed(headViewOf(k), heads, nk, d, pb.nk_pad);
+  const torch::Tensor vp = packRows(headViewOf(v), heads, nk, dv, pb.nk_pad, pb.dvp, 1.0f);
   const torch::Tensor bp = packBias(bias, pb.nk_pad);
   pb.q = qp.data_ptr<float>(), pb.kt = kt.data_ptr<float>(), pb.v = vp.data_ptr<float>(),
   pb.bias = bp.data_ptr<float>();
 
-  torch::Tensor out = headsLast(heads, nq, dv);
+  torch::Tensor out = headsLast(heads, nq, dv, /*zeroed=*/false);
   torch::Tensor lse = torch::empty({heads, nq}, torch::kFloat32);
   float* out_data = out.data_ptr<float>();
   const int64_t out_head = out.stride(0), out_row = out.stride(1);
@@ -361,26 +352,11 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
                    const torch::Tensor& dout) {
   const torch::Tensor dout_r = readable(dout) ? dout : dout.contiguous();
   const int64_t heads = q.size(0), nq = q.size(1), nk = k.size(1), d = q.size(2), dv = v.size(2);
-  BackwardProblem pb{heads,
-                     nq,
-                     nk,
-                     d,
-                     dv,
-                     roundUp(d, 16),
-                     roundUp(nq, kBackwardRows),
-                     roundUp(nk, kBlock),
-                     tileRows(tile_q, kBackwardRows),
-                     0,
-                     nullptr,
-                     nullptr,
-                     nullptr,
-                     nullptr,
-                     nullptr,
-                     nullptr,
-                     nullptr,
-                     nullptr};
-  pb.chunk = keyChunk(tile_k, pb.nk_pad);
-  const View Q = viewOf(q), K = viewOf(k), V = viewOf(v), O = viewOf(out), dO = viewOf(dout_r);
+  BackwardProblem pb;
+  pb.heads = heads, pb.d = d, pb.dv = dv, pb.dp = roundUp(d, 16);
+  pb.nq_pad = roundUp(nq, kBackwardRows), pb.nk_pad = roundUp(nk, kBlock);
+  pb.tile_rows = tileRows(tile_q, kBackwardRows), pb.chunk = keyChunk(tile_k, pb.nk_pad);
+  const View Q = headViewOf(q), K = headViewOf(k), V = headViewOf(v), O = headViewOf(out), dO = headViewOf(dout_r);
   const torch::Tensor qp = packRows(Q, heads, nq, d, pb.nq_pad, d, scale);
   const torch::Tensor dop = packRows(dO, heads, nq, dv, pb.nq_pad, dv, 1.0f);
   const torch::Tensor kt = packTransposed(K, heads, nk, d, pb.nk_pad);
@@ -414,7 +390,7 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
     dkt_parts[t] = torch::zeros_like(kt);
     dvt_parts[t] = torch::zeros_like(vt);
   }
-  torch::Tensor dq = headsLast(heads, nq, d);
+  torch::Tensor dq = headsLast(heads, nq, d, /*zeroed=*/false);
   float* dq_data = dq.data_ptr<float>();
   const int64_t dq_head = dq.stride(0), dq_row = dq.stride(1);
   const int64_t T = pb.tile_rows, tiles = (pb.nq_pad + T - 1) / T;
@@ -442,7 +418,7 @@ Gradients backward(const torch::Tensor& q, const torch::Tensor& k, const torch::
   // [H][blocks][C][64] -> [H, N_pad, C] -> the real keys, stored row-major [N, H, C].
   auto unpack = [&](const torch::Tensor& packed, int64_t channels) {
     torch::Tensor rows = packed.transpose(2, 3).reshape({heads, pb.nk_pad, channels}).narrow(1, 0, nk);
-    torch::Tensor result = headsLast(heads, nk, channels);
+    torch::Tensor result = headsLast(heads, nk, channels, /*zeroed=*/false);
     result.copy_(rows);
     return result;
   };
